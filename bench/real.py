@@ -22,6 +22,10 @@ them and the model is measured on frame 0, where the first run starts, as (a) th
 residual of the body and pose fitted to the reference (what the model's geometry cannot
 follow) and (b) the distance per joint after tracking frame 0 (where the silhouettes put
 each joint against its landmark). Nothing is tuned on frames past 0 of the reference.
+Where the rest of the error lies is measured by ``fitness_gap``: the floor of the run's
+body fitted to the reference on every frame, and whether f(x) prefers the tracked pose
+to that fit (then the optimiser found the fitness minimum, and the gap is in the
+observation and the model).
 """
 from __future__ import annotations
 
@@ -117,6 +121,46 @@ def frame0_offsets(take, reference: np.ndarray, run: Path) -> dict:
             "tracked_frame0_mm": dict(zip(LIMBS, b.round(1).tolist())), "tracked_frame0_mean_mm": float(b.mean())}
 
 
+def fitness_gap(take, reference: np.ndarray, run: Path, scale: float, every: int = 4) -> dict:
+    """Where the remaining error lies, on the reference-start run ``run``: (a) the floor, the
+    run's body fitted to the reference on every frame (inverse kinematics; what a rigid
+    cone model can reach against landmarks whose bone lengths vary); (b) on every
+    ``every``-th frame, f(x) of the tracked pose against f(x) of that fitted pose, scored with
+    the run's own plates and body. If the tracked pose scores lower on a frame, the search
+    found the fitness minimum there, and the distance to the reference comes from the
+    observation and the model, not from the optimiser."""
+    from swarmcap.track.config import TrackerConfig
+    from swarmcap.track.whole_take import TrackRun
+    from swarmcap.world.ik import inverse_kinematics
+    from swarmcap.world.kinematics import forward_kinematics
+    from swarmcap.world.pose import JOINT_NAMES
+
+    idx = [JOINT_NAMES.index(n) for n in LIMBS]
+    config = TrackerConfig().with_(scale=scale)
+    saved = TrackRun(run, take, config, frames=take.frame_count)
+    saved.key = json.loads((run / "start" / "start.json").read_text())["key"]     # the run's own start, as saved
+    start = saved.load_start()
+    with np.load(run / "checkpoint.npz") as z:
+        poses = z["poses"]
+    n = min(len(poses), len(reference))
+    fitted = np.stack([inverse_kinematics(reference[f], start.body, init=poses[f]) for f in range(n)])
+    floor = np.linalg.norm(forward_kinematics(fitted, start.body).joints[:, idx] - reference[:n, idx], axis=-1)
+    tracker = start.tracker(take, config)
+    try:
+        frames, tracked_f, fitted_f = list(range(0, n, every)), [], []
+        for f in frames:
+            obs = tracker.preprocessor.observe(take.images(f))
+            v = tracker.fitness.evaluate(obs, np.stack([poses[f], fitted[f]]))
+            tracked_f.append(float(v[0]))
+            fitted_f.append(float(v[1]))
+    finally:
+        tracker.close()
+    lower = int(np.sum(np.array(tracked_f) < np.array(fitted_f)))
+    return {"floor_mean_mm": float(floor.mean()), "floor_per_joint_mm": dict(zip(LIMBS, floor.mean(axis=0).round(1).tolist())),
+            "frames": frames, "tracked_fitness": tracked_f, "reference_fit_fitness": fitted_f,
+            "frames_tracked_scores_lower": lower}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m swarmcap.bench.real", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -130,6 +174,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(argv)
 
     from swarmcap.mocap.keypoints import read_keypoints
+    from swarmcap.track.config import scale_argument
     from swarmcap.world.recordings import bundled_recording
     from swarmcap.world.take import load_take
 
@@ -171,6 +216,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                          "track_ms": float(np.median([s["tracking_ms_per_frame"] for s in per_seed])),
                          "start_s": float(np.median([s["start_s"] for s in per_seed])), "decode_ms": decode})
     offsets = frame0_offsets(take, reference, out / "reference-start-seed0")
+    gap = fitness_gap(take, reference, out / "reference-start-seed0", scale_argument(args.scale))
     cols = [("run", "run", "s"), ("joints", "joints", "s"), ("mean", "mean mm", ".1f"),
             ("spread", "seed spread", ".1f"), ("std", "std over frames", ".1f"), ("worst", "worst frame mm", ".1f"),
             ("reinit", "re-inits", "d"), ("frames", "frames", "d"), ("ms", "wall ms/frame", ".1f"),
@@ -183,6 +229,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             [("fit", "frame-0 fit residual", ".1f"), ("frame0", "frame 0 tracked", ".1f")]
     print()
     print_table(joint_rows, jcols)
+    gap_line = (f"\nreference fitted by the run's body on every frame (the floor): {gap['floor_mean_mm']:.1f} mm; "
+                f"f(x) of the tracked pose below that of the fitted pose on {gap['frames_tracked_scores_lower']} of "
+                f"{len(gap['frames'])} frames (mean {np.mean(gap['tracked_fitness']):.4f} against "
+                f"{np.mean(gap['reference_fit_fitness']):.4f})")
+    print(gap_line)
     if args.markdown:
         import io
 
@@ -190,11 +241,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         print_table(rows, cols, file=buf)
         print("", file=buf)
         print_table(joint_rows, jcols, file=buf)
+        print(gap_line, file=buf)
         Path(args.markdown).parent.mkdir(parents=True, exist_ok=True)
         Path(args.markdown).write_text(buf.getvalue())
     if args.json:
         write_json(args.json, rows, {**metadata(), "recording": str(folder), "scale": args.scale,
                                      "startup_s": startup, "decode_ms_per_frame": decode, "frame0_offsets": offsets,
+                                     "fitness_gap": gap,
                                      "results": results, "threads": os.environ.get("POCL_MAX_PTHREAD_COUNT")},
                    "real")
     return 0
