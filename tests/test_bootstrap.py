@@ -311,6 +311,10 @@ def test_real_trial_resumes_with_its_saved_start(tmp_path, monkeypatch):
     assert (part / "start" / "plates" / "cam02.png").read_bytes() == plates
     np.testing.assert_allclose(swarmcap.read_joints_csv(part / "poses.csv").joints,
                                swarmcap.read_joints_csv(tmp_path / "once" / "poses.csv").joints, atol=1e-3)
+    # --restart starts over: the start is learned again, not read back
+    with pytest.raises(AssertionError, match="prepared again"):
+        cli_main(args + ["--out", str(part), "--restart"])
+    assert not (part / "checkpoint.npz").exists() and not (part / "start" / "start.json").exists()
 
 
 def test_widths_are_fitted_to_silhouettes_of_a_known_body():

@@ -77,8 +77,10 @@ def _track(args: argparse.Namespace) -> int:
 
     run = TrackRun(out, take, config, frames=args.frames, extra_settings=extra, smoothing=Smoothing.parse(args.smooth),
                    max_gap=args.max_gap)
-    if args.restart and run.checkpoint.exists():
-        run.checkpoint.unlink()
+    if args.restart:
+        # start over: the checkpoint and the learned start (plates, body, start pose) are redone
+        run.checkpoint.unlink(missing_ok=True)
+        (run.start_dir / "start.json").unlink(missing_ok=True)
     cluster = None
     if args.workers or args.local_workers:
         from ..track.cluster_run import track_on_workers
@@ -155,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--calibration", help="calibration file to use instead of the one the recording folder holds")
     t.add_argument("--body", help="body.toml of the subject instead of the take's (or one fitted to the start joints)")
     t.add_argument("--device", help="OpenCL device: cpu, gpu or a name substring (default: PoCL CPU)")
-    t.add_argument("--restart", action="store_true", help="ignore an existing checkpoint in --out")
+    t.add_argument("--restart", action="store_true", help="start over: ignore an existing checkpoint and learned start in --out")
     t.add_argument("--serial", action="store_true",
                    help="read and observe each frame between optimisations instead of ahead in threads")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
