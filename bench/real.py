@@ -121,25 +121,21 @@ def frame0_offsets(take, reference: np.ndarray, run: Path) -> dict:
             "tracked_frame0_mm": dict(zip(LIMBS, b.round(1).tolist())), "tracked_frame0_mean_mm": float(b.mean())}
 
 
-def fitness_gap(take, reference: np.ndarray, run: Path, scale: float, every: int = 4) -> dict:
+def fitness_gap(take, reference: np.ndarray, run: Path, config, every: int = 4) -> dict:
     """Where the remaining error lies, on the reference-start run ``run``: (a) the floor, the
     run's body fitted to the reference on every frame (inverse kinematics; what a rigid
     cone model can reach against landmarks whose bone lengths vary); (b) on every
     ``every``-th frame, f(x) of the tracked pose against f(x) of that fitted pose, scored with
-    the run's own plates and body. If the tracked pose scores lower on a frame, the search
+    the run's own plates and body and its settings ``config`` (a ``TrackerConfig``). If the tracked pose scores lower on a frame, the search
     found the fitness minimum there, and the distance to the reference comes from the
     observation and the model, not from the optimiser."""
-    from swarmcap.track.config import TrackerConfig
-    from swarmcap.track.whole_take import TrackRun
+    from swarmcap.track.whole_take import read_start
     from swarmcap.world.ik import inverse_kinematics
     from swarmcap.world.kinematics import forward_kinematics
     from swarmcap.world.pose import JOINT_NAMES
 
     idx = [JOINT_NAMES.index(n) for n in LIMBS]
-    config = TrackerConfig().with_(scale=scale)
-    saved = TrackRun(run, take, config, frames=take.frame_count)
-    saved.key = json.loads((run / "start" / "start.json").read_text())["key"]     # the run's own start, as saved
-    start = saved.load_start()
+    start = read_start(run / "start", take.cameras)
     with np.load(run / "checkpoint.npz") as z:
         poses = z["poses"]
     n = min(len(poses), len(reference))
@@ -174,7 +170,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(argv)
 
     from swarmcap.mocap.keypoints import read_keypoints
-    from swarmcap.track.config import scale_argument
+    from swarmcap.track.config import TrackerConfig, scale_argument
     from swarmcap.world.recordings import bundled_recording
     from swarmcap.world.take import load_take
 
@@ -216,7 +212,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                          "track_ms": float(np.median([s["tracking_ms_per_frame"] for s in per_seed])),
                          "start_s": float(np.median([s["start_s"] for s in per_seed])), "decode_ms": decode})
     offsets = frame0_offsets(take, reference, out / "reference-start-seed0")
-    gap = fitness_gap(take, reference, out / "reference-start-seed0", scale_argument(args.scale))
+    config = TrackerConfig.load(args.config).with_(scale=scale_argument(args.scale))
+    gap = fitness_gap(take, reference, out / "reference-start-seed0", config)
     cols = [("run", "run", "s"), ("joints", "joints", "s"), ("mean", "mean mm", ".1f"),
             ("spread", "seed spread", ".1f"), ("std", "std over frames", ".1f"), ("worst", "worst frame mm", ".1f"),
             ("reinit", "re-inits", "d"), ("frames", "frames", "d"), ("ms", "wall ms/frame", ".1f"),

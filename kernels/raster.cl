@@ -96,6 +96,19 @@ SC_INLINE SC_TARGET int sc_hmax16(int16 v) {
     return c.x > c.y ? c.x : c.y;
 }
 
+/* The edge distances d00 d01 (row y0) and d10 d11 (row y1) of 16 lanes from the 64-bit
+ * pairs (D[i], D[i + 1]) gathered for row y0 (a0: lanes 0-7, a1: 8-15) and row y1 (b0, b1):
+ * low halves hold column x0, high halves x0 + 1; split in registers, not through memory
+ * (no store-forwarding stalls). */
+#define SC_SPLIT_PAIRS(a0, a1, b0, b1) \
+    const uint16 u00 = (uint16)(__builtin_convertvector(a0, uint8), __builtin_convertvector(a1, uint8)); \
+    const uint16 u01 = (uint16)(__builtin_convertvector(a0 >> (ulong8)32, uint8), \
+                                __builtin_convertvector(a1 >> (ulong8)32, uint8)); \
+    const uint16 u10 = (uint16)(__builtin_convertvector(b0, uint8), __builtin_convertvector(b1, uint8)); \
+    const uint16 u11 = (uint16)(__builtin_convertvector(b0 >> (ulong8)32, uint8), \
+                                __builtin_convertvector(b1 >> (ulong8)32, uint8)); \
+    const float16 d00 = as_float16(u00), d01 = as_float16(u01), d10 = as_float16(u10), d11 = as_float16(u11)
+
 /* Edge-term contributions max(0, 1 - d / d_max) of 16 samples at (x, y), the
  * distance bilinearly interpolated; a sample off the image, or in a lane that
  * is not live, contributes 0.  Vector arithmetic, scalar lookups. */
@@ -120,33 +133,23 @@ SC_INLINE SC_TARGET float16 sc_edge16(__global const float *D, int W, int H, flo
     const ulong8 a1 = as_ulong8(__builtin_ia32_gathersiv8di((long8)0, base, i0.hi, (uchar)0xff, 4));
     const ulong8 b0 = as_ulong8(__builtin_ia32_gathersiv8di((long8)0, base, i1.lo, (uchar)0xff, 4));
     const ulong8 b1 = as_ulong8(__builtin_ia32_gathersiv8di((long8)0, base, i1.hi, (uchar)0xff, 4));
-    const uint16 u00 = (uint16)(__builtin_convertvector(a0, uint8), __builtin_convertvector(a1, uint8));
-    const uint16 u01 = (uint16)(__builtin_convertvector(a0 >> (ulong8)32, uint8), __builtin_convertvector(a1 >> (ulong8)32, uint8));
-    const uint16 u10 = (uint16)(__builtin_convertvector(b0, uint8), __builtin_convertvector(b1, uint8));
-    const uint16 u11 = (uint16)(__builtin_convertvector(b0 >> (ulong8)32, uint8), __builtin_convertvector(b1 >> (ulong8)32, uint8));
-    const float16 d00 = as_float16(u00), d01 = as_float16(u01), d10 = as_float16(u10), d11 = as_float16(u11);
-#else
-    __attribute__((aligned(64))) int i00[16], i01[16], i10[16], i11[16];
-    *(int16 *)i00 = r0 + x0; *(int16 *)i01 = r0 + x1;
-    *(int16 *)i10 = r1 + x0; *(int16 *)i11 = r1 + x1;
-#endif
-#if defined(SC_HAVE_AVX512)
+    SC_SPLIT_PAIRS(a0, a1, b0, b1);
 #elif defined(__clang__) && !defined(SC_PORTABLE) && defined(__x86_64__)
     /* x86: D[i], D[i + 1] as one (unaligned) 64-bit load; the buffer has padding
      * at its end, and where x1 = x0 (last column) the second value has weight 0 */
+    __attribute__((aligned(64))) int i00[16], i10[16];
+    *(int16 *)i00 = r0 + x0; *(int16 *)i10 = r1 + x0;
     __attribute__((aligned(64))) ulong ga[16], gb[16];
     for (int l = 0; l < 16; ++l) {
         ga[l] = *(__global const ulong *)(D + i00[l]);
         gb[l] = *(__global const ulong *)(D + i10[l]);
     }
-    /* split the pairs in registers (not through memory: no store-forwarding stalls) */
     const ulong8 a0 = *(ulong8 *)ga, a1 = *(ulong8 *)(ga + 8), b0 = *(ulong8 *)gb, b1 = *(ulong8 *)(gb + 8);
-    const uint16 u00 = (uint16)(__builtin_convertvector(a0, uint8), __builtin_convertvector(a1, uint8));
-    const uint16 u01 = (uint16)(__builtin_convertvector(a0 >> (ulong8)32, uint8), __builtin_convertvector(a1 >> (ulong8)32, uint8));
-    const uint16 u10 = (uint16)(__builtin_convertvector(b0, uint8), __builtin_convertvector(b1, uint8));
-    const uint16 u11 = (uint16)(__builtin_convertvector(b0 >> (ulong8)32, uint8), __builtin_convertvector(b1 >> (ulong8)32, uint8));
-    const float16 d00 = as_float16(u00), d01 = as_float16(u01), d10 = as_float16(u10), d11 = as_float16(u11);
+    SC_SPLIT_PAIRS(a0, a1, b0, b1);
 #else
+    __attribute__((aligned(64))) int i00[16], i01[16], i10[16], i11[16];
+    *(int16 *)i00 = r0 + x0; *(int16 *)i01 = r0 + x1;
+    *(int16 *)i10 = r1 + x0; *(int16 *)i11 = r1 + x1;
     __attribute__((aligned(64))) float g00[16], g01[16], g10[16], g11[16];
     for (int l = 0; l < 16; ++l) {
         g00[l] = D[i00[l]]; g01[l] = D[i01[l]]; g10[l] = D[i10[l]]; g11[l] = D[i11[l]];

@@ -46,12 +46,17 @@ def make_keys(directory: str | os.PathLike, name: str, force: bool = False) -> t
     return Path(pub), Path(sec)
 
 
-def load_public_key(path: str | os.PathLike) -> bytes:
-    """The Z85 public key of a certificate file (public or secret)."""
+def _certificate(path: str | os.PathLike) -> tuple[bytes | None, bytes | None]:
+    """(public, secret) Z85 keys of a certificate file; secret is None in a public one."""
     try:
-        public, _ = zmq.auth.load_certificate(str(path))
+        return zmq.auth.load_certificate(str(path))
     except (OSError, ValueError) as exc:
         raise KeyFileError(f"{path}: not a ZeroMQ certificate ({exc})") from None
+
+
+def load_public_key(path: str | os.PathLike) -> bytes:
+    """The Z85 public key of a certificate file (public or secret)."""
+    public, _ = _certificate(path)
     if not public:
         raise KeyFileError(f"{path}: no public-key line")
     return public
@@ -67,10 +72,7 @@ class NodeKeys:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "NodeKeys":
-        try:
-            public, secret = zmq.auth.load_certificate(str(path))
-        except (OSError, ValueError) as exc:
-            raise KeyFileError(f"{path}: not a ZeroMQ certificate ({exc})") from None
+        public, secret = _certificate(path)
         if not secret:
             raise KeyFileError(f"{path}: has no secret key; give the .key_secret file made by `swarmcap keys`")
         return cls(public=public, secret=secret, source=str(path))

@@ -328,37 +328,7 @@ class TrackRun:
 
     def load_start(self) -> Start | None:
         """The saved start of these settings, or None."""
-        import cv2
-
-        from ..world.body import load_body
-
-        path = self.start_dir / "start.json"
-        if not path.exists():
-            return None
-        try:
-            doc = json.loads(path.read_text())
-            if doc.get("key") != self.key:
-                return None
-            plates = None
-            if doc["plates"]:
-                plates = []
-                for cam in self.take.cameras:
-                    img = cv2.imread(str(self.start_dir / "plates" / f"{cam.name}.png"), cv2.IMREAD_UNCHANGED)
-                    if img is None:
-                        raise ValueError(f"missing plate {cam.name}.png")
-                    plates.append(img)
-            always = None
-            if doc.get("always_foreground"):
-                always = []
-                for cam in self.take.cameras:
-                    img = cv2.imread(str(self.start_dir / "always_foreground" / f"{cam.name}.png"), cv2.IMREAD_GRAYSCALE)
-                    if img is None:
-                        raise ValueError(f"missing mask always_foreground/{cam.name}.png")
-                    always.append(img > 127)
-            return Start(pose=np.asarray(doc["pose"], float), body=load_body(self.start_dir / "body.toml"),
-                         plates=plates, report=doc["report"], always=always)
-        except (OSError, KeyError, ValueError, TypeError) as exc:
-            raise ValueError(f"{self.start_dir}: unreadable saved start ({exc}); delete it to start over") from None
+        return read_start(self.start_dir, self.take.cameras, key=self.key)
 
     def run(self, progress: bool = True, device: str | None = None, pipeline: bool = True, tracker_for=None,
             on_frame=None) -> TrackResult:
@@ -387,3 +357,41 @@ class TrackRun:
                 tracker.close()
         self.save(result, final=True)
         return result
+
+
+def read_start(start_dir: str | os.PathLike, cameras, key: str | None = None) -> Start | None:
+    """The start saved in a run's ``start/`` folder (``TrackRun.save_start``), or None when
+    there is none or, given ``key``, when it was saved for other settings. cameras: the
+    take's ``CameraGroup`` (one plate and mask per camera name)."""
+    import cv2
+
+    from ..world.body import load_body
+
+    start_dir = Path(start_dir)
+    path = start_dir / "start.json"
+    if not path.exists():
+        return None
+    try:
+        doc = json.loads(path.read_text())
+        if key is not None and doc.get("key") != key:
+            return None
+        plates = None
+        if doc["plates"]:
+            plates = []
+            for cam in cameras:
+                img = cv2.imread(str(start_dir / "plates" / f"{cam.name}.png"), cv2.IMREAD_UNCHANGED)
+                if img is None:
+                    raise ValueError(f"missing plate {cam.name}.png")
+                plates.append(img)
+        always = None
+        if doc.get("always_foreground"):
+            always = []
+            for cam in cameras:
+                img = cv2.imread(str(start_dir / "always_foreground" / f"{cam.name}.png"), cv2.IMREAD_GRAYSCALE)
+                if img is None:
+                    raise ValueError(f"missing mask always_foreground/{cam.name}.png")
+                always.append(img > 127)
+        return Start(pose=np.asarray(doc["pose"], float), body=load_body(start_dir / "body.toml"),
+                     plates=plates, report=doc["report"], always=always)
+    except (OSError, KeyError, ValueError, TypeError) as exc:
+        raise ValueError(f"{start_dir}: unreadable saved start ({exc}); delete it to start over") from None
