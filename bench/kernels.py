@@ -8,7 +8,7 @@ kinematics, the scoring kernel (projection into the view, rasterisation, reducti
 edge samples) and the whole ``evaluate`` (upload, both kernels, read back, combination),
 after warm-up; median and spread over repeats, pinned seed; wall time and the
 process's CPU time (all threads: on a loaded machine the CPU time moves much less
-than the wall time). Also times the numpy reference on a small batch.
+than the wall time). Also times the numpy oracle on a small batch.
 """
 from __future__ import annotations
 
@@ -24,11 +24,11 @@ FULL_SIZE = (1920, 1080)
 
 
 def run(hypotheses: int = 6000, repeats: int = 15, warmup: int = 3, device=None, resolutions=RESOLUTIONS,
-        reference_poses: int = 8, out=sys.stdout):
+        oracle_poses: int = 8, out=sys.stdout):
     """Run the benchmark; returns (rows, metadata)."""
     from swarmcap.world.body import default_body
     from swarmcap.fitness.host import Fitness
-    from swarmcap.fitness.reference import reference_terms
+    from swarmcap.fitness.oracle import oracle_terms
     from swarmcap.world.kinematics import rest_pose
     from swarmcap.lab.scenes import corner_cameras, model_observation, perturbed_poses
 
@@ -67,13 +67,13 @@ def run(hypotheses: int = 6000, repeats: int = 15, warmup: int = 3, device=None,
                          "min_ms": t.min * 1e3,
                          "max_ms": t.max * 1e3, "repeats": t.repeats,
                          "hypotheses_per_s": n / t.median, "device": dev, "threads": nthreads})
-    # the numpy reference, on a small batch at 480x270
+    # the numpy oracle, on a small batch at 480x270
     w, h = 480, 270
     obs = model_observation(cams, w / FULL_SIZE[0], pose, body)
-    small = poses[:reference_poses]
+    small = poses[:oracle_poses]
     scaled = cams.scaled(w / FULL_SIZE[0])
-    t = timeit(lambda: reference_terms(obs, scaled, small, body, fit.config), repeats=3, warmup=1)
-    rows.append({"resolution": f"{w}x{h}", "stage": "numpy reference", "views": len(cams),
+    t = timeit(lambda: oracle_terms(obs, scaled, small, body, fit.config), repeats=3, warmup=1)
+    rows.append({"resolution": f"{w}x{h}", "stage": "numpy oracle", "views": len(cams),
                  "hypotheses": len(small), "median_ms": t.median * 1e3, "cpu_ms": t.cpu_median * 1e3,
                  "iqr_ms": t.iqr * 1e3,
                  "min_ms": t.min * 1e3, "max_ms": t.max * 1e3, "repeats": t.repeats,
@@ -98,9 +98,9 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--warmup", type=int, default=3)
     ap.add_argument("--device", default=None, help="OpenCL device (cpu, gpu, a name substring, P:D)")
-    ap.add_argument("--reference-poses", type=int, default=8)
+    ap.add_argument("--oracle-poses", type=int, default=8)
     args = ap.parse_args(argv)
-    rows, meta = run(args.hypotheses, args.repeats, args.warmup, args.device, reference_poses=args.reference_poses)
+    rows, meta = run(args.hypotheses, args.repeats, args.warmup, args.device, oracle_poses=args.oracle_poses)
     print(f"# fitness kernels on {rows[0]['device']}, {rows[0]['threads']} threads, commit {meta['commit']}")
     print_table(rows, COLUMNS)
     if args.json:

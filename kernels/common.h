@@ -9,6 +9,13 @@
 #ifndef SWARMCAP_COMMON_H
 #define SWARMCAP_COMMON_H
 
+/* 16-wide vectors are passed between always-inline helpers, never across a real
+ * call boundary, so clang's note that they change the x86 ABI without AVX-512
+ * (-Wpsabi) does not apply. */
+#if defined(__clang__)
+#pragma clang diagnostic ignored "-Wpsabi"
+#endif
+
 #if defined(__clang__) && !defined(SC_PORTABLE)
 #define SC_INLINE inline __attribute__((always_inline))
 #define SC_SQRTF(x) __builtin_sqrtf(x)

@@ -17,9 +17,17 @@
  * sil:   (V, words, rows16) uint  silhouette bits, transposed, rows padded to 16.
  * edt:   (V, H, W) float  distance to the nearest image edge (px).
  * ring:  (2 * SC_SAMPLES, 2) float  unit vectors, for cones seen end-on.
- * terms: (N, V, 4) float  model area (px), intersection (px), edge term in
- *        [0, 1] (mean of max(0, 1 - d / d_max) over 22 * SC_SAMPLES points), valid.
+ * terms: (N, V, SC_TERMS) float  model area (px), intersection (px), edge term in
+ *        [0, 1] (mean of max(0, 1 - d / d_max) over 22 * SC_SAMPLES points), valid;
+ *        with SC_KEYPOINTS, fifth: sum_j w_j / (1 + d_j^2 / sigma_j^2) (keypoints).
  * band:  local, words * SC_BAND uint.
+ * With SC_KEYPOINTS = J (1..16; the host defines it only when w3 > 0, so that the
+ * fitness without keypoints compiles to the same code as before) two more arguments:
+ * kmap:  (16, 4) float  per keypoint: sphere a, sphere b, offset t, tol (mm); the
+ *        keypoint is the point a + t (b - a) of the sphere centres.
+ * kp:    (V, 16, 4) float  per view and keypoint: target u, v (px), weight w >= 0, 0.
+ *        The point is projected like the spheres (project.h) with radius tol, so
+ *        sigma_j = f_mean * tol / z_cam; a point with z_cam - tol < near counts 0.
  */
 #include "common.h"
 #include "project.h"
@@ -29,6 +37,15 @@
 #endif
 #ifndef SC_SAMPLES
 #define SC_SAMPLES 8      /* edge samples per tangent segment */
+#endif
+#ifdef SC_KEYPOINTS
+#define SC_TERMS 5
+#define SC_KP_PARAMS , __constant float *kmap, __global const float *kp
+#define SC_KP_ARGS , kmap, kp
+#else
+#define SC_TERMS 4
+#define SC_KP_PARAMS
+#define SC_KP_ARGS
 #endif
 
 #if defined(__clang__) && !defined(SC_PORTABLE)
@@ -205,13 +222,13 @@ void sc_score_one(__global const float *points, __constant float *cams, __global
                   __global const float *edt, __constant float *ring,
                   __global float *terms, __local uint *band,
                   const int gid, const int n, const int views, const int W, const int H,
-                  const int words, const int rows16, const float inv_dmax, const float near)
+                  const int words, const int rows16, const float inv_dmax, const float near SC_KP_PARAMS)
 {
     /* view-major order: neighbouring work-items share one view's images in cache */
     const int v = gid / n, p = gid - v * n;
     const size_t pv = (size_t)p * views + v;
     __global const float *pk = points + (size_t)p * SC_SPHERES * 4;
-    __global float *out = terms + pv * 4;
+    __global float *out = terms + pv * SC_TERMS;
 
     const float16 iota = (float16)(0.0f, 1.0f, 2.0f, 3.0f, 4.0f, 5.0f, 6.0f, 7.0f,
                                    8.0f, 9.0f, 10.0f, 11.0f, 12.0f, 13.0f, 14.0f, 15.0f);
@@ -240,9 +257,35 @@ void sc_score_one(__global const float *points, __constant float *cams, __global
     int valid = 1;
     for (int k = 0; k < SC_PARTS; ++k) valid &= okv[k] != 0;
     if (!valid) {
-        out[0] = 0.0f; out[1] = 0.0f; out[2] = 0.0f; out[3] = 0.0f;
+        for (int t = 0; t < SC_TERMS; ++t) out[t] = 0.0f;
         return;
     }
+#ifdef SC_KEYPOINTS
+    {
+        /* the keypoints: points between two sphere centres, projected with their
+         * tolerance as radius (sigma in px); lanes >= SC_KEYPOINTS have weight 0 */
+        __attribute__((aligned(64))) float kx[16], ky[16], kz[16], kt[16], tu[16], tv[16], tw[16];
+        __global const float *T = kp + (size_t)v * 64;
+        for (int j = 0; j < 16; ++j) {
+            const int jj = j < SC_KEYPOINTS ? j : 0;
+            const int a = (int)kmap[4 * jj], b = (int)kmap[4 * jj + 1];
+            const float t = kmap[4 * jj + 2];
+            kx[j] = pk[4 * a] + t * (pk[4 * b] - pk[4 * a]);
+            ky[j] = pk[4 * a + 1] + t * (pk[4 * b + 1] - pk[4 * a + 1]);
+            kz[j] = pk[4 * a + 2] + t * (pk[4 * b + 2] - pk[4 * a + 2]);
+            kt[j] = kmap[4 * jj + 3];
+            tu[j] = T[4 * jj]; tv[j] = T[4 * jj + 1]; tw[j] = j < SC_KEYPOINTS ? T[4 * jj + 2] : 0.0f;
+        }
+        float16 KU, KV, KS;
+        int16 kok;
+        sc_project16_t(cam, near, *(float16 *)kx, *(float16 *)ky, *(float16 *)kz, *(float16 *)kt,
+                       &KU, &KV, &KS, &kok);
+        const float16 du = KU - *(float16 *)tu, dv = KV - *(float16 *)tv;
+        const float16 s2 = kok ? KS * KS : SC_F16(1.0f);
+        const float16 g = *(float16 *)tw / (SC_F16(1.0f) + (du * du + dv * dv) / s2);
+        out[4] = sc_hsum16f(kok ? g : SC_F16(0.0f));
+    }
+#endif
     {
         const float16 off = SC_F16(-1.0e5f);
         X1 = real ? X1 : X1 + off; Y1 = real ? Y1 : Y1 + off; R1 = real ? R1 : SC_F16(1.0f);
@@ -475,9 +518,10 @@ __kernel void score(__global const float *points, __constant float *cams, __glob
                     __global const float *edt, __constant float *ring,
                     __global float *terms, __local uint *band,
                     const int n, const int views, const int W, const int H,
-                    const int words, const int rows16, const float inv_dmax, const float near)
+                    const int words, const int rows16, const float inv_dmax, const float near SC_KP_PARAMS)
 {
     const int gid = get_global_id(0);
     if (gid >= n * views) return;
-    sc_score_one(points, cams, sil, edt, ring, terms, band, gid, n, views, W, H, words, rows16, inv_dmax, near);
+    sc_score_one(points, cams, sil, edt, ring, terms, band, gid, n, views, W, H, words, rows16, inv_dmax, near
+                 SC_KP_ARGS);
 }

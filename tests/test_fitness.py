@@ -1,4 +1,4 @@
-"""The OpenCL fitness against the independent numpy reference, on PoCL."""
+"""The OpenCL fitness against the independent numpy oracle, on PoCL."""
 from __future__ import annotations
 
 import cv2
@@ -9,7 +9,7 @@ from swarmcap.lab.scenes import corner_cameras
 from swarmcap.world.body import default_body
 from swarmcap.world.cameras import CameraGroup
 from swarmcap.fitness.host import Fitness, FitnessConfig, FitnessTerms
-from swarmcap.fitness.reference import (cone_mask, reference_terms, render_silhouettes, tangent_points)
+from swarmcap.fitness.oracle import (cone_mask, oracle_terms, render_silhouettes, tangent_points)
 from swarmcap.world.kinematics import forward_kinematics, rest_pose
 from swarmcap.vision.observation import Observation
 from swarmcap.world.pose import LAYOUT
@@ -123,10 +123,10 @@ def test_projection_matches_cv2(scene, request):
     assert front.all()
 
 
-# ---------------------------------------------------------------- the reference itself
+# ---------------------------------------------------------------- the oracle itself
 
-def test_reference_hull_is_union_of_interpolated_discs():
-    """The reference's coverage test (discs + tangent quadrilateral) against the
+def test_oracle_hull_is_union_of_interpolated_discs():
+    """The oracle's coverage test (discs + tangent quadrilateral) against the
     definition of the hull of two discs: the union of discs with linearly
     interpolated centres and radii."""
     rng = np.random.default_rng(5)
@@ -148,11 +148,11 @@ def test_reference_hull_is_union_of_interpolated_discs():
     np.testing.assert_array_equal(big, np.hypot(X - 40, Y - 40) <= 10)
 
 
-# ---------------------------------------------------------------- kernels vs reference
+# ---------------------------------------------------------------- kernels vs oracle
 
 def _compare(fit, obs, poses, config=None):
     scores, terms = fit.evaluate(obs, poses, terms=True)
-    ref = reference_terms(obs, obs.cameras, poses, BODY, config or fit.config)
+    ref = oracle_terms(obs, obs.cameras, poses, BODY, config or fit.config)
     A, I = ref["model_area"], ref["intersection"]
     # coverage differs only on pixel centres within float32 rounding of an outline
     bound = 2 + 2e-3 * A
@@ -165,7 +165,7 @@ def _compare(fit, obs, poses, config=None):
 
 
 @pytest.mark.parametrize("scene", ["synthetic", "parsec"])
-def test_terms_match_reference(scene, request):
+def test_terms_match_oracle(scene, request):
     cams, pose, obs = request.getfixturevalue(scene)
     fit = request.getfixturevalue(f"fit_{scene}")
     poses = random_poses(pose, 24, seed=2, scale=1.5)
@@ -182,7 +182,7 @@ def test_terms_match_reference(scene, request):
 
 def test_end_on_cones_and_other_config(synthetic):
     """A pose seen from above (cones nearly end-on: one disc inside the other) and a
-    config with other weights / sample counts still match the reference."""
+    config with other weights / sample counts still match the oracle."""
     cams, pose, obs = synthetic
     config = FitnessConfig(w1=0.7, w2=1.3, d_max=6.0, samples=3)
     fit = Fitness(cams, BODY, config=config)
@@ -225,7 +225,7 @@ def test_behind_and_too_near_camera_is_worst_case(fit_synthetic, synthetic):
     for i in (1, 2):
         assert terms.model_area[i, 0] == 0 and terms.edge[i, 0] == 0 and terms.overlap[i, 0] == 0
     assert scores[1] > scores[0] and scores[2] > scores[0]
-    ref = reference_terms(obs, obs.cameras, poses, BODY, fit_synthetic.config)
+    ref = oracle_terms(obs, obs.cameras, poses, BODY, fit_synthetic.config)
     np.testing.assert_array_equal(terms.valid, ref["valid"])
     np.testing.assert_allclose(scores, ref["scores"], atol=1e-3)
     # all views spoilt: every view invalid and the worst score, exactly 1

@@ -1,10 +1,10 @@
-"""The fitness on observations of a lab take: kernels against the reference, and the landscape."""
+"""The fitness on observations of a lab take: kernels against the oracle, and the landscape."""
 import numpy as np
 import pytest
 
 from swarmcap import load_take
 from swarmcap.fitness.host import Fitness
-from swarmcap.fitness.reference import reference_terms
+from swarmcap.fitness.oracle import oracle_terms
 from swarmcap.world.ik import inverse_kinematics
 from swarmcap.lab import make_take
 from swarmcap.mocap import bundled
@@ -28,12 +28,12 @@ def lab(tmp_path_factory):
     return take, body, obs, truth
 
 
-def test_kernels_match_the_reference_on_a_lab_observation(lab):
+def test_kernels_match_the_oracle_on_a_lab_observation(lab):
     take, body, obs, truth = lab
     fit = Fitness(take.cameras, body)
     poses = LAYOUT.clip(truth + np.random.default_rng(1).normal(size=(16, LAYOUT.size)) * SIGMA)
     scores, terms = fit.evaluate(obs, poses, terms=True)
-    ref = reference_terms(obs, obs.cameras, poses, body, fit.config)
+    ref = oracle_terms(obs, obs.cameras, poses, body, fit.config)
     bound = 2 + 2e-3 * ref["model_area"]
     assert np.all(np.abs(terms.model_area - ref["model_area"]) <= bound)
     assert np.all(np.abs(terms.intersection - ref["intersection"]) <= bound)

@@ -3,7 +3,7 @@
 Takes: an ``Observation`` and poses ``(N, 27)``. Gives: f(x) = 1 - f1^w1 f2^w2 per pose
 ``(N,)`` (and the per-view terms), computed by the OpenCL kernels of ``swarmcap.kernels``
 (``host``: the API; ``opencl``: devices, builds and caches) and, independently, per pixel
-in numpy (``reference``), which the tests hold the kernels to.
+in numpy (``oracle``), which the tests hold the kernels to.
 """
 from .host import Fitness, FitnessConfig, FitnessTerms
 

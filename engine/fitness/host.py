@@ -15,15 +15,37 @@ For a pose x and V views (all pixel quantities at the observation's scale):
   evenly spaced on the larger circle); ``d_j`` is the edge distance bilinearly
   interpolated at the point; points off the image contribute 0 (distance >= d_max).
 
+Keypoints (``Observation.keypoints (V, J, 2)`` px, ``keypoint_weight (V, J)`` >= 0, 0 =
+missing; J model keypoints of ``swarmcap.vision.keypoints``, ``data/keypoints.toml``):
+
+- ``P_j = S_a + t_j (S_b - S_a)``: keypoint j's model point (mm), ``S_a`` the centre of
+  the end sphere on its joint, ``S_b`` the one on its ``toward`` joint, ``t_j`` its offset
+  (0: the joint centre itself);
+- ``p_vj``: its OpenCV projection into view v (as the sphere centres), ``z_vj`` its depth
+  in the camera (mm); ``sigma_vj = f_v * tol_j / z_vj`` px, the tolerance ``tol_j`` (mm)
+  at the point's distance (it shrinks with distance like the body);
+- ``d_vj = |p_vj - k_vj|`` px, ``k_vj`` the target; ``g_vj = 1 / (1 + d_vj^2 / sigma_vj^2)``
+  (1 on the target, 1/2 at one tolerance), 0 where ``z_vj - tol_j < near_mm``;
+- ``W_v = sum_j w_vj``; ``k_v = sum_j w_vj g_vj / W_v`` for views with ``W_v > 0``;
+  a view in which any end sphere is behind the camera gets ``k_v = 0``.
+
+``g`` is a Cauchy (Lorentzian) kernel rather than a Gaussian or a squared distance: it is
+bounded, so one wrong landmark (a limb swapped, another person's wrist) costs at most its
+share of the weight, yet it keeps falling slowly far from the target (as ``sigma^2 /
+d^2``), so poses far off still rank by distance; a Gaussian is flat there.
+
 Then::
 
     f1(x) = mean_v (o_v + c_v) / 2
     f2(x) = mean_v e_v
-    f(x)  = 1 - f1(x)**w1 * f2(x)**w2        (0 is a perfect fit, 1 the worst)
+    f3(x) = mean of k_v over the views with W_v > 0   (1 when no view has keypoints)
+    f(x)  = 1 - f1(x)**w1 * f2(x)**w2 * f3(x)**w3     (0 is a perfect fit, 1 the worst)
 
-with defaults ``w1 = 1.0``, ``w2 = 1.0``, ``d_max = 12`` px, ``samples = 8``. A view in
-which any end sphere is behind or too near the camera (``z_cam - r < near_mm``,
-default 100 mm) gets ``o_v = c_v = e_v = 0`` (worst case).
+with defaults ``w1 = 1.0``, ``w2 = 1.0``, ``w3 = 0.0`` (keypoints off: the kernels are
+built without the keypoint code and the scores are those of ``1 - f1**w1 * f2**w2``),
+``d_max = 12`` px, ``samples = 8``; ``keypoint_tol_mm`` None takes the tolerances of
+``data/keypoints.toml``. A view in which any end sphere is behind or too near the camera
+(``z_cam - r < near_mm``, default 100 mm) gets ``o_v = c_v = e_v = k_v = 0`` (worst case).
 
 The projected disc of a sphere (centre X, radius r mm) has its centre at the OpenCV
 projection of X (pinhole, k1 k2 p1 p2 k3, as ``cv2.projectPoints``) and radius
@@ -39,6 +61,7 @@ import numpy as np
 from ..world.body import LENGTH_KEYS, Body, default_body
 from ..world.cameras import CameraGroup
 from ..world.kinematics import PART_DOFS
+from ..vision.keypoints import KEYPOINTS, MAX_KEYPOINTS, KeypointMap
 from ..vision.observation import Observation
 from ..world.pose import LAYOUT, PART_NAMES, POSE_SIZE
 from . import opencl as ocl
@@ -77,7 +100,9 @@ _LOCAL_POSES = 8          # fixed local size of the per-pose kernels
 class FitnessConfig:
     """Weights and sampling of the fitness (see the module docstring).
 
-    w1, w2: exponents of f1 (overlap) and f2 (edges); d_max: edge distance (px, at the
+    w1, w2, w3: exponents of f1 (overlap), f2 (edges) and f3 (keypoints; 0 = off);
+    keypoint_tol_mm: ``(J,)`` tolerance per keypoint (mm), None = those of the keypoint
+    map (``data/keypoints.toml``); d_max: edge distance (px, at the
     observation's scale) at which a sample stops counting; samples: points per tangent
     segment; near_mm: spheres closer than this to the camera plane (mm) spoil the view;
     band_rows: rows rasterised at a time (multiple of 16).
@@ -85,16 +110,28 @@ class FitnessConfig:
 
     w1: float = 1.0
     w2: float = 1.0
+    w3: float = 0.0
+    keypoint_tol_mm: tuple[float, ...] | None = None
     d_max: float = 12.0
     samples: int = 8
     near_mm: float = 100.0
     band_rows: int = 64
 
     def __post_init__(self) -> None:
-        for name in ("w1", "w2"):
+        for name in ("w1", "w2", "w3"):
             v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"FitnessConfig.{name} must be a finite number >= 0, got {v!r}")
+        tol = self.keypoint_tol_mm
+        if tol is not None:
+            try:
+                tol = tuple(float(t) for t in tol)
+            except (TypeError, ValueError):
+                raise ValueError(f"FitnessConfig.keypoint_tol_mm must be a list of numbers (mm), got {tol!r}") from None
+            if not (1 <= len(tol) <= MAX_KEYPOINTS and all(math.isfinite(t) and t > 0 for t in tol)):
+                raise ValueError(f"FitnessConfig.keypoint_tol_mm must be 1..{MAX_KEYPOINTS} numbers > 0 (mm), "
+                                 f"got {self.keypoint_tol_mm!r}")
+            object.__setattr__(self, "keypoint_tol_mm", tol)
         if not (math.isfinite(self.d_max) and self.d_max > 0):
             raise ValueError(f"FitnessConfig.d_max must be > 0 pixels, got {self.d_max!r}")
         if not (isinstance(self.samples, int) and 1 <= self.samples <= 256):
@@ -111,7 +148,8 @@ class FitnessTerms:
 
     model_area, intersection, silhouette_area: pixels; edge: e_v in [0, 1];
     valid: bool, False where a sphere was behind / too near the camera;
-    overlap o_v, coverage c_v; f1, f2: ``(N,)``.
+    overlap o_v, coverage c_v; keypoint: k_v (NaN in views without keypoints);
+    f1, f2, f3: ``(N,)``.
     """
 
     model_area: np.ndarray
@@ -123,10 +161,27 @@ class FitnessTerms:
     coverage: np.ndarray
     f1: np.ndarray
     f2: np.ndarray
+    keypoint: np.ndarray | None = None
+    f3: np.ndarray | None = None
 
 
-def combine(model_area, intersection, silhouette_area, edge, valid, config: FitnessConfig):
-    """Scores ``(N,)`` and ``FitnessTerms`` from per-view terms ``(N, V)`` (the formula above)."""
+def keypoint_term(keypoint_sum, weight_sum, valid):
+    """``(k_v (N, V), f3 (N,))`` from ``sum_j w_vj g_vj (N, V)``, ``W_v (V,)`` and the valid
+    flags ``(N, V)``: k_v NaN where W_v = 0; f3 1 when no view has keypoints."""
+    S = np.asarray(keypoint_sum, dtype=np.float64)
+    Wv = np.broadcast_to(np.asarray(weight_sum, dtype=np.float64), S.shape)
+    has = Wv > 0
+    k = np.where(has, np.where(np.asarray(valid, bool), S, 0.0) / np.where(has, Wv, 1.0), np.nan)
+    count = has.sum(axis=1)
+    f3 = np.where(count > 0, np.where(has, k, 0.0).sum(axis=1) / np.maximum(count, 1), 1.0)
+    return k, f3
+
+
+def combine(model_area, intersection, silhouette_area, edge, valid, config: FitnessConfig,
+            keypoint_sum=None, keypoint_weight_sum=None):
+    """Scores ``(N,)`` and ``FitnessTerms`` from per-view terms ``(N, V)`` (the formula above);
+    ``keypoint_sum (N, V)`` and ``keypoint_weight_sum (V,)`` give f3 (None: f3 = 1). With
+    ``config.w3 == 0`` f3 is reported but not used."""
     A = np.asarray(model_area, dtype=np.float64)
     I = np.asarray(intersection, dtype=np.float64)
     As = np.broadcast_to(np.asarray(silhouette_area, dtype=np.float64), A.shape)
@@ -136,9 +191,16 @@ def combine(model_area, intersection, silhouette_area, edge, valid, config: Fitn
     c = np.where(ok, I / np.maximum(As, 1.0), 0.0)
     f1 = ((o + c) * 0.5).mean(axis=1)
     f2 = E.mean(axis=1)
-    scores = 1.0 - f1 ** config.w1 * f2 ** config.w2
+    if keypoint_sum is not None and keypoint_weight_sum is not None:
+        k, f3 = keypoint_term(keypoint_sum, keypoint_weight_sum, ok)
+    else:
+        k, f3 = np.full(A.shape, np.nan), np.ones(A.shape[0])
+    prod = f1 ** config.w1 * f2 ** config.w2
+    if config.w3 > 0:
+        prod = prod * f3 ** config.w3
+    scores = 1.0 - prod
     return scores, FitnessTerms(model_area=A, intersection=I, silhouette_area=As, edge=E, valid=ok,
-                                overlap=o, coverage=c, f1=f1, f2=f2)
+                                overlap=o, coverage=c, f1=f1, f2=f2, keypoint=k, f3=f3)
 
 
 def camera_records(cameras: CameraGroup) -> np.ndarray:
@@ -215,12 +277,15 @@ class Fitness:
     ``Fitness(cameras, body, device=None, config=None)``: ``cameras`` the full-size
     ``CameraGroup`` (scaled to each observation's size), ``body`` a ``Body`` (None: the
     default body), ``device`` see ``swarmcap.fitness.opencl.select_device``; ``build_options``
-    extra OpenCL compiler options (e.g. ``("-cl-std=CL1.2",)``). All kernels are
-    built and compiled (warm-up) here; ``evaluate`` only uploads and launches.
+    extra OpenCL compiler options (e.g. ``("-cl-std=CL1.2",)``); ``keypoint_map`` the model
+    keypoints of f3 (None: ``swarmcap.vision.keypoints.KEYPOINTS``). With ``config.w3 > 0``
+    the scoring kernel is built with the keypoint code (``-DSC_KEYPOINTS=J``), else without.
+    All kernels are built and compiled (warm-up) here; ``evaluate`` only uploads and launches.
     """
 
     def __init__(self, cameras: CameraGroup, body: Body | None = None, device=None,
-                 config: FitnessConfig | None = None, build_options: tuple[str, ...] = ()):
+                 config: FitnessConfig | None = None, build_options: tuple[str, ...] = (),
+                 keypoint_map: KeypointMap | None = None):
         if not isinstance(cameras, CameraGroup):
             cameras = CameraGroup(cameras)
         self.cameras = cameras
@@ -228,11 +293,22 @@ class Fitness:
         self.config = config if config is not None else FitnessConfig()
         if not isinstance(self.config, FitnessConfig):
             raise TypeError(f"config must be a FitnessConfig, got {type(self.config).__name__}")
+        self.keypoint_map = keypoint_map if keypoint_map is not None else KEYPOINTS
+        J = len(self.keypoint_map)
+        tol = self.config.keypoint_tol_mm if self.config.keypoint_tol_mm is not None else self.keypoint_map.tol_mm
+        if len(tol) != J:
+            raise ValueError(f"FitnessConfig.keypoint_tol_mm has {len(tol)} tolerances for {J} keypoints "
+                             f"({', '.join(self.keypoint_map.names)})")
+        self.keypoint_tol_mm = tuple(float(t) for t in tol)
+        self._keypoints = self.config.w3 > 0
+        self._terms_width = 5 if self._keypoints else 4
         self.device = ocl.select_device(device)
         self.context, self.queue = ocl.get_context(self.device)
         import os as _os
         options = tuple(_os.environ.get("SC_EXTRA", "").split()) + ("-cl-fast-relaxed-math", f"-DSC_BAND={self.config.band_rows}",
                    f"-DSC_SAMPLES={self.config.samples}") + ocl.cpu_build_options(self.device) + tuple(build_options)
+        if self._keypoints:
+            options += (f"-DSC_KEYPOINTS={J}",)
         self.build_options = options
         built = ocl.get_program(self.context, ("kinematics", "project", "raster"), options)
         # own Kernel objects (their arguments are per instance), made once
@@ -245,6 +321,13 @@ class Fitness:
         ang = np.arange(2 * s) * (np.pi / s)
         ring = np.stack([np.cos(ang), np.sin(ang)], axis=1).astype(np.float32)
         self._ring_buf = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=ring)
+        kmap = np.zeros((MAX_KEYPOINTS, 4), dtype=np.float32)
+        kmap[:J, 0:2] = self.keypoint_map.spheres()
+        kmap[:J, 2] = self.keypoint_map.offset
+        kmap[:J, 3] = self.keypoint_tol_mm
+        self._kmap_buf = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=kmap)
+        self._kp_buf = None
+        self._kp_weight_sum = np.zeros(len(cameras))
         self._capacity = 0
         # on a CPU device (PoCL) buffers over host memory are that memory: poses are written
         # and results read in place, and every command is waited for before the host touches
@@ -277,7 +360,7 @@ class Fitness:
             self._pose_buf = cl.Buffer(self.context, mf.READ_ONLY, self._pose_host.nbytes)
         self._points_buf = cl.Buffer(self.context, mf.READ_WRITE, cap * SPHERES * 16)
         self._disc_buf = cl.Buffer(self.context, mf.READ_WRITE, cap * V * SPHERES * 16)
-        self._terms_host = np.zeros((cap, V, 4), dtype=np.float32)
+        self._terms_host = np.zeros((cap, V, self._terms_width), dtype=np.float32)
         if self._zero_copy:
             self._terms_buf = cl.Buffer(self.context, mf.WRITE_ONLY | mf.USE_HOST_PTR, hostbuf=self._terms_host)
         else:
@@ -296,7 +379,7 @@ class Fitness:
                                self._terms_buf, cl.LocalMemory(self._words * self.config.band_rows * 4),
                                np.int32(0), np.int32(V), np.int32(self._width), np.int32(self._height),
                                np.int32(self._words), np.int32(self._rows16), np.float32(1.0 / self.config.d_max),
-                               np.float32(self.config.near_mm))
+                               np.float32(self.config.near_mm), *((self._kmap_buf, self._kp_buf) if self._keypoints else ()))
 
     def set_observation(self, observation: Observation) -> None:
         """Upload one frame's silhouettes, edge distances and scaled cameras (once per frame)."""
@@ -324,9 +407,26 @@ class Fitness:
         self._cam_buf = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=camera_records(cams))
         self._width, self._height, self._words, self._rows16 = w, h, words, rows16
         self._sil_area = np.asarray(observation.silhouette_area, dtype=np.float64).reshape(V)
+        self._set_keypoints(observation)
         self._obs = observation
         self.scaled = cams
         self._bind_observation_args()
+
+    def _set_keypoints(self, observation: Observation) -> None:
+        """Keypoint targets ``(V, 16, 4)`` (u, v px, weight, 0) for the kernel, and W_v."""
+        V, J = observation.views, len(self.keypoint_map)
+        kp, w = observation.keypoints, observation.keypoint_weight
+        if kp is not None and kp.shape[1] != J:
+            raise ValueError(f"observation.keypoints has {kp.shape[1]} keypoints per view (shape {kp.shape}) but "
+                             f"the fitness has {J} ({', '.join(self.keypoint_map.names)})")
+        rec = np.zeros((V, MAX_KEYPOINTS, 4), dtype=np.float32)
+        if kp is not None:
+            rec[:, :J, 0:2] = kp
+            rec[:, :J, 2] = w
+        self._kp_weight_sum = rec[:, :, 2].astype(np.float64).sum(axis=1)
+        if self._keypoints:
+            mf = cl.mem_flags
+            self._kp_buf = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=rec)
 
     def _warm_up(self) -> None:
         """Compile every kernel for its fixed local size on a tiny dummy observation."""
@@ -388,7 +488,8 @@ class Fitness:
         V = len(self.cameras)
         if n == 0:
             empty = np.zeros((0, V))
-            scores, t = combine(empty, empty, self._sil_area, empty, empty.astype(bool), self.config)
+            scores, t = combine(empty, empty, self._sil_area, empty, empty.astype(bool), self.config,
+                                empty if self._keypoints else None, self._kp_weight_sum)
             return (scores, t) if terms else scores
         self.launch_geometry(P, project=False, checked=True)     # the scoring kernel projects itself
         self.launch_scoring(n)
@@ -400,13 +501,13 @@ class Fitness:
         if not terms:
             return self._scores(out)
         scores, t = combine(out[..., 0], out[..., 1], self._sil_area[None], out[..., 2], out[..., 3] > 0.5,
-                            self.config)
+                            self.config, out[..., 4] if self._keypoints else None, self._kp_weight_sum)
         return scores, t
 
     def _scores(self, out: np.ndarray) -> np.ndarray:
-        """``combine``'s scores of kernel terms ``(N, V, 4)``, the same operations without
+        """``combine``'s scores of kernel terms ``(N, V, 4 or 5)``, the same operations without
         the per-term arrays (the optimiser's path)."""
-        t = out.astype(np.float64).transpose(2, 0, 1)           # (4, N, V)
+        t = out.astype(np.float64).transpose(2, 0, 1)           # (4 or 5, N, V)
         A, I, E = t[0], t[1], t[2]
         ok = t[3] > 0.5
         o = I / np.maximum(A, 1.0)
@@ -420,6 +521,13 @@ class Fitness:
         f1 **= w1
         f2 **= w2
         f1 *= f2
+        if self._keypoints:
+            has = self._kp_weight_sum > 0
+            if has.any():
+                k = t[4][:, has]
+                k[~ok[:, has]] = 0.0
+                k /= self._kp_weight_sum[has]
+                f1 *= k.mean(axis=1) ** self.config.w3
         return np.subtract(1.0, f1, out=f1)
 
     __call__ = evaluate

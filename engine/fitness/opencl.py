@@ -10,10 +10,13 @@ listing the devices that were found.
 ``get_program(context, names, options)`` builds ``kernels/<name>.cl`` once per
 context (``#include "common.h"`` is resolved from the package data) and returns a
 ``BuiltProgram`` whose ``kernels`` dict holds the ``cl.Kernel`` objects, to be reused.
+The compiler's output (the build log of every device) goes to this module's logger
+(``swarmcap.fitness.opencl``) at debug level, never to the terminal.
 """
 from __future__ import annotations
 
 import hashlib
+import logging
 import os
 import re
 import threading
@@ -37,6 +40,8 @@ def _ensure_pocl_cache_dir(environ=os.environ) -> str:
 _ensure_pocl_cache_dir()
 
 import pyopencl as cl  # noqa: E402
+
+log = logging.getLogger(__name__)
 
 
 class DeviceNotFound(LookupError):
@@ -158,14 +163,30 @@ _programs: dict[tuple, BuiltProgram] = {}
 BUILD_COUNT = {"builds": 0}  # for tests: how many programs were actually compiled
 
 
+def build_logs(program: "cl.Program") -> dict[str, str]:
+    """The compiler's output for each device of ``program``: device name -> build log."""
+    out = {}
+    for dev in program.devices:
+        try:
+            text = program.get_build_info(dev, cl.program_build_info.LOG)
+        except cl.Error:
+            continue
+        out[dev.name.strip()] = (text or "").strip()
+    return out
+
+
 def _build(context, source: str, options: list[str], names) -> "cl.Program":
     try:
         with warnings.catch_warnings():
-            # PoCL reports harmless ABI notes about 16-wide vectors on AVX2
+            # the compiler's output is logged below instead of warned about
             warnings.simplefilter("ignore", cl.CompilerWarning)
-            return cl.Program(context, source).build(options=options)
+            program = cl.Program(context, source).build(options=options)
     except cl.RuntimeError as exc:
         raise RuntimeError(f"building swarmcap kernels {names} failed:\n{exc}") from None
+    for dev, text in build_logs(program).items():
+        log.debug("build log of kernels %s for %s (options %s):\n%s", ",".join(names), dev, " ".join(options),
+                  text or "(empty)")
+    return program
 
 
 def get_program(context: "cl.Context", names: tuple[str, ...], options: tuple[str, ...] = ()) -> BuiltProgram:

@@ -30,9 +30,9 @@ def corner_cameras(width: int = 1920, height: int = 1080, distance: float = 3500
 
 
 def model_observation(cameras_full: CameraGroup, scale: float, pose: np.ndarray, body, dilate: int = 3):
-    """An ``Observation`` at ``scale``: the pose's own cone silhouettes (numpy reference
+    """An ``Observation`` at ``scale``: the pose's own cone silhouettes (numpy oracle
     renderer), dilated by ``dilate`` px, and the distance transform of their Canny edges."""
-    from ..fitness.reference import render_silhouettes
+    from ..fitness.oracle import render_silhouettes
     from ..vision.observation import Observation
 
     cams = cameras_full.scaled(scale)

@@ -120,7 +120,7 @@ def model_covered(bg: RecordingBackground, poses: dict[int, np.ndarray], body: B
                   otherwise: np.ndarray | None = None) -> np.ndarray:
     """Masks ``(K, V, H, W)`` of the body model at the sampled frames that have a pose
     (``otherwise`` at the others, else nothing)."""
-    from ..fitness.reference import render_silhouettes
+    from ..fitness.oracle import render_silhouettes
 
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * margin + 1, 2 * margin + 1))
     covered = np.zeros(bg.samples.shape[:4], bool) if otherwise is None else otherwise.copy()

@@ -10,11 +10,14 @@ An ``Observation`` holds, for V views at one image scale:
 - ``edge_distance``: ``(V, H, W)`` float32, distance in pixels from each pixel to the
   nearest image edge (``cv2.distanceTransform`` of the inverted Canny map);
 - ``cameras``: the ``CameraGroup`` scaled to this resolution;
-- ``scale``: image scale against the cameras' full size (0.25 for 1/4).
+- ``scale``: image scale against the cameras' full size (0.25 for 1/4);
+- ``keypoints``: optional ``(V, J, 2)`` float32, 2D targets of the J model keypoints
+  (``swarmcap.vision.keypoints``) in pixels at this scale, and ``keypoint_weight``
+  ``(V, J)`` float32 >= 0 (0 = missing); both None when the frame has no keypoints.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -44,6 +47,36 @@ class Observation:
     edge_distance: np.ndarray
     cameras: CameraGroup
     scale: float
+    keypoints: np.ndarray | None = None
+    keypoint_weight: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        kp, w = self.keypoints, self.keypoint_weight
+        if kp is None and w is None:
+            return
+        if kp is None or w is None:
+            raise ValueError("Observation: keypoints and keypoint_weight come together (both or neither); got "
+                             f"keypoints {None if kp is None else np.shape(kp)}, "
+                             f"keypoint_weight {None if w is None else np.shape(w)}")
+        kp = np.ascontiguousarray(kp, dtype=np.float32)
+        w = np.ascontiguousarray(w, dtype=np.float32)
+        V = self.silhouette.shape[0]
+        if kp.ndim != 3 or kp.shape[0] != V or kp.shape[2] != 2:
+            raise ValueError(f"Observation.keypoints must be (V, J, 2) with V = {V}, got {kp.shape}")
+        if w.shape != kp.shape[:2]:
+            raise ValueError(f"Observation.keypoint_weight must be (V, J) = {kp.shape[:2]}, got {w.shape}")
+        if not (np.isfinite(w).all() and (w >= 0).all()):
+            raise ValueError("Observation.keypoint_weight must be finite and >= 0")
+        if not np.isfinite(kp[w > 0]).all():
+            raise ValueError("Observation.keypoints must be finite where keypoint_weight > 0")
+        kp = np.where((w > 0)[..., None], kp, 0.0).astype(np.float32)
+        object.__setattr__(self, "keypoints", kp)
+        object.__setattr__(self, "keypoint_weight", w)
+
+    def with_keypoints(self, keypoints: np.ndarray | None, keypoint_weight: np.ndarray | None) -> "Observation":
+        """This observation with keypoints ``(V, J, 2)`` px (at this scale) and weights ``(V, J)``
+        (None, None: without keypoints); validated, a new object."""
+        return replace(self, keypoints=keypoints, keypoint_weight=keypoint_weight)
 
     @property
     def views(self) -> int:
@@ -56,8 +89,10 @@ class Observation:
 
     @classmethod
     def from_arrays(cls, silhouette: np.ndarray, edge_distance: np.ndarray, cameras: CameraGroup,
-                    scale: float) -> "Observation":
-        """Build from silhouettes ``(V, H, W)`` and edge distances ``(V, H, W)``, validating shapes."""
+                    scale: float, keypoints: np.ndarray | None = None,
+                    keypoint_weight: np.ndarray | None = None) -> "Observation":
+        """Build from silhouettes ``(V, H, W)`` and edge distances ``(V, H, W)`` (and optional
+        keypoints ``(V, J, 2)`` px with weights ``(V, J)``), validating shapes."""
         sil = (np.asarray(silhouette) != 0).astype(np.uint8)
         dt = np.ascontiguousarray(edge_distance, dtype=np.float32)
         if sil.ndim != 3 or dt.shape != sil.shape:
@@ -70,4 +105,5 @@ class Observation:
                                  f"{sil.shape[2]}x{sil.shape[1]}")
         return cls(silhouette=sil, silhouette_bits=pack_bits(sil),
                    silhouette_area=sil.reshape(sil.shape[0], -1).sum(axis=1).astype(np.int64),
-                   edge_distance=dt, cameras=cameras, scale=float(scale))
+                   edge_distance=dt, cameras=cameras, scale=float(scale), keypoints=keypoints,
+                   keypoint_weight=keypoint_weight)

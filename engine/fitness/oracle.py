@@ -1,4 +1,4 @@
-"""Independent numpy reference of the fitness (tests and benchmarks only; slow).
+"""Independent numpy oracle of the fitness (tests and benchmarks only; slow).
 
 Same definitions as ``swarmcap.fitness`` (see its docstring), computed per pixel in
 float64: cones from ``swarmcap.world.kinematics.forward_kinematics``, disc centres from
@@ -127,7 +127,7 @@ def edge_contribution(dt: np.ndarray, pts: np.ndarray, d_max: float) -> np.ndarr
     return np.where(on, np.maximum(0.0, 1.0 - d / d_max), 0.0)
 
 
-def reference_terms(observation, cameras: CameraGroup, poses: np.ndarray, body: Body, config):
+def oracle_terms(observation, cameras: CameraGroup, poses: np.ndarray, body: Body, config):
     """Per-view terms and scores of poses ``(N, D)``; ``cameras`` already at the
     observation's size. Returns a dict of ``(N, V)`` arrays (model_area, intersection,
     silhouette_area, edge, valid) and ``scores (N,)``."""
