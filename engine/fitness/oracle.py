@@ -5,7 +5,9 @@ float64: cones from ``swarmcap.world.kinematics.forward_kinematics``, disc centr
 ``cv2.projectPoints``, coverage by testing every pixel centre of a dense grid against
 "inside disc 1, inside disc 2, or inside the convex quadrilateral of the four outer
 tangent points" (a point-in-convex-polygon test by cross products), edge samples at
-the same points with the same bilinear lookup.
+the same points with the same bilinear lookup. The keypoint term f3 from the named
+joints of ``forward_kinematics`` (not the kernels' sphere indices), projected by
+``cv2.projectPoints``, depths from the camera's own transform.
 """
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ import numpy as np
 from ..world.body import Body
 from ..world.cameras import CameraGroup
 from ..world.kinematics import forward_kinematics
+from ..world.pose import JOINT_INDEX
 
 #: One disc inside the other when |c1 c2| <= |r1 - r2| + CONTAINED_EPS (px).
 CONTAINED_EPS = 1e-4
@@ -127,10 +130,49 @@ def edge_contribution(dt: np.ndarray, pts: np.ndarray, d_max: float) -> np.ndarr
     return np.where(on, np.maximum(0.0, 1.0 - d / d_max), 0.0)
 
 
-def oracle_terms(observation, cameras: CameraGroup, poses: np.ndarray, body: Body, config):
+def keypoint_points(joints: np.ndarray, keypoint_map) -> np.ndarray:
+    """Model keypoints ``(N, J, 3)`` mm from named joints ``(N, 15, 3)``: joint + offset (toward - joint)."""
+    a = joints[:, [JOINT_INDEX[j] for j in keypoint_map.joints]]
+    b = joints[:, [JOINT_INDEX[j] for j in keypoint_map.toward]]
+    return a + np.asarray(keypoint_map.offset)[None, :, None] * (b - a)
+
+
+def oracle_keypoints(observation, cameras: CameraGroup, joints: np.ndarray, valid: np.ndarray, keypoint_map,
+                     tol_mm, near_mm: float):
+    """``(sum_j w_vj g_vj (N, V), W_v (V,), k_v (N, V), f3 (N,))`` of named joints ``(N, 15, 3)``
+    (the definitions of ``swarmcap.fitness.host``); ``valid (N, V)`` the views' flags."""
+    n, V = joints.shape[0], len(cameras)
+    kp, w = observation.keypoints, observation.keypoint_weight
+    J = len(keypoint_map)
+    if kp is None:
+        kp, w = np.zeros((V, J, 2)), np.zeros((V, J))
+    pts = keypoint_points(joints, keypoint_map).reshape(-1, 3)
+    tol = np.broadcast_to(np.asarray(tol_mm, float), (n, J)).reshape(-1)
+    S = np.zeros((n, V))
+    for v, cam in enumerate(cameras):
+        img, _ = cv2_project(pts, cam)
+        z = cam.to_camera(pts)[:, 2]
+        f = 0.5 * (cam.matrix[0, 0] + cam.matrix[1, 1])
+        sigma = f * tol / np.where(z > 0, z, 1.0)
+        d2 = ((img.reshape(n, J, 2) - np.asarray(kp[v], float)[None]) ** 2).sum(axis=2)
+        g = np.where((z - tol >= near_mm).reshape(n, J), 1.0 / (1.0 + d2 / sigma.reshape(n, J) ** 2), 0.0)
+        S[:, v] = np.where(valid[:, v], (g * np.asarray(w[v], float)[None]).sum(axis=1), 0.0)
+    Wv = np.asarray(w, float).sum(axis=1)
+    has = Wv > 0
+    k = np.full((n, V), np.nan)
+    k[:, has] = S[:, has] / Wv[has]
+    f3 = k[:, has].mean(axis=1) if has.any() else np.ones(n)
+    return S, Wv, k, f3
+
+
+def oracle_terms(observation, cameras: CameraGroup, poses: np.ndarray, body: Body, config, keypoint_map=None):
     """Per-view terms and scores of poses ``(N, D)``; ``cameras`` already at the
     observation's size. Returns a dict of ``(N, V)`` arrays (model_area, intersection,
-    silhouette_area, edge, valid) and ``scores (N,)``."""
+    silhouette_area, edge, valid, keypoint_sum, keypoint), ``keypoint_weight_sum (V,)``,
+    ``f1, f2, f3, scores (N,)``. ``keypoint_map`` None: the bundled one."""
+    from ..vision.keypoints import KEYPOINTS
+
+    keypoint_map = KEYPOINTS if keypoint_map is None else keypoint_map
     kin = forward_kinematics(poses, body)
     centres, radii, front = project_discs(cameras, kin.cones, kin.radii, config.near_mm)
     n, V = centres.shape[:2]
@@ -153,9 +195,12 @@ def oracle_terms(observation, cameras: CameraGroup, poses: np.ndarray, body: Bod
     c = np.where(valid, I / np.maximum(As, 1), 0.0)
     f1 = np.mean((o + c) / 2, axis=1)
     f2 = np.mean(E, axis=1)
-    scores = 1 - f1 ** config.w1 * f2 ** config.w2
+    tol = config.keypoint_tol_mm if config.keypoint_tol_mm is not None else keypoint_map.tol_mm
+    S, Wv, k, f3 = oracle_keypoints(observation, cameras, kin.joints, valid, keypoint_map, tol, config.near_mm)
+    scores = 1 - f1 ** config.w1 * f2 ** config.w2 * (f3 ** config.w3 if config.w3 > 0 else 1.0)
     return {"model_area": A, "intersection": I, "silhouette_area": As, "edge": E, "valid": valid,
-            "f1": f1, "f2": f2, "scores": scores, "centres": centres, "radii": radii}
+            "keypoint_sum": S, "keypoint_weight_sum": Wv, "keypoint": k,
+            "f1": f1, "f2": f2, "f3": f3, "scores": scores, "centres": centres, "radii": radii}
 
 
 def render_silhouettes(cameras: CameraGroup, pose: np.ndarray, body: Body, near_mm: float = 100.0) -> np.ndarray:
