@@ -36,6 +36,8 @@ def tracker_config_from_args(args: argparse.Namespace):
                                  "seed": args.seed, "predict": args.predict}.items() if v is not None}
     if args.scale is not None:
         changes["scale"] = args.scale
+    if getattr(args, "evidence", None) is not None:
+        changes["evidence"] = replace(config.evidence, kind=args.evidence)
     cluster = {k: v for k, v in {"deadline_ms": args.deadline}.items() if v is not None}
     if cluster:
         changes["cluster"] = replace(config.cluster, **cluster)
@@ -168,6 +170,9 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--server-key", help="the workers' public certificate (.key)")
     t.add_argument("--insecure", action="store_true", help="plain TCP to workers beyond loopback (no keys)")
     t.add_argument("--deadline", type=float, help="ms after which a frame takes the best answer so far")
+    t.add_argument("--evidence", choices=("background", "masks", "keypoints", "all"),
+                   help="what the fitness sees of the person: background subtraction, learned masks, "
+                        "learned landmarks, or masks and landmarks (default: [evidence] kind)")
     t.add_argument("--smooth", default="none", help="smoothing of poses.csv: none (default: the raw estimates) or "
                                                     "butterworth:CUTOFF_HZ (zero-phase, order 4, at the take's fps)")
     t.add_argument("--max-gap", type=int, help="in poses.csv, fill gaps of untracked frames up to this many frames "

@@ -251,6 +251,21 @@ def _facing_travel(tracker, take: Take, config: TrackerConfig, found, obs) -> tu
     return ahead + [h], info
 
 
+def _from_landmarks(tracker, take: Take, config: TrackerConfig, body: Body | None):
+    """The start from frame 0's landmarks (``swarmcap.track.landmark_start``) when the
+    settings use learned evidence; None (logged) when there is none."""
+    if tracker.person is None:
+        return None
+    from .landmark_start import landmark_start
+
+    images = take.images(0, scale=config.scale)
+    found = landmark_start(tracker, images, tracker.preprocessor.observe(images, take.masks(0)), body)
+    if isinstance(found, str):
+        log.warning("%s: no start from the landmarks of frame 0 (%s); searching instead", take.path, found)
+        return None
+    return found
+
+
 def prepare(take: Take, config: TrackerConfig, device: str | None = None, progress: bool = False,
             frames: int | None = None) -> Start:
     """Plates, body and start pose for tracking the first ``frames`` frames of ``take`` (all
@@ -273,7 +288,13 @@ def prepare(take: Take, config: TrackerConfig, device: str | None = None, progre
         pose = inverse_kinematics(_start_joints(take), body)
         report["start"] = {"method": "start joints", "source": take.meta.get("init_source", "init.csv")}
     else:
-        pose, body, body_source, report["start"] = _search(tracker, take, config, body, body_source, progress)
+        found = _from_landmarks(tracker, take, config, body)
+        if found is not None:
+            pose, body, report["start"] = found.pose, found.body, found.report
+            body_source = found.report["body"] if body_source == "" else body_source
+            tracker.set_body(body)
+        else:
+            pose, body, body_source, report["start"] = _search(tracker, take, config, body, body_source, progress)
     report["body"] = {"source": body_source, "height_mm": float(body.height)}
     always = None
     if bg is not None and config.background.model_passes:
@@ -299,7 +320,7 @@ def prepare(take: Take, config: TrackerConfig, device: str | None = None, progre
                                                    "always_foreground": [float(a.mean()) for a in always]})
             tracker.preprocessor.close()
             tracker = Tracker(take.cameras, body, config, backgrounds=plates, device=device, always_foreground=always)
-        if take.init is None:
+        if take.init is None and report["start"]["method"] != "landmarks":
             if body_source.startswith("default body scaled"):
                 if progress:
                     print("fitting the shoulder and hip widths to the silhouettes", flush=True)

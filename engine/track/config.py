@@ -71,12 +71,13 @@ def _fitness_config(table: Mapping[str, Any]):
 def _section_classes() -> dict[str, type]:
     """The settings tables that are plain frozen dataclasses: table name -> class."""
     from ..vision.background import BackgroundConfig
+    from ..vision.evidence import EvidenceConfig
     from ..vision.preprocess import PreprocessConfig
     from .auto_init import InitConfig
     from .recovery import RecoveryConfig
 
     return {"preprocess": PreprocessConfig, "background": BackgroundConfig, "init": InitConfig,
-            "recovery": RecoveryConfig, "cluster": ClusterConfig}
+            "recovery": RecoveryConfig, "cluster": ClusterConfig, "evidence": EvidenceConfig}
 
 
 def _section(name: str, table: Mapping[str, Any]):
@@ -89,7 +90,7 @@ def _section(name: str, table: Mapping[str, Any]):
     return cls(**values)
 
 
-SECTIONS = ("preprocess", "background", "init", "recovery", "cluster")
+SECTIONS = ("preprocess", "background", "init", "recovery", "cluster", "evidence")
 
 
 #: SwarmConfig fields that the [tracker] table owns.
@@ -182,8 +183,14 @@ class TrackerConfig:
     init: Any = field(default_factory=lambda: _section("init", _defaults().get("init", {})))
     recovery: Any = field(default_factory=lambda: _section("recovery", _defaults().get("recovery", {})))
     cluster: Any = field(default_factory=lambda: _section("cluster", _defaults().get("cluster", {})))
+    evidence: Any = field(default_factory=lambda: _section("evidence", _defaults().get("evidence", {})))
 
     def __post_init__(self) -> None:
+        # f3's exponent is [evidence] w3 where landmarks are used and 0 (the kernels built
+        # without the keypoint code) elsewhere: one source for it
+        w3 = float(self.evidence.w3) if self.evidence.keypoints else 0.0
+        if self.fitness.w3 != w3:
+            object.__setattr__(self, "fitness", replace(self.fitness, w3=w3))
         if float(self.scale) not in SCALES:
             raise ValueError(f"scale is the image scale, one of {SCALES} (0.25 = 1/4 of the image size; "
                              f"on the command line that is --scale 4), got {self.scale!r}")
@@ -234,6 +241,9 @@ class TrackerConfig:
         if unknown_tables:
             raise ValueError(f"{source}: unknown tables {sorted(unknown_tables)}; known: tracker, sigma, fitness, "
                              f"swarm, {', '.join(SECTIONS)}")
+        if "w3" in data.get("fitness", {}):
+            raise ValueError(f"{source}: [fitness] w3 is set by [evidence] w3 (used where kind is \"keypoints\" "
+                             f"or \"all\")")
         try:
             sigma = sigma_vector({**defaults["sigma"], **data.get("sigma", {})})
             fitness = _fitness_config({**defaults["fitness"], **data.get("fitness", {})})

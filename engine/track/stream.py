@@ -3,8 +3,9 @@
 ``FrameFeed(take, preprocessor, start, stop)`` starts a thread that, for each frame in
 ``start..stop-1``, reads the views (one thread per camera, at the preprocessor's
 working scale where the format allows it: JPEG through libjpeg's scaled IDCT, videos
-through FFmpeg), turns them into an ``Observation`` (``Preprocessor.observe``, whose
-views run in its own threads) and puts it on a queue of at most ``depth`` frames.
+through FFmpeg), turns them into an ``Observation`` (``observe``: by default
+``Preprocessor.observe``, whose views run in its own threads; ``Tracker.observe`` adds
+the person's learned evidence) and puts it on a queue of at most ``depth`` frames.
 Iterating the feed yields ``FedFrame`` in frame order. Decoders, OpenCV and the OpenCL
 queue release the GIL, so on a machine with spare cores this work overlaps the
 optimisation of the frame before; when the optimiser is faster than reading, it waits
@@ -61,11 +62,13 @@ class FrameFeed:
     (default one per camera; 1 reads them in turn).
     """
 
-    def __init__(self, take, preprocessor, start: int, stop: int, depth: int = 2, read_threads: int | None = None):
+    def __init__(self, take, preprocessor, start: int, stop: int, depth: int = 2, read_threads: int | None = None,
+                 observe=None):
         if depth < 1:
             raise ValueError(f"depth must be >= 1, got {depth}")
         self.take = take
         self.preprocessor = preprocessor
+        self.observe = observe if observe is not None else _plain(preprocessor)
         self.start, self.stop = int(start), int(stop)
         self._queue: queue.Queue = queue.Queue(maxsize=depth)
         self._halt = threading.Event()
@@ -92,7 +95,9 @@ class FrameFeed:
                 t0 = time.perf_counter()
                 images, masks = read_frame(self.take, i, scale, self._pool)
                 t1 = time.perf_counter()
-                obs = self.preprocessor.observe(images, masks)
+                obs = self.observe(images, masks, frame=i, halt=self._halt)
+                if obs is None:
+                    return
                 t2 = time.perf_counter()
                 if not self._put(FedFrame(i, obs, (t1 - t0) * 1e3, (t2 - t1) * 1e3)):
                     return
@@ -132,7 +137,12 @@ class FrameFeed:
         self.close()
 
 
-def serial_frames(take, preprocessor, start: int, stop: int):
+def _plain(preprocessor):
+    """``observe(images, masks, frame, halt)`` of a bare preprocessor (no learned evidence)."""
+    return lambda images, masks, frame=None, halt=None: preprocessor.observe(images, masks)
+
+
+def serial_frames(take, preprocessor, start: int, stop: int, observe=None):
     """The same ``FedFrame`` sequence as ``FrameFeed``, read and observed in the caller's
     thread between frames (no overlap with the optimiser): the baseline."""
     scale = preprocessor.scale
@@ -140,6 +150,6 @@ def serial_frames(take, preprocessor, start: int, stop: int):
         t0 = time.perf_counter()
         images, masks = read_frame(take, i, scale)
         t1 = time.perf_counter()
-        obs = preprocessor.observe(images, masks)
+        obs = (observe or _plain(preprocessor))(images, masks, frame=i)
         t2 = time.perf_counter()
         yield FedFrame(i, obs, (t1 - t0) * 1e3, (t2 - t1) * 1e3)

@@ -83,9 +83,14 @@ class Tracker:
         self.config = config or TrackerConfig()
         self._backgrounds = backgrounds
         self._own_preprocess = preprocess is not None      # given explicitly: kept by configure()
+        self._always = always_foreground
         self.preprocessor = Preprocessor(cameras, scale=self.config.scale, backgrounds=backgrounds,
                                          config=preprocess or self.config.preprocess,
-                                         always_foreground=always_foreground)
+                                         always_foreground=always_foreground, evidence=self.config.evidence)
+        from .crop_poses import CropPoses
+
+        self.person = self._person_evidence(self.config)
+        self.crop_poses = CropPoses()
         self.fitness = Fitness(cameras, body, device=device, config=fitness or self.config.fitness)
         self._exchange, self._swarm_ids = exchange, swarm_ids
         self.coordinator = None
@@ -106,6 +111,27 @@ class Tracker:
 
         self.monitor = FitMonitor(self.config.recovery)
         self._grid = None
+
+    def _person_evidence(self, config: TrackerConfig):
+        """The person models when ``config.evidence`` asks for learned evidence, else None."""
+        if not config.evidence.learned:
+            return None
+        from ..vision.person_evidence import PersonEvidence
+
+        return PersonEvidence(self.cameras, config.scale, self.body, config.evidence)
+
+    def observe(self, images: Sequence[np.ndarray], masks: Sequence[np.ndarray] | None = None,
+                frame: int | None = None, halt=None):
+        """The ``Observation`` of frame ``frame`` (default: the next), with the person's learned
+        evidence when the settings ask for it (crops from ``crop_poses``); None if ``halt`` is set
+        while waiting for the pose that places the crops."""
+        person = None
+        if self.person is not None and masks is None:
+            pose = self.crop_poses.pose_for(self.frame if frame is None else frame, halt=halt)
+            if pose is None:
+                return None
+            person = self.person.observe(images, pose)
+        return self.preprocessor.observe(images, masks, person=person)
 
     def _build_optimiser(self) -> None:
         from ..swarm import SubSwarms, make_optimiser
@@ -132,12 +158,18 @@ class Tracker:
             from ..fitness.host import Fitness
 
             self.fitness = Fitness(self.cameras, self.body, device=self.fitness.device, config=config.fitness)
-        if config.preprocess != self.config.preprocess and not self._own_preprocess:
+        if (config.preprocess != self.config.preprocess or config.evidence != self.config.evidence) \
+                and not self._own_preprocess:
             from ..vision.preprocess import Preprocessor
 
             self.preprocessor.close()
             self.preprocessor = Preprocessor(self.cameras, scale=config.scale, backgrounds=self._backgrounds,
-                                             config=config.preprocess)
+                                             config=config.preprocess, always_foreground=self._always,
+                                             evidence=config.evidence)
+        if config.evidence != self.config.evidence:
+            if self.person is not None:
+                self.person.close()
+            self.person = self._person_evidence(config)
         self.config = config
         self.sigma = config.sigma_array
         self._build_optimiser()
@@ -149,6 +181,8 @@ class Tracker:
                              "body (a new session; the workers keep their kernels)")
         self.body = body
         self.fitness.set_body(body)
+        if self.person is not None:
+            self.person.set_body(body)
 
     # ------------------------------------------------------------ finding the person
     def frame_optimiser(self):
@@ -201,6 +235,7 @@ class Tracker:
         self._last = LAYOUT.clip(pose)
         self._previous = None if previous is None else LAYOUT.clip(LAYOUT.check(previous, "previous pose")[0])
         self.frame = frame
+        self.crop_poses.start(frame, self._last, self._previous)
         self.monitor.reset()
         return self._last.copy()
 
@@ -218,7 +253,7 @@ class Tracker:
         t0 = time.perf_counter()
         if self.coordinator is not None and self.config.cluster.send == "images":
             return self._on_workers(images=images, masks=masks)
-        obs = self.preprocessor.observe(images, masks)
+        obs = self.observe(images, masks)
         return self.step_observation(obs, observation_ms=(time.perf_counter() - t0) * 1e3)
 
     def step_observation(self, obs, observation_ms: float = 0.0) -> FrameEstimate:
@@ -237,6 +272,7 @@ class Tracker:
         self._previous, self._last = self._last, best
         if recovery == "adopted":
             self._previous = None
+        self.crop_poses.put(self.frame, best)
         est = FrameEstimate(frame=self.frame, pose=best.copy(),
                             joints=forward_kinematics(best, self.body).joints[0],
                             fitness=best_fitness, observation_ms=observation_ms,
@@ -275,6 +311,7 @@ class Tracker:
         self._previous, self._last = self._last, best
         if recovery == "adopted":
             self._previous = None
+        self.crop_poses.put(self.frame, best)
         est = FrameEstimate(frame=self.frame, pose=best.copy(), joints=forward_kinematics(best, self.body).joints[0],
                             fitness=best_fitness, observation_ms=observation_ms,
                             optimisation_ms=(time.perf_counter() - t1) * 1e3, evaluations=evaluations,
@@ -286,6 +323,8 @@ class Tracker:
         """End the workers' session (no-op in-process)."""
         if self.coordinator is not None:
             self.coordinator.close()
+        if self.person is not None:
+            self.person.close()
 
     def __enter__(self) -> "Tracker":
         return self

@@ -181,9 +181,9 @@ def track_take(take: Take, config: TrackerConfig | None = None, frames: int | No
         return r
 
     if pipeline:
-        fed = FrameFeed(take, tracker.preprocessor, done, count, depth=depth)
+        fed = FrameFeed(take, tracker.preprocessor, done, count, depth=depth, observe=tracker.observe)
     else:
-        fed = serial_frames(take, tracker.preprocessor, done, count)
+        fed = serial_frames(take, tracker.preprocessor, done, count, observe=tracker.observe)
     bar = None
     if progress:
         from tqdm import tqdm

@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 
 from ..world.cameras import CameraGroup
+from .evidence import EvidenceConfig, fuse, grow_kernel
 from .observation import Observation
 
 log = logging.getLogger(__name__)
@@ -192,10 +193,13 @@ class Preprocessor:
     or None when masks are always given. always_foreground: per-camera masks at the
     working size of pixels counted as foreground whatever the subtraction says (where a
     plate learned from the recording never saw the background: the person was there).
+    evidence: how the person's learned masks and landmarks, when ``observe`` is given
+    them, enter the observation (``swarmcap.vision.evidence``; None: background only).
     """
 
     def __init__(self, cameras: CameraGroup, scale: float = 0.25, backgrounds: Sequence[np.ndarray] | None = None,
-                 config: PreprocessConfig = PreprocessConfig(), always_foreground: Sequence[np.ndarray] | None = None):
+                 config: PreprocessConfig = PreprocessConfig(), always_foreground: Sequence[np.ndarray] | None = None,
+                 evidence: EvidenceConfig | None = None):
         scale = float(scale)
         if not 0 < scale <= 1:
             raise ValueError(f"scale must be in (0, 1] (e.g. 0.5, 0.25, 0.125), got {scale}")
@@ -217,6 +221,8 @@ class Preprocessor:
                 raise ValueError(f"always_foreground must be {len(cameras)} masks of the working size "
                                  f"{self.scaled[0].size[0]}x{self.scaled[0].size[1]}, got {self.always.shape}")
         self.views = [_View(c.size, p) for c, p in zip(self.scaled, plates)]
+        self.evidence = evidence if evidence is not None else EvidenceConfig()
+        self._grow = grow_kernel(self.evidence, max(self.scaled[0].size))
         # morphology sizes are in pixels of a 1920-px long side, whatever the cameras' size
         per_px = max(self.scaled[0].size) / 1920.0
         self.open_kernel = _disk(max(1, round(config.open_px * per_px))) if config.open_px > 0 else None
@@ -300,14 +306,23 @@ class Preprocessor:
         _drop_small_blobs(fg, cfg.min_blob * fg.size)
         cv2.threshold(fg, 127, 1, cv2.THRESH_BINARY, dst=out)
 
-    def _one(self, k: int, img: np.ndarray, mask: np.ndarray | None, sil: np.ndarray, dist: np.ndarray) -> None:
+    def _one(self, k: int, img: np.ndarray, mask: np.ndarray | None, sil: np.ndarray, dist: np.ndarray,
+             person: np.ndarray | None = None) -> None:
         view = self.views[k]
         small = self._resize(img, view)
         if mask is not None:
             cv2.resize(mask, view.size, dst=view.mask, interpolation=cv2.INTER_AREA)
             cv2.threshold(view.mask, 127, 1, cv2.THRESH_BINARY, dst=sil)
-        else:
+        elif person is not None:
+            subtracted = None
+            if view.bg is not None:
+                self._subtract(small, view, sil)
+                subtracted = sil.copy()
+            fuse(person, subtracted, self.evidence, self._grow, sil)
+        elif view.bg is not None:
             self._subtract(small, view, sil)
+        else:
+            sil.fill(0)            # no plate and the person not found in this view: no silhouette
         if self.band:
             self._band_edges(view, sil, dist)
             return
@@ -334,10 +349,16 @@ class Preprocessor:
 
     # ------------------------------------------------------------ frame
 
-    def observe(self, images: Sequence[np.ndarray], masks: Sequence[np.ndarray] | None = None) -> Observation:
+    def observe(self, images: Sequence[np.ndarray], masks: Sequence[np.ndarray] | None = None,
+                person=None) -> Observation:
         """Images of one frame (one uint8 BGR or grey image per camera, full size or
         already at the working size) -> ``Observation`` at ``scale``. masks: per-camera foreground masks (non-zero =
-        foreground; > 127 after resizing counts) used instead of background subtraction."""
+        foreground; > 127 after resizing counts) used instead of background subtraction.
+        person: the frame's learned evidence (``swarmcap.vision.person_evidence.PersonFrame``
+        at the working scale): with ``evidence.masks`` the person's masks make the
+        silhouettes (fused with subtraction as ``evidence.fusion`` says; views where the
+        person was not found keep the subtraction), with ``evidence.keypoints`` the
+        landmarks become the observation's keypoints."""
         cams = self.cameras
         if len(images) != len(cams):
             raise ValueError(f"got {len(images)} images for {len(cams)} cameras ({', '.join(cams.names)})")
@@ -348,8 +369,9 @@ class Preprocessor:
             mks = [_check_image(m, cam, "mask") for m, cam in zip(masks, cams)]
             mks = [m if m.ndim == 2 else m[..., 0] for m in mks]
             mks = [np.where(m > 0, 255, 0).astype(np.uint8) if m.max(initial=0) < 128 else m for m in mks]
-        elif not self.has_backgrounds:
-            raise ValueError("no masks given and no background plates to subtract: pass masks= or backgrounds=")
+        elif not self.has_backgrounds and not (person is not None and self.evidence.masks):
+            raise ValueError("no masks given and no background plates to subtract: pass masks= or backgrounds= "
+                             "(or learned person masks)")
         else:
             mks = [None] * len(cams)
         w, h = self.scaled[0].size
@@ -358,18 +380,34 @@ class Preprocessor:
             raise ValueError(f"all cameras must have the same size at scale {self.scale}, got {sorted(sizes)}")
         sil = np.empty((len(cams), h, w), np.uint8)
         dist = np.empty((len(cams), h, w), np.float32)
+        people = [None] * len(cams)
+        if person is not None and masks is None and self.evidence.masks:
+            if len(person.views) != len(cams):
+                raise ValueError(f"person evidence has {len(person.views)} views for {len(cams)} cameras")
+            people = []
+            for cam, pv in zip(self.scaled, person.views):
+                if pv.ok and pv.mask.shape != (cam.size[1], cam.size[0]):
+                    raise ValueError(f"camera {cam.name!r}: person mask is {pv.mask.shape}, the working size is "
+                                     f"{cam.size[0]}x{cam.size[1]}")
+                people.append(pv.mask if pv.ok else None)
         jobs = range(len(cams))
         if self._pool is None:
             for k in jobs:
-                self._one(k, imgs[k], mks[k], sil[k], dist[k])
+                self._one(k, imgs[k], mks[k], sil[k], dist[k], people[k])
         else:
-            for f in [self._pool.submit(self._one, k, imgs[k], mks[k], sil[k], dist[k]) for k in jobs]:
+            for f in [self._pool.submit(self._one, k, imgs[k], mks[k], sil[k], dist[k], people[k]) for k in jobs]:
                 f.result()
         if self.always is not None and masks is None:
-            sil |= self.always
+            for k in jobs:
+                if people[k] is None:      # a learned mask knows where the person is: no guesses added
+                    sil[k] |= self.always[k]
+        kp = w = None
+        if person is not None and self.evidence.keypoints:
+            kp, w = person.keypoints, person.keypoint_weight
         return Observation(silhouette=sil, silhouette_bits=pack_bits_fast(sil),
                            silhouette_area=np.count_nonzero(sil.reshape(len(cams), -1), axis=1).astype(np.int64),
-                           edge_distance=dist, cameras=self.scaled, scale=self.scale)
+                           edge_distance=dist, cameras=self.scaled, scale=self.scale, keypoints=kp,
+                           keypoint_weight=w)
 
 
 def pack_bits_fast(sil: np.ndarray) -> np.ndarray:

@@ -1,0 +1,126 @@
+"""Starting from the person's landmarks: placement, body and pose from one frame.
+
+With learned evidence, a start needs no search over headings: BlazePose tells the
+person's front from their back and their left from their right in every view.
+
+1. **Where**: the visual hull of the frame's silhouettes (``auto_init.find_hull``); its
+   box, projected into each view, gives an upright crop around the person.
+2. **Landmarks**: BlazePose on those crops, then again on crops placed by the first
+   landmarks' hips and shoulders (as MediaPipe tracks), in every view.
+3. **3D**: the 12 limb landmarks triangulated from the views that see them
+   (``swarmcap.world.triangulate``: the largest subset of views that agree).
+4. **Body and pose**: the default body scaled to the hull's height, its limb lengths and
+   shoulder and hip widths fitted to the triangulated joints (unless a body is given),
+   then inverse kinematics to them.
+
+``None`` (with the reason) when the hull or too few joints are found: the caller falls
+back to the search of ``swarmcap.track.auto_init``.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..vision.carving import VoxelGrid
+from ..vision.crops import Crop
+from ..world.body import Body, fit_body
+from ..world.ik import inverse_kinematics
+from ..world.pose import JOINT_INDEX, JOINT_NAMES
+from ..world.triangulate import triangulate
+from .auto_init import find_hull, scaled_body
+
+log = logging.getLogger(__name__)
+
+#: Fewest of the 12 limb joints triangulated for a start.
+MIN_JOINTS = 9
+#: Reprojection error (px at the working scale) above which a view's landmark is left out.
+MAX_ERROR_PX = 12.0
+_HIPS, _SHOULDERS = (23, 24), (11, 12)
+
+
+@dataclass(frozen=True)
+class LandmarkStart:
+    """``pose`` ``(D,)``, ``body``, the triangulated ``joints`` ``(15, 3)`` mm (NaN where not
+    found) and the report for ``summary.json``."""
+
+    pose: np.ndarray
+    body: Body
+    joints: np.ndarray
+    report: dict
+
+
+def hull_crops(cameras, hull) -> list[Crop | None]:
+    """Upright crops around the hull's box projected into each camera (None where it is
+    behind the camera)."""
+    lo, hi = hull.points.min(axis=0) - hull.voxel, hull.points.max(axis=0) + hull.voxel
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    out: list[Crop | None] = []
+    for cam in cameras:
+        if np.any(cam.to_camera(corners)[:, 2] <= 1.0):
+            out.append(None)
+            continue
+        px = cam.project(corners)
+        (x0, y0), (x1, y1) = px.min(axis=0), px.max(axis=0)
+        out.append(Crop.from_box(x0, y0, x1, y1))
+    return out
+
+
+def refined_crops(frame, previous: list[Crop | None]) -> list[Crop | None]:
+    """Crops placed by each found view's hips and shoulders (else the previous crop)."""
+    out = []
+    for view, crop in zip(frame.views, previous):
+        if view.ok:
+            try:
+                out.append(Crop.from_joints(view.landmarks[list(_HIPS)], view.landmarks[list(_SHOULDERS)]))
+                continue
+            except ValueError:
+                pass
+        out.append(crop)
+    return out
+
+
+def triangulated_joints(cameras, frame, keypoint_map) -> tuple[np.ndarray, np.ndarray]:
+    """Model joints ``(15, 3)`` mm (NaN where not triangulated) from a ``PersonFrame`` whose
+    keypoints are in the pixels of ``cameras``, and the views used ``(V, J)``."""
+    tri = triangulate(cameras, frame.keypoints.astype(np.float64), frame.keypoint_weight, max_error_px=MAX_ERROR_PX)
+    joints = np.full((len(JOINT_NAMES), 3), np.nan)
+    for j, name in enumerate(keypoint_map.joints):
+        if keypoint_map.offset[j] == 0.0:
+            joints[JOINT_INDEX[name]] = tri.points[j]
+    return joints, tri.used
+
+
+def landmark_start(tracker, images, observation, body: Body | None = None) -> LandmarkStart | str:
+    """A start from one frame's ``images`` (working scale) and ``observation`` (for the
+    hull), with the tracker's person models; the reason as a string when there is none."""
+    init = tracker.config.init
+    cams = observation.cameras
+    grid = VoxelGrid.around_cameras(cams, voxel=max(init.voxel, 60.0))
+    hull = find_hull(grid, observation, init.min_volume)
+    if hull is None:
+        return "no person-sized blob in the visual hull"
+    person = tracker.person
+    crops = hull_crops(cams, hull)
+    first = person.observe_crops(images, crops)
+    if first.found.sum() < 2:
+        return f"the person found in {int(first.found.sum())} of {len(cams)} views"
+    frame = person.observe_crops(images, refined_crops(first, crops))
+    joints, used = triangulated_joints(cams, frame, person.keypoint_map)
+    found = int(np.isfinite(joints[:, 0]).sum())
+    if found < MIN_JOINTS:
+        return f"{found} of {len(person.keypoint_map)} limb joints triangulated (at least {MIN_JOINTS} needed)"
+    source = "given"
+    if body is None:
+        named = {n: joints[i] for i, n in enumerate(JOINT_NAMES) if np.isfinite(joints[i, 0])}
+        body = fit_body(named, base=scaled_body(hull.height)).rounded()
+        source = (f"limbs and widths fitted to the triangulated landmarks, the trunk of the default body "
+                  f"scaled to the visual hull ({hull.height:.0f} mm)")
+    pose = inverse_kinematics(joints, body)
+    report = {"method": "landmarks", "hull_height_mm": float(hull.height), "joints_found": found,
+              "views_found": [bool(v) for v in frame.found],
+              "views_per_joint": {n: int(used[:, j].sum()) for j, n in enumerate(person.keypoint_map.names)},
+              "presence": [float(v.presence) for v in frame.views], "body": source}
+    log.info("started from the landmarks: %d joints in %d views", found, int(frame.found.sum()))
+    return LandmarkStart(pose=pose, body=body, joints=joints, report=report)

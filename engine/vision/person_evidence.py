@@ -1,0 +1,128 @@
+"""The person's learned evidence of one frame, from crops that a body pose gives.
+
+``PersonEvidence(cameras, scale, body, config)`` holds the person models and, per frame,
+``observe(images, pose)``: the body ``pose`` (the tracker's estimate of an earlier frame)
+is projected into every view at the working scale; its hips and shoulders give each
+view's BlazePose crop (``Crop.from_joints``: mid-hip centre, mid-hip -> mid-shoulder
+upright); BlazePose runs on the crops (``observe_person``, views over both cores); the
+result is a ``PersonFrame``: the views (masks and landmarks in working pixels), the
+fitness's keypoint targets ``(V, J, 2)`` and weights ``(V, J)``, and the time taken.
+A view where the body projects behind the camera has no crop and is marked, not guessed.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+from ..world.body import Body
+from ..world.cameras import CameraGroup
+from ..world.kinematics import forward_kinematics
+from ..world.pose import JOINT_INDEX
+from .crops import Crop
+from .evidence import EvidenceConfig
+from .keypoints import KEYPOINTS, KeypointMap, keypoint_targets
+from .person import PersonModels, PersonView, observe_person
+
+_HIPS = [JOINT_INDEX["hip_l"], JOINT_INDEX["hip_r"]]
+_SHOULDERS = [JOINT_INDEX["shoulder_l"], JOINT_INDEX["shoulder_r"]]
+
+
+@dataclass(frozen=True, eq=False)
+class PersonFrame:
+    """One frame's learned evidence at the working scale: ``views`` (V ``PersonView``),
+    ``keypoints`` ``(V, J, 2)`` float32 px and ``keypoint_weight`` ``(V, J)`` float32
+    (0 = missing), ``ms`` the wall time of the whole frame."""
+
+    views: list[PersonView]
+    keypoints: np.ndarray
+    keypoint_weight: np.ndarray
+    ms: float
+
+    @property
+    def found(self) -> np.ndarray:
+        """``(V,)`` bool: the views where the person was found."""
+        return np.array([v.ok for v in self.views], bool)
+
+
+def crops_from_joints(cameras: CameraGroup, joints: np.ndarray) -> list[Crop | None]:
+    """One BlazePose crop per camera from model joints ``(15, 3)`` mm (None where the hips
+    or shoulders are behind the camera or project to one point)."""
+    J = np.asarray(joints, dtype=np.float64)
+    if J.shape != (len(JOINT_INDEX), 3):
+        raise ValueError(f"joints must be ({len(JOINT_INDEX)}, 3) mm, got {J.shape}")
+    pts = J[_HIPS + _SHOULDERS]
+    out: list[Crop | None] = []
+    for cam in cameras:
+        if np.any(cam.to_camera(pts)[:, 2] <= 1.0) or not np.all(np.isfinite(pts)):
+            out.append(None)
+            continue
+        px = cam.project(pts)
+        try:
+            out.append(Crop.from_joints(px[:2], px[2:]))
+        except ValueError:
+            out.append(None)
+    return out
+
+
+class PersonEvidence:
+    """The person models and the crops of one camera rig at one working scale.
+
+    cameras: full-size ``CameraGroup``; scale: the working scale of the images given to
+    ``observe`` (full-size images are resized); body: the subject's ``Body`` (``set_body``
+    changes it); config: ``EvidenceConfig``; models: shared ``PersonModels`` (default:
+    new ones, a network copy per core).
+    """
+
+    def __init__(self, cameras: CameraGroup, scale: float, body: Body, config: EvidenceConfig,
+                 models: PersonModels | None = None, keypoint_map: KeypointMap = KEYPOINTS):
+        self.cameras = cameras
+        self.scale = float(scale)
+        self.scaled = cameras.scaled(self.scale)
+        self.body = body
+        self.config = config
+        self.keypoint_map = keypoint_map
+        self._own_models = models is None
+        self.models = models if models is not None else PersonModels(workers=2)
+
+    def set_body(self, body: Body) -> None:
+        self.body = body
+
+    def close(self) -> None:
+        if self._own_models:
+            self.models.close()
+
+    def crops(self, pose: np.ndarray) -> list[Crop | None]:
+        """The crops (working pixels) of a pose ``(D,)``."""
+        joints = forward_kinematics(np.asarray(pose, dtype=np.float64)[None], self.body).joints[0]
+        return crops_from_joints(self.scaled, joints)
+
+    def _working(self, images: Sequence[np.ndarray]) -> list[np.ndarray]:
+        out = []
+        for img, cam in zip(images, self.scaled):
+            arr = np.asarray(img)
+            if arr.ndim == 2:
+                arr = cv2.cvtColor(arr, cv2.COLOR_GRAY2BGR)
+            if (arr.shape[1], arr.shape[0]) != cam.size:
+                arr = cv2.resize(arr, cam.size, interpolation=cv2.INTER_AREA)
+            out.append(arr)
+        return out
+
+    def observe_crops(self, images: Sequence[np.ndarray], crops: Sequence[Crop | None]) -> PersonFrame:
+        """The evidence of one frame from given crops (working pixels)."""
+        t0 = time.perf_counter()
+        if len(images) != len(self.cameras):
+            raise ValueError(f"got {len(images)} images for {len(self.cameras)} cameras")
+        views = observe_person(self._working(images), crops, self.models, min_presence=self.config.min_presence)
+        lm = np.stack([v.landmarks for v in views])
+        vis = np.stack([v.visibility for v in views])
+        kp, w = keypoint_targets(lm, vis, scale=1.0, min_visibility=self.config.min_visibility,
+                                 keypoint_map=self.keypoint_map)
+        return PersonFrame(views=views, keypoints=kp, keypoint_weight=w, ms=(time.perf_counter() - t0) * 1e3)
+
+    def observe(self, images: Sequence[np.ndarray], pose: np.ndarray) -> PersonFrame:
+        """The evidence of one frame, its crops from ``pose`` ``(D,)``."""
+        return self.observe_crops(images, self.crops(pose))
