@@ -49,7 +49,7 @@ class Crop:
     def __post_init__(self) -> None:
         c = np.asarray(self.centre, dtype=np.float64)
         if c.shape != (2,) or not np.all(np.isfinite(c)):
-            raise ValueError(f"Crop centre must be 2 finite pixels (x, y), got {np.shape(self.centre)} {self.centre!r}")
+            raise ValueError(f"Crop centre must be 2 finite pixels (x, y), got shape {np.shape(self.centre)}: {self.centre!r}")
         if not (math.isfinite(self.angle)):
             raise ValueError(f"Crop angle must be finite radians, got {self.angle!r}")
         if not (math.isfinite(self.size) and self.size > 1.0):
@@ -98,10 +98,12 @@ class Crop:
     # ---- maps
     def to_crop_matrix(self, side: int = CROP_SIDE) -> np.ndarray:
         """(2, 3) affine from image px to crop px (the crop is ``side`` x ``side``)."""
-        m = cv2.getRotationMatrix2D((float(self.centre[0]), float(self.centre[1])), math.degrees(self.angle),
-                                    side / self.size)
-        m[:, 2] += (side - 1) / 2.0 - self.centre
-        return m
+        # cv2.getRotationMatrix2D's convention, in float64 (it takes the centre as float32)
+        k = side / self.size
+        a, b = k * math.cos(self.angle), k * math.sin(self.angle)
+        cx, cy = self.centre
+        mid = (side - 1) / 2.0
+        return np.array([[a, b, mid - a * cx - b * cy], [-b, a, mid + b * cx - a * cy]])
 
     def to_image_matrix(self, side: int = CROP_SIDE) -> np.ndarray:
         """(2, 3) affine from crop px back to image px."""

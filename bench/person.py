@@ -1,0 +1,236 @@
+"""The per-view person observation (``swarmcap.vision.person``): cost and landmark accuracy.
+
+On the bundled Pose2Sim balancing trial, frames 0-49 (the frames with a reference; they are
+TUNING frames: the crop factor was chosen on them), with crops from the reference's joints
+projected into each view:
+
+- time per view and per frame (4 views) of ``observe_person`` on 2 cores, for each way of
+  spreading the views (one network on 2 OpenCV threads; two networks in two worker threads on 1
+  OpenCV thread each; two on 2 each), beside one view on one thread (the baseline, same run);
+  landmark-network inference (which also gives the mask), the mask's warp back to the image, and
+  the selfie segmenter, separately; median and quartiles after warm-up, on frame 0's images;
+- per-joint pixel offset (median, 90th percentile) of BlazePose's landmarks against the
+  reference's projected joints at 1/4 scale (also divided by the crop side), what the fitness
+  takes as per-landmark tolerance;
+- the crop side factor (x hip-to-shoulder distance): offsets and whether the whole body fits;
+- the input scale (1/2, 1/4, 1/8): offsets in full-resolution pixels.
+
+``python -m swarmcap.bench.person --json bench/results/person.json``
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .common import metadata, print_table, write_json
+
+LIMB_JOINTS = ("shoulder_l", "shoulder_r", "elbow_l", "elbow_r", "wrist_l", "wrist_r",
+               "hip_l", "hip_r", "knee_l", "knee_r", "ankle_l", "ankle_r")
+
+
+def reference_views(frames: Sequence[int], scale: float = 0.25, folder: Path | None = None):
+    """The balancing trial's images and reference joints at ``scale``: yields
+    ``(frame, images [V x (H, W, 3)], joints_px (V, 15, 2))`` per frame of ``frames`` (0-49)."""
+    import cv2
+
+    from swarmcap.mocap.keypoints import read_keypoints
+    from swarmcap.world.recordings import bundled_recording
+    from swarmcap.world.take import load_take
+
+    folder = folder or bundled_recording("pose2sim_balancing")
+    take = load_take(folder)
+    reference = read_keypoints(folder / "reference_frames_0-49.trc", take.cameras).as_model_joints()
+    cams = take.cameras.scaled(scale)
+    try:
+        for f in frames:
+            imgs = []
+            for cam, img in zip(cams, take.images(f, scale=scale)):
+                w, h = cam.size
+                if img.shape[:2] != (h, w):        # sources that do not scale on decode
+                    img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+                imgs.append(img)
+            yield f, imgs, cams.project(reference[f])
+    finally:
+        take.close()
+
+
+def joint_crops(joints_px: np.ndarray, factor: float | None = None) -> list:
+    """One ``Crop.from_joints`` per view from ``joints_px`` (V, 15, 2) in ``JOINT_NAMES`` order."""
+    from swarmcap.vision.crops import TORSO_FACTOR, Crop
+    from swarmcap.world.pose import JOINT_INDEX
+
+    hips = [JOINT_INDEX["hip_l"], JOINT_INDEX["hip_r"]]
+    shoulders = [JOINT_INDEX["shoulder_l"], JOINT_INDEX["shoulder_r"]]
+    return [Crop.from_joints(j[hips], j[shoulders], factor=factor or TORSO_FACTOR) for j in joints_px]
+
+
+def offsets(views, joints_px: np.ndarray) -> np.ndarray:
+    """(V, 12) px: each limb landmark's distance to the projected reference joint (NaN if not ok)."""
+    from swarmcap.vision.person import LANDMARK_OF_JOINT
+    from swarmcap.world.pose import JOINT_INDEX
+
+    out = np.full((len(views), len(LIMB_JOINTS)), np.nan)
+    for v, pv in enumerate(views):
+        for k, j in enumerate(LIMB_JOINTS):
+            out[v, k] = np.hypot(*(pv.landmarks[LANDMARK_OF_JOINT[j]] - joints_px[v, JOINT_INDEX[j]]))
+    return out
+
+
+def _body_inside(crop, joints_px: np.ndarray, margin: float = 0.05) -> bool:
+    """Whether every reference joint of one view lies inside the crop (5% of the side clear of each edge)."""
+    from swarmcap.vision.crops import CROP_SIDE
+
+    p = crop.image_to_crop(joints_px)
+    lo, hi = margin * CROP_SIDE, (1 - margin) * CROP_SIDE
+    return bool(np.all((p >= lo) & (p <= hi)))
+
+
+def _stats(x: np.ndarray) -> dict:
+    x = x[np.isfinite(x)]
+    return {"median": float(np.median(x)), "p90": float(np.percentile(x, 90)), "n": int(x.size)}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m swarmcap.bench.person", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--json", help="write the results here")
+    p.add_argument("--frames", type=int, default=50, help="reference frames 0..N-1 for the accuracy (default 50)")
+    p.add_argument("--repeats", type=int, default=15, help="timed calls per figure (default 15)")
+    args = p.parse_args(argv)
+
+    import cv2
+
+    from swarmcap.vision.crops import TORSO_FACTOR
+    from swarmcap.vision.person import PersonModels, observe_person
+
+    rows: list[dict] = []
+    frames = list(range(args.frames))
+    data = list(reference_views(frames, 0.25))
+    imgs0, joints0 = data[0][1], data[0][2]
+    crops0 = joint_crops(joints0)
+    cut0 = [c.cut(i) for c, i in zip(crops0, imgs0)]
+
+    # ---- cost (frame 0's four views, pinned); the configurations interleaved round by round,
+    # so that the load of a shared machine falls on all of them alike
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    load_before = os.getloadavg()[0]
+    pools = {1: PersonModels(workers=1), 2: PersonModels(workers=2)}
+    configs = ((1, 1), (1, 2), (2, 1), (2, 2))
+    cases = {"one_view": lambda m: observe_person(imgs0[:1], crops0[:1], m),
+             "frame": lambda m: observe_person(imgs0, crops0, m),
+             "landmark_net_frame": lambda m: m.landmarks(cut0)}
+    times = {(c, k): [] for c in configs for k in cases}
+    mask = pools[1].landmarks(cut0[:1])[0].mask
+    side = {"mask_paste_view": lambda: crops0[0].paste(mask, imgs0[0].shape),
+            "selfie_view": lambda: pools[1].segment_all(imgs0[0])}
+    side_times = {k: [] for k in side}
+    warmup = 3
+    for r in range(warmup + args.repeats):
+        for c in configs:
+            cv2.setNumThreads(c[1])
+            for k, fn in cases.items():
+                if k == "one_view" and c != (1, 1):
+                    continue
+                t0 = time.perf_counter()
+                fn(pools[c[0]])
+                if r >= warmup:
+                    times[(c, k)].append(time.perf_counter() - t0)
+        cv2.setNumThreads(1)
+        for k, fn in side.items():
+            t0 = time.perf_counter()
+            fn()
+            if r >= warmup:
+                side_times[k].append(time.perf_counter() - t0)
+    for m in pools.values():
+        m.close()
+    cv2.setNumThreads(cores)
+
+    def ms(x):
+        q1, med, q3 = np.percentile(1e3 * np.asarray(x), [25, 50, 75])
+        return {"median": float(med), "q1": float(q1), "q3": float(q3), "min": float(1e3 * min(x)),
+                "max": float(1e3 * max(x)), "repeats": len(x)}
+
+    timing_rows = []
+    for c in configs:
+        row = {"what": "timing", "workers": c[0], "cv2_threads": c[1], "cores": cores, "views": len(imgs0),
+               "image": f"{imgs0[0].shape[1]}x{imgs0[0].shape[0]}"}
+        for k in cases:
+            if times[(c, k)]:
+                row[k + "_ms"] = ms(times[(c, k)])
+        row["view_ms"] = row["frame_ms"]["median"] / len(imgs0)
+        timing_rows.append(row)
+    side_row = {"what": "timing_parts", "cv2_threads": 1, **{k + "_ms": ms(v) for k, v in side_times.items()},
+                "load_average_before": load_before, "load_average_after": os.getloadavg()[0]}
+    rows += timing_rows + [side_row]
+    flat = [{**r, **{k: r[k]["median"] for k in ("frame_ms", "landmark_net_frame_ms")},
+             "frame_iqr": r["frame_ms"]["q3"] - r["frame_ms"]["q1"],
+             "one_view": r.get("one_view_ms", {}).get("median")} for r in timing_rows]
+    print_table(flat, [("workers", "workers", "d"), ("cv2_threads", "cv2 thr", "d"),
+                       ("frame_ms", "frame ms (4 views)", ".1f"), ("frame_iqr", "iqr", ".1f"),
+                       ("view_ms", "ms/view", ".1f"), ("landmark_net_frame_ms", "net only ms/frame", ".1f"),
+                       ("one_view", "1 view, 1 thread", ".1f")])
+    print(f"mask warp back {side_row['mask_paste_view_ms']['median']:.2f} ms/view, selfie segmentation "
+          f"{side_row['selfie_view_ms']['median']:.1f} ms/view (1 thread); load average {load_before:.1f} -> "
+          f"{side_row['load_average_after']:.1f} on {cores} cores")
+
+    # ---- accuracy at 1/4 scale, crop factor
+    acc_rows = []
+    with PersonModels(workers=2) as models:
+        for factor in (3.5, 4.0, 4.5, 5.0, 5.5, 6.0):
+            errs, rel, fits, bad = [], [], 0, 0
+            for f, imgs, joints in data:
+                crops = joint_crops(joints, factor)
+                views = observe_person(imgs, crops, models)
+                e = offsets(views, joints)
+                errs.append(e)
+                rel.append(e / np.array([c.size for c in crops])[:, None])
+                fits += sum(_body_inside(c, j) for c, j in zip(crops, joints))
+                bad += sum(not v.ok for v in views)
+            E, R = np.concatenate(errs), np.concatenate(rel)
+            row = {"what": "accuracy", "scale": 0.25, "factor": factor, "frames": f"0-{frames[-1]} (tuning)",
+                   "views": int(E.shape[0]), "views_not_ok": bad, "body_inside_fraction": fits / E.shape[0],
+                   "all_median_px": float(np.nanmedian(E)), "all_p90_px": float(np.nanpercentile(E, 90))}
+            if factor == TORSO_FACTOR:
+                row["per_joint_px"] = {j: _stats(E[:, k]) for k, j in enumerate(LIMB_JOINTS)}
+                row["per_joint_of_crop_side"] = {j: _stats(R[:, k]) for k, j in enumerate(LIMB_JOINTS)}
+            acc_rows.append(row)
+    rows += acc_rows
+    print_table(acc_rows, [("factor", "factor", ".1f"), ("views_not_ok", "not ok", "d"),
+                           ("body_inside_fraction", "body inside", ".3f"), ("all_median_px", "median px", ".2f"),
+                           ("all_p90_px", "p90 px", ".2f")])
+    chosen = next(r for r in acc_rows if r["factor"] == TORSO_FACTOR)
+    print_table([{"joint": j, **s} for j, s in chosen["per_joint_px"].items()],
+                [("joint", "joint (1/4 scale)", "s"), ("median", "median px", ".2f"), ("p90", "p90 px", ".2f")])
+
+    # ---- input scale (every 5th frame), offsets in full-resolution px
+    scale_rows = []
+    with PersonModels(workers=2) as models:
+        for scale in (0.5, 0.25, 0.125):
+            errs = []
+            for f, imgs, joints in reference_views(frames[::5], scale):
+                errs.append(offsets(observe_person(imgs, joint_crops(joints), models), joints) / scale)
+            E = np.concatenate(errs)
+            scale_rows.append({"what": "scale", "scale": scale, "frames": f"0-{frames[-1]} every 5th (tuning)",
+                               "image": f"{imgs[0].shape[1]}x{imgs[0].shape[0]}",
+                               "median_fullres_px": float(np.nanmedian(E)),
+                               "p90_fullres_px": float(np.nanpercentile(E, 90)), "not_ok": int(np.isnan(E[:, 0]).sum())})
+    rows += scale_rows
+    print_table(scale_rows, [("scale", "scale", ".3f"), ("image", "image", "s"),
+                             ("median_fullres_px", "median px (full res)", ".1f"),
+                             ("p90_fullres_px", "p90 px (full res)", ".1f"), ("not_ok", "not ok", "d")])
+    if args.json:
+        meta = metadata()
+        meta["note"] = ("frames 0-49 of the balancing trial are tuning frames (crop factor chosen on them); "
+                        "the reference is Pose2Sim's OpenPose triangulation, not ground truth")
+        write_json(args.json, rows, meta, "person")
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
