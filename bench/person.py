@@ -15,6 +15,9 @@ projected into each view:
 - the crop side factor (x hip-to-shoulder distance): offsets and whether the whole body fits;
 - the input scale (1/2, 1/4, 1/8): offsets in full-resolution pixels.
 
+BlazePose sometimes swaps every left and right of a person facing the camera (cam02, frames
+39-49 here); the offsets are given as they come and with those swaps undone.
+
 ``python -m swarmcap.bench.person --json bench/results/person.json``
 """
 from __future__ import annotations
@@ -79,6 +82,15 @@ def offsets(views, joints_px: np.ndarray) -> np.ndarray:
         for k, j in enumerate(LIMB_JOINTS):
             out[v, k] = np.hypot(*(pv.landmarks[LANDMARK_OF_JOINT[j]] - joints_px[v, JOINT_INDEX[j]]))
     return out
+
+
+def flip_free(views, joints_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(V, 12) px offsets with each view's left/right swap taken out where BlazePose swapped the
+    sides (the mirrored landmarks fit at least twice as well), and (V,) whether it did."""
+    e = offsets(views, joints_px)
+    em = offsets([pv.mirrored() for pv in views], joints_px)
+    flipped = np.nansum(em, axis=1) < 0.5 * np.nansum(e, axis=1)
+    return np.where(flipped[:, None], em, e), flipped
 
 
 def _body_inside(crop, joints_px: np.ndarray, margin: float = 0.05) -> bool:
@@ -182,30 +194,41 @@ def main(argv: Sequence[str] | None = None) -> int:
     acc_rows = []
     with PersonModels(workers=2) as models:
         for factor in (3.5, 4.0, 4.5, 5.0, 5.5, 6.0):
-            errs, rel, fits, bad = [], [], 0, 0
+            errs, free, rel, fits, bad, flips = [], [], [], 0, 0, []
             for f, imgs, joints in data:
                 crops = joint_crops(joints, factor)
                 views = observe_person(imgs, crops, models)
                 e = offsets(views, joints)
+                ef, flipped = flip_free(views, joints)
                 errs.append(e)
-                rel.append(e / np.array([c.size for c in crops])[:, None])
+                free.append(ef)
+                flips += [(f, v) for v in np.flatnonzero(flipped)]
+                rel.append(ef / np.array([c.size for c in crops])[:, None])
                 fits += sum(_body_inside(c, j) for c, j in zip(crops, joints))
                 bad += sum(not v.ok for v in views)
-            E, R = np.concatenate(errs), np.concatenate(rel)
+            E, F, R = np.concatenate(errs), np.concatenate(free), np.concatenate(rel)
             row = {"what": "accuracy", "scale": 0.25, "factor": factor, "frames": f"0-{frames[-1]} (tuning)",
                    "views": int(E.shape[0]), "views_not_ok": bad, "body_inside_fraction": fits / E.shape[0],
-                   "all_median_px": float(np.nanmedian(E)), "all_p90_px": float(np.nanpercentile(E, 90))}
+                   "views_left_right_swapped": len(flips),
+                   "all_median_px": float(np.nanmedian(E)), "all_p90_px": float(np.nanpercentile(E, 90)),
+                   "flip_free_median_px": float(np.nanmedian(F)), "flip_free_p90_px": float(np.nanpercentile(F, 90))}
             if factor == TORSO_FACTOR:
+                row["swapped_views"] = [f"frame {f} view {v}" for f, v in flips]
                 row["per_joint_px"] = {j: _stats(E[:, k]) for k, j in enumerate(LIMB_JOINTS)}
-                row["per_joint_of_crop_side"] = {j: _stats(R[:, k]) for k, j in enumerate(LIMB_JOINTS)}
+                row["per_joint_flip_free_px"] = {j: _stats(F[:, k]) for k, j in enumerate(LIMB_JOINTS)}
+                row["per_joint_flip_free_of_crop_side"] = {j: _stats(R[:, k]) for k, j in enumerate(LIMB_JOINTS)}
             acc_rows.append(row)
     rows += acc_rows
     print_table(acc_rows, [("factor", "factor", ".1f"), ("views_not_ok", "not ok", "d"),
-                           ("body_inside_fraction", "body inside", ".3f"), ("all_median_px", "median px", ".2f"),
-                           ("all_p90_px", "p90 px", ".2f")])
+                           ("body_inside_fraction", "body inside", ".3f"), ("views_left_right_swapped", "swapped", "d"),
+                           ("all_median_px", "median px", ".2f"), ("all_p90_px", "p90 px", ".2f"),
+                           ("flip_free_median_px", "median px, swaps undone", ".2f"),
+                           ("flip_free_p90_px", "p90 px, swaps undone", ".2f")])
     chosen = next(r for r in acc_rows if r["factor"] == TORSO_FACTOR)
-    print_table([{"joint": j, **s} for j, s in chosen["per_joint_px"].items()],
-                [("joint", "joint (1/4 scale)", "s"), ("median", "median px", ".2f"), ("p90", "p90 px", ".2f")])
+    print_table([{"joint": j, **s, **{"f_" + k: v for k, v in chosen["per_joint_flip_free_px"][j].items()}}
+                 for j, s in chosen["per_joint_px"].items()],
+                [("joint", "joint (1/4 scale)", "s"), ("median", "median px", ".2f"), ("p90", "p90 px", ".2f"),
+                 ("f_median", "median, swaps undone", ".2f"), ("f_p90", "p90, swaps undone", ".2f")])
 
     # ---- input scale (every 5th frame), offsets in full-resolution px
     scale_rows = []
@@ -213,8 +236,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         for scale in (0.5, 0.25, 0.125):
             errs = []
             for f, imgs, joints in reference_views(frames[::5], scale):
-                errs.append(offsets(observe_person(imgs, joint_crops(joints), models), joints) / scale)
-            E = np.concatenate(errs)
+                errs.append(flip_free(observe_person(imgs, joint_crops(joints), models), joints)[0] / scale)
+            E = np.concatenate(errs)     # left/right swaps undone
             scale_rows.append({"what": "scale", "scale": scale, "frames": f"0-{frames[-1]} every 5th (tuning)",
                                "image": f"{imgs[0].shape[1]}x{imgs[0].shape[0]}",
                                "median_fullres_px": float(np.nanmedian(E)),

@@ -228,3 +228,15 @@ def test_bad_input_is_refused_with_the_shape(models):
     with pytest.raises(FileNotFoundError, match="missing"):
         PersonModels(workers=1, model_dir="/nonexistent")
     assert isinstance(PersonView.failed("no crop", None, img.shape), PersonView)
+
+
+def test_mirror_swaps_left_and_right(observed):
+    from swarmcap.vision.person import LANDMARK_NAMES, MIRROR_INDEX
+
+    for i, j in enumerate(MIRROR_INDEX):
+        a, b = LANDMARK_NAMES[i], LANDMARK_NAMES[j]
+        assert a == b if "left" not in a and "right" not in a else b == a.replace("left", "T").replace("right", "left").replace("T", "right")
+    pv = observed[0][0]
+    m = pv.mirrored()
+    np.testing.assert_array_equal(m.landmarks[11], pv.landmarks[12])
+    np.testing.assert_array_equal(m.mirrored().landmarks, pv.landmarks)

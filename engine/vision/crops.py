@@ -19,10 +19,10 @@ import numpy as np
 CROP_SIDE = 256
 
 #: Side of the crop as a multiple of the mid-hip to mid-shoulder distance. MediaPipe's own
-#: tracking takes about 2 x 2.5 x that distance (its aux "full body" point, then x1.25);
-#: 5.0 was checked on frames 0-49 of the Pose2Sim balancing trial (all of the body inside
-#: in every view, best landmark accuracy of 4.0 / 4.5 / 5.0 / 5.5 / 6.0; bench.person).
-TORSO_FACTOR = 5.0
+#: rule is about 2 x 2.5 x that distance. Tuned on frames 0-49 of the Pose2Sim balancing trial
+#: at 1/4 scale (bench.person, factors 3.5 to 6.0): 5.5 is the smallest with every reference
+#: joint inside the crop and no view lost to low presence (at 5.0 one view of 200 is).
+TORSO_FACTOR = 5.5
 
 #: Margin around a box (hull or selfie mask) in ``Crop.from_box``, as MediaPipe's detector ROI (x1.25).
 BOX_MARGIN = 1.25

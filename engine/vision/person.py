@@ -46,6 +46,10 @@ LANDMARK_OF_JOINT: dict[str, int] = {
     "hip_l": 23, "hip_r": 24, "knee_l": 25, "knee_r": 26, "ankle_l": 27, "ankle_r": 28,
 }
 
+#: Each landmark's left/right counterpart: ``landmarks[MIRROR_INDEX]`` swaps the sides (BlazePose
+#: now and then takes a person facing the camera for one facing away, and swaps every side).
+MIRROR_INDEX = np.array([0, 4, 5, 6, 1, 2, 3, 8, 7, 10, 9] + [i + 1 - 2 * (i % 2 == 0) for i in range(11, 33)])
+
 # output names of the networks (their order from forward() differs between OpenCV versions)
 _OUT_LANDMARKS, _OUT_PRESENCE, _OUT_MASK = "Identity", "Identity_1", "Identity_2"
 _OUT_SELFIE = "activation_10"
@@ -110,6 +114,12 @@ class PersonView:
         return cls(ok=False, reason=reason, crop=crop, presence=float(presence),
                    landmarks=np.full((N_LANDMARKS, 2), np.nan), visibility=np.zeros(N_LANDMARKS),
                    mask=np.zeros(shape[:2], np.float32), ms=ms)
+
+    def mirrored(self) -> "PersonView":
+        """The same view with every landmark's left and right swapped (``MIRROR_INDEX``)."""
+        return PersonView(ok=self.ok, reason=self.reason, crop=self.crop, presence=self.presence,
+                          landmarks=self.landmarks[MIRROR_INDEX], visibility=self.visibility[MIRROR_INDEX],
+                          mask=self.mask, ms=self.ms)
 
     def joints(self) -> dict[str, np.ndarray]:
         """The landmarks of swarmcap's joints as ``name -> (2,)`` image px."""
