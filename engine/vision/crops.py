@@ -19,10 +19,10 @@ import numpy as np
 CROP_SIDE = 256
 
 #: Side of the crop as a multiple of the mid-hip to mid-shoulder distance. MediaPipe's own
-#: tracking takes about 2 x 2.5 x that distance (its aux "full body" point, then x1.25);
-#: 5.0 was checked on frames 0-49 of the Pose2Sim balancing trial (all of the body inside
-#: in every view, best landmark accuracy of 4.0 / 4.5 / 5.0 / 5.5 / 6.0; bench.person).
-TORSO_FACTOR = 5.0
+#: rule is about 2 x 2.5 x that distance. Tuned on frames 0-49 of the Pose2Sim balancing trial
+#: at 1/4 scale (bench.person, factors 3.5 to 6.0): 5.5 is the smallest with every reference
+#: joint inside the crop and no view lost to low presence (at 5.0 one view of 200 is).
+TORSO_FACTOR = 5.5
 
 #: Margin around a box (hull or selfie mask) in ``Crop.from_box``, as MediaPipe's detector ROI (x1.25).
 BOX_MARGIN = 1.25
@@ -49,7 +49,7 @@ class Crop:
     def __post_init__(self) -> None:
         c = np.asarray(self.centre, dtype=np.float64)
         if c.shape != (2,) or not np.all(np.isfinite(c)):
-            raise ValueError(f"Crop centre must be 2 finite pixels (x, y), got {np.shape(self.centre)} {self.centre!r}")
+            raise ValueError(f"Crop centre must be 2 finite pixels (x, y), got shape {np.shape(self.centre)}: {self.centre!r}")
         if not (math.isfinite(self.angle)):
             raise ValueError(f"Crop angle must be finite radians, got {self.angle!r}")
         if not (math.isfinite(self.size) and self.size > 1.0):
@@ -98,10 +98,12 @@ class Crop:
     # ---- maps
     def to_crop_matrix(self, side: int = CROP_SIDE) -> np.ndarray:
         """(2, 3) affine from image px to crop px (the crop is ``side`` x ``side``)."""
-        m = cv2.getRotationMatrix2D((float(self.centre[0]), float(self.centre[1])), math.degrees(self.angle),
-                                    side / self.size)
-        m[:, 2] += (side - 1) / 2.0 - self.centre
-        return m
+        # cv2.getRotationMatrix2D's convention, in float64 (it takes the centre as float32)
+        k = side / self.size
+        a, b = k * math.cos(self.angle), k * math.sin(self.angle)
+        cx, cy = self.centre
+        mid = (side - 1) / 2.0
+        return np.array([[a, b, mid - a * cx - b * cy], [-b, a, mid + b * cx - a * cy]])
 
     def to_image_matrix(self, side: int = CROP_SIDE) -> np.ndarray:
         """(2, 3) affine from crop px back to image px."""
