@@ -8,10 +8,12 @@ person's front from their back and their left from their right in every view.
 2. **Landmarks**: BlazePose on those crops, then again on crops placed by the first
    landmarks' hips and shoulders (as MediaPipe tracks), in every view.
 3. **3D**: the 12 limb landmarks triangulated from the views that see them
-   (``swarmcap.world.triangulate``: the largest subset of views that agree).
-4. **Body and pose**: the default body scaled to the hull's height, its limb lengths and
-   shoulder and hip widths fitted to the triangulated joints (unless a body is given),
-   then inverse kinematics to them.
+   (``swarmcap.world.triangulate``: the largest subset of views that agree), with the
+   views whose left and right BlazePose swapped found and swapped back.
+4. **Body and pose**: the default body scaled by the median ratio of the triangulated
+   limbs (thigh, shin, upper arm, forearm) to its own, those limbs and the shoulder and
+   hip widths fitted to the triangulated joints (unless a body is given), then inverse
+   kinematics to them.
 
 ``None`` (with the reason) when the hull or too few joints are found: the caller falls
 back to the search of ``swarmcap.track.auto_init``.
@@ -25,7 +27,9 @@ import numpy as np
 
 from ..vision.carving import VoxelGrid
 from ..vision.crops import Crop
-from ..world.body import Body, fit_body
+from ..vision.keypoints import keypoint_targets
+from ..vision.person import MIRROR_INDEX
+from ..world.body import Body, default_body, fit_body
 from ..world.ik import inverse_kinematics
 from ..world.pose import JOINT_INDEX, JOINT_NAMES
 from ..world.triangulate import triangulate
@@ -81,15 +85,55 @@ def refined_crops(frame, previous: list[Crop | None]) -> list[Crop | None]:
     return out
 
 
-def triangulated_joints(cameras, frame, keypoint_map) -> tuple[np.ndarray, np.ndarray]:
+def _triangulate_flags(cameras, views, flags, keypoint_map):
+    lm = np.stack([v.landmarks[MIRROR_INDEX] if f else v.landmarks for v, f in zip(views, flags)])
+    vis = np.stack([v.visibility[MIRROR_INDEX] if f else v.visibility for v, f in zip(views, flags)])
+    kp, w = keypoint_targets(lm, vis, scale=1.0, keypoint_map=keypoint_map)
+    tri = triangulate(cameras, kp.astype(np.float64), w, max_error_px=MAX_ERROR_PX)
+    nose = triangulate(cameras, lm[:, :1], vis[:, :1] * (vis[:, :1] >= 0.5), max_error_px=MAX_ERROR_PX)
+    return tri, nose.points[0]
+
+
+def _facing_forward(points: np.ndarray, nose: np.ndarray, keypoint_map) -> bool | None:
+    """Whether the nose lies in front of the shoulders for the left/right labels given
+    (None when the shoulders or nose are missing): a skeleton with every side swapped is the
+    person's mirror image, and its nose falls behind."""
+    names = list(keypoint_map.names)
+    if "shoulder_l" not in names or "shoulder_r" not in names or not np.all(np.isfinite(nose)):
+        return None
+    sl, sr = points[names.index("shoulder_l")], points[names.index("shoulder_r")]
+    if not (np.all(np.isfinite(sl)) and np.all(np.isfinite(sr))):
+        return None
+    forward = np.cross(sl - sr, [0.0, 0.0, 1.0])
+    return bool((nose - (sl + sr) / 2) @ forward > 0)
+
+
+def triangulated_joints(cameras, frame, keypoint_map) -> tuple[np.ndarray, np.ndarray, list[bool]]:
     """Model joints ``(15, 3)`` mm (NaN where not triangulated) from a ``PersonFrame`` whose
-    keypoints are in the pixels of ``cameras``, and the views used ``(V, J)``."""
-    tri = triangulate(cameras, frame.keypoints.astype(np.float64), frame.keypoint_weight, max_error_px=MAX_ERROR_PX)
+    landmarks are in the pixels of ``cameras``, the views used ``(V, J)`` and which views'
+    left and right were swapped. BlazePose now and then swaps every side of a person in one
+    view: the swaps kept are those under which the most landmarks agree across views, and
+    the nose (in front of the shoulders) settles left against right."""
+    from itertools import product
+
+    views = frame.views
+    best = None
+    for rest in product((False, True), repeat=len(views) - 1):
+        flags = (False, *rest)
+        tri, nose = _triangulate_flags(cameras, views, flags, keypoint_map)
+        agree = int(tri.used.sum())
+        err = float(np.nansum(tri.error))
+        if best is None or (agree, -err) > (best[0], -best[1]):
+            best = (agree, err, flags, tri, nose)
+    _, _, flags, tri, nose = best
+    if _facing_forward(tri.points, nose, keypoint_map) is False:
+        flags = tuple(not f for f in flags)
+        tri, nose = _triangulate_flags(cameras, views, flags, keypoint_map)
     joints = np.full((len(JOINT_NAMES), 3), np.nan)
     for j, name in enumerate(keypoint_map.joints):
         if keypoint_map.offset[j] == 0.0:
             joints[JOINT_INDEX[name]] = tri.points[j]
-    return joints, tri.used
+    return joints, tri.used, list(flags)
 
 
 def landmark_start(tracker, images, observation, body: Body | None = None) -> LandmarkStart | str:
@@ -107,19 +151,24 @@ def landmark_start(tracker, images, observation, body: Body | None = None) -> La
     if first.found.sum() < 2:
         return f"the person found in {int(first.found.sum())} of {len(cams)} views"
     frame = person.observe_crops(images, refined_crops(first, crops))
-    joints, used = triangulated_joints(cams, frame, person.keypoint_map)
+    joints, used, swapped = triangulated_joints(cams, frame, person.keypoint_map)
     found = int(np.isfinite(joints[:, 0]).sum())
     if found < MIN_JOINTS:
         return f"{found} of {len(person.keypoint_map)} limb joints triangulated (at least {MIN_JOINTS} needed)"
     source = "given"
     if body is None:
         named = {n: joints[i] for i, n in enumerate(JOINT_NAMES) if np.isfinite(joints[i, 0])}
-        body = fit_body(named, base=scaled_body(hull.height)).rounded()
-        source = (f"limbs and widths fitted to the triangulated landmarks, the trunk of the default body "
-                  f"scaled to the visual hull ({hull.height:.0f} mm)")
+        limbs = fit_body(named)
+        base = default_body()
+        ratios = [limbs.lengths[k] / base.lengths[k] for k in ("thigh", "shin", "upper_arm", "forearm")]
+        scale = float(np.median(ratios))
+        body = fit_body(named, base=scaled_body(base.height * scale)).rounded()
+        source = (f"limbs and widths fitted to the triangulated landmarks, the trunk of the default body scaled "
+                  f"by their median ratio to its limbs ({scale:.3f})")
     pose = inverse_kinematics(joints, body)
     report = {"method": "landmarks", "hull_height_mm": float(hull.height), "joints_found": found,
               "views_found": [bool(v) for v in frame.found],
+              "views_swapped": swapped,
               "views_per_joint": {n: int(used[:, j].sum()) for j, n in enumerate(person.keypoint_map.names)},
               "presence": [float(v.presence) for v in frame.views], "body": source}
     log.info("started from the landmarks: %d joints in %d views", found, int(frame.found.sum()))

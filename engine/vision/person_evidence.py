@@ -35,17 +35,31 @@ _SHOULDERS = [JOINT_INDEX["shoulder_l"], JOINT_INDEX["shoulder_r"]]
 class PersonFrame:
     """One frame's learned evidence at the working scale: ``views`` (V ``PersonView``),
     ``keypoints`` ``(V, J, 2)`` float32 px and ``keypoint_weight`` ``(V, J)`` float32
-    (0 = missing), ``ms`` the wall time of the whole frame."""
+    (0 = missing), ``ms`` the wall time of the whole frame, ``swapped`` the views whose left
+    and right were swapped back."""
 
     views: list[PersonView]
     keypoints: np.ndarray
     keypoint_weight: np.ndarray
     ms: float
+    swapped: tuple[bool, ...] = ()
 
     @property
     def found(self) -> np.ndarray:
         """``(V,)`` bool: the views where the person was found."""
         return np.array([v.ok for v in self.views], bool)
+
+
+#: A view's landmarks are swapped left for right when that brings them this much nearer the model.
+SWAP_RATIO = 0.6
+
+
+def _landmark_cost(view: PersonView, target: np.ndarray, keypoint_map: KeypointMap) -> float:
+    """Visibility-weighted mean distance (px) of a view's mapped landmarks to ``target`` ``(J, 2)``."""
+    idx = list(keypoint_map.landmarks)
+    d = np.linalg.norm(view.landmarks[idx] - target, axis=1)
+    w = np.where(np.isfinite(d), view.visibility[idx], 0.0)
+    return float(np.sum(w * np.nan_to_num(d)) / max(np.sum(w), 1e-9))
 
 
 def crops_from_joints(cameras: CameraGroup, joints: np.ndarray) -> list[Crop | None]:
@@ -124,5 +138,33 @@ class PersonEvidence:
         return PersonFrame(views=views, keypoints=kp, keypoint_weight=w, ms=(time.perf_counter() - t0) * 1e3)
 
     def observe(self, images: Sequence[np.ndarray], pose: np.ndarray) -> PersonFrame:
-        """The evidence of one frame, its crops from ``pose`` ``(D,)``."""
-        return self.observe_crops(images, self.crops(pose))
+        """The evidence of one frame, its crops from ``pose`` ``(D,)``; a view whose landmarks
+        fit the pose far better with left and right swapped is swapped (``unswap``)."""
+        joints = forward_kinematics(np.asarray(pose, dtype=np.float64)[None], self.body).joints[0]
+        frame = self.observe_crops(images, crops_from_joints(self.scaled, joints))
+        return self.unswap(frame, joints)
+
+    def unswap(self, frame: PersonFrame, joints: np.ndarray) -> PersonFrame:
+        """``frame`` with the views whose landmarks lie nearer the model ``joints`` ``(15, 3)``
+        with every left and right swapped (by ``SWAP_RATIO``) swapped back: BlazePose now and
+        then takes a person seen from behind for one facing the camera."""
+        model = [JOINT_INDEX[n] for n in self.keypoint_map.joints]
+        views, swapped = [], []
+        for view, cam in zip(frame.views, self.scaled):
+            if not view.ok:
+                views.append(view)
+                swapped.append(False)
+                continue
+            target = cam.project(joints[model])
+            mirror = view.mirrored()
+            cost = [_landmark_cost(v, target, self.keypoint_map) for v in (view, mirror)]
+            flip = cost[1] < SWAP_RATIO * cost[0]
+            views.append(mirror if flip else view)
+            swapped.append(bool(flip))
+        if not any(swapped):
+            return frame
+        lm = np.stack([v.landmarks for v in views])
+        vis = np.stack([v.visibility for v in views])
+        kp, w = keypoint_targets(lm, vis, scale=1.0, min_visibility=self.config.min_visibility,
+                                 keypoint_map=self.keypoint_map)
+        return PersonFrame(views=views, keypoints=kp, keypoint_weight=w, ms=frame.ms, swapped=tuple(swapped))
