@@ -145,7 +145,10 @@ def fitness_gap(take, reference: np.ndarray, run: Path, config, every: int = 4) 
     try:
         frames, tracked_f, fitted_f = list(range(0, n, every)), [], []
         for f in frames:
-            obs = tracker.preprocessor.observe(take.images(f))
+            images = take.images(f)
+            # the person's evidence from crops placed by the tracked pose (the run placed them two frames back)
+            person = tracker.person.observe(images, poses[f]) if tracker.person is not None else None
+            obs = tracker.preprocessor.observe(images, person=person)
             v = tracker.fitness.evaluate(obs, np.stack([poses[f], fitted[f]]))
             tracked_f.append(float(v[0]))
             fitted_f.append(float(v[1]))
@@ -167,6 +170,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--recording", help="the Pose2Sim trial folder (default: the bundled balancing trial)")
     p.add_argument("--config", help="a TOML of tracker settings for both runs")
     p.add_argument("--seeds", type=int, default=3, help="seeds per run (default 3); the figures are their mean")
+    p.add_argument("--evidence", default="background",
+                   help="comma-separated --evidence settings to run (background, masks, keypoints, all; "
+                        "default background)")
     args = p.parse_args(argv)
 
     from swarmcap.mocap.keypoints import read_keypoints
@@ -185,12 +191,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     decode = decode_ms(take)
     extra = ["--config", args.config] if args.config else []
     rows, results = [], {}
-    for name, init in (("reference-start", ["--init", str(trc)]), ("no-start", [])):
+    evidences = [e.strip() for e in args.evidence.split(",") if e.strip()]
+    runs = [(ev, name, init) for ev in evidences
+            for name, init in (("reference-start", ["--init", str(trc)]), ("no-start", []))]
+    for ev, start_name, init in runs:
+        name = start_name if evidences == ["background"] else f"{ev} {start_name}"
         per_seed = []
         for seed in range(args.seeds):
-            run = out / f"{name}-seed{seed}"
+            run = out / f"{name.replace(' ', '-')}-seed{seed}"
             wall, done = _swarmcap("track", str(folder), "--scale", args.scale, "--out", str(run), "--restart",
-                                   "--quiet", "--seed", str(seed), *init, *extra)
+                                   "--quiet", "--seed", str(seed), "--evidence", ev, *init, *extra)
             if done.returncode != 0:
                 raise SystemExit(f"swarmcap track ({name}, seed {seed}) failed:\n{done.stderr[-3000:]}")
             s = score(run, reference, take.fps)
@@ -200,7 +210,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             s["start_s"] = wall - startup - s["frames_tracked"] * (s["tracking_ms_mean"] or 0.0) / 1e3
             s["seed"] = seed
             per_seed.append(s)
-        results[name] = {"seeds": per_seed,
+        results[name] = {"evidence": ev, "start": start_name, "seeds": per_seed,
                          "raw": _mean_of(per_seed, "raw"), "butterworth 6 Hz": _mean_of(per_seed, "butterworth 6 Hz")}
         for variant in ("raw", "butterworth 6 Hz"):
             v = results[name][variant]
@@ -211,9 +221,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                          "ms": float(np.median([s["wall_ms_per_frame"] for s in per_seed])),
                          "track_ms": float(np.median([s["tracking_ms_per_frame"] for s in per_seed])),
                          "start_s": float(np.median([s["start_s"] for s in per_seed])), "decode_ms": decode})
-    offsets = frame0_offsets(take, reference, out / "reference-start-seed0")
+    first = "reference-start" if evidences == ["background"] else f"{evidences[0]}-reference-start"
+    offsets = frame0_offsets(take, reference, out / f"{first}-seed0")
+    from dataclasses import replace as _replace
+
     config = TrackerConfig.load(args.config).with_(scale=scale_argument(args.scale))
-    gap = fitness_gap(take, reference, out / "reference-start-seed0", config)
+    config = config.with_(evidence=_replace(config.evidence, kind=evidences[0]))
+    gap = fitness_gap(take, reference, out / f"{first}-seed0", config)
     cols = [("run", "run", "s"), ("joints", "joints", "s"), ("mean", "mean mm", ".1f"),
             ("spread", "seed spread", ".1f"), ("std", "std over frames", ".1f"), ("worst", "worst frame mm", ".1f"),
             ("reinit", "re-inits", "d"), ("frames", "frames", "d"), ("ms", "wall ms/frame", ".1f"),

@@ -85,6 +85,24 @@ def refined_crops(frame, previous: list[Crop | None]) -> list[Crop | None]:
     return out
 
 
+def joints_from_keypoints(points: np.ndarray, keypoint_map) -> np.ndarray:
+    """Model joints ``(15, 3)`` mm (NaN where unknown) from 3D keypoints ``(J, 3)``: a keypoint
+    with an offset lies at ``P = A + t (T - A)`` on the segment from its joint ``A`` to
+    ``T``, so ``A = (P - t T) / (1 - t)`` where ``T`` is known too."""
+    joints = np.full((len(JOINT_NAMES), 3), np.nan)
+    names = list(keypoint_map.joints)
+    for j, name in enumerate(names):
+        if keypoint_map.offset[j] == 0.0:
+            joints[JOINT_INDEX[name]] = points[j]
+    for j, name in enumerate(names):
+        t = keypoint_map.offset[j]
+        toward = keypoint_map.toward[j]
+        if t != 0.0 and t != 1.0:
+            T = joints[JOINT_INDEX[toward]]
+            joints[JOINT_INDEX[name]] = (points[j] - t * T) / (1.0 - t)
+    return joints
+
+
 def _triangulate_flags(cameras, views, flags, keypoint_map):
     lm = np.stack([v.landmarks[MIRROR_INDEX] if f else v.landmarks for v, f in zip(views, flags)])
     vis = np.stack([v.visibility[MIRROR_INDEX] if f else v.visibility for v, f in zip(views, flags)])
@@ -129,11 +147,23 @@ def triangulated_joints(cameras, frame, keypoint_map) -> tuple[np.ndarray, np.nd
     if _facing_forward(tri.points, nose, keypoint_map) is False:
         flags = tuple(not f for f in flags)
         tri, nose = _triangulate_flags(cameras, views, flags, keypoint_map)
-    joints = np.full((len(JOINT_NAMES), 3), np.nan)
-    for j, name in enumerate(keypoint_map.joints):
-        if keypoint_map.offset[j] == 0.0:
-            joints[JOINT_INDEX[name]] = tri.points[j]
-    return joints, tri.used, list(flags)
+    return joints_from_keypoints(tri.points, keypoint_map), tri.used, list(flags)
+
+
+def _neck(named: dict, base: Body) -> np.ndarray | None:
+    """The model's neck joint from triangulated hips and shoulders: the shoulders hang
+    ``shoulder_drop`` below it, along the mid-hip to mid-shoulder line (BlazePose marks no
+    neck; without it the trunk would keep the default body's length)."""
+    need = ("hip_l", "hip_r", "shoulder_l", "shoulder_r")
+    if not all(k in named for k in need):
+        return None
+    hip = (named["hip_l"] + named["hip_r"]) / 2
+    mid = (named["shoulder_l"] + named["shoulder_r"]) / 2
+    up = mid - hip
+    length = float(np.linalg.norm(up))
+    if length < 1.0:
+        return None
+    return mid + up / length * base.lengths["shoulder_drop"]
 
 
 def landmark_start(tracker, images, observation, body: Body | None = None) -> LandmarkStart | str:
@@ -162,7 +192,11 @@ def landmark_start(tracker, images, observation, body: Body | None = None) -> La
         base = default_body()
         ratios = [limbs.lengths[k] / base.lengths[k] for k in ("thigh", "shin", "upper_arm", "forearm")]
         scale = float(np.median(ratios))
-        body = fit_body(named, base=scaled_body(base.height * scale)).rounded()
+        base = scaled_body(base.height * scale)
+        neck = _neck(named, base)
+        if neck is not None:       # the trunk's length from the hips and shoulders
+            named["neck"] = neck
+        body = fit_body(named, base=base).rounded()
         source = (f"limbs and widths fitted to the triangulated landmarks, the trunk of the default body scaled "
                   f"by their median ratio to its limbs ({scale:.3f})")
     pose = inverse_kinematics(joints, body)

@@ -284,6 +284,11 @@ class Tracker:
         """After a degraded fit, a search for the person (``swarmcap.track.recovery``):
         ``(best, fitness, evaluations, recovery)`` with recovery "", "kept" or "adopted"."""
         recovery = ""
+        if self.monitor.config.enabled and getattr(obs, "keypoints", None) is not None:
+            found = self._landmark_recovery(obs, best, best_fitness)
+            if found is not None:
+                self.monitor.reset()
+                return found[0], found[1], evaluations + 1, "adopted"
         if self.monitor.config.enabled:
             _, terms = self.fitness.evaluate(obs, best[None], terms=True)
             if self.monitor.should_search(best_fitness, terms.coverage[0]):
@@ -296,6 +301,30 @@ class Tracker:
                         self.monitor.reset()
                 log.info("frame %d: fit degraded; searched for the person: %s", self.frame, recovery)
         return best, best_fitness, evaluations, recovery
+
+    def _landmark_recovery(self, obs, best: np.ndarray, best_fitness: float):
+        """When the model and the landmarks disagree (f3's per-view agreement under
+        ``[evidence] disagree`` on average), the pose fitted to this frame's triangulated
+        landmarks, if it fits better: ``(pose, fitness)``, else None."""
+        _, terms = self.fitness.evaluate(obs, best[None], terms=True)
+        k = terms.keypoint[0]
+        k = k[np.isfinite(k)]
+        if len(k) < 2 or float(np.mean(k)) >= self.config.evidence.disagree:
+            return None
+        from ..world.ik import inverse_kinematics
+        from ..world.triangulate import triangulate
+
+        tri = triangulate(obs.cameras, obs.keypoints.astype(np.float64), obs.keypoint_weight, max_error_px=12.0)
+        from .landmark_start import joints_from_keypoints
+
+        joints = joints_from_keypoints(tri.points, self.fitness.keypoint_map)
+        if np.isfinite(joints[:, 0]).sum() < 6:
+            return None
+        pose = LAYOUT.clip(inverse_kinematics(joints, self.body, init=best))
+        f = float(self.fitness.evaluate(obs, pose[None])[0])
+        log.info("frame %d: model and landmarks disagree (agreement %.2f); landmark fit %.4f against %.4f",
+                 self.frame, float(np.mean(k)), f, best_fitness)
+        return (pose, f) if f < best_fitness else None
 
     def _on_workers(self, observation=None, images=None, masks=None, observation_ms: float = 0.0) -> FrameEstimate:
         """One frame on the workers: the best answer before the deadline (then, with an

@@ -35,7 +35,10 @@ class EvidenceConfig:
     grow_px: the mask grown by this radius (pixels of a 1920-px long side) where it
     restricts background subtraction; min_presence: a view's person counts only where
     the landmark model's presence exceeds this; min_visibility: landmarks less visible
-    than this get no weight in f3; w3: the exponent of f3 when keypoints are used.
+    than this get no weight in f3; w3: the exponent of f3 when keypoints are used;
+    disagree: when the model's agreement with the landmarks (f3's per-view term, averaged
+    over the views) falls under this, the pose fitted to the frame's triangulated
+    landmarks is tried (and taken when it fits better).
     """
 
     kind: str = "background"
@@ -45,13 +48,14 @@ class EvidenceConfig:
     min_presence: float = 0.5
     min_visibility: float = 0.5
     w3: float = 1.0
+    disagree: float = 0.2
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
             raise ValueError(f"evidence.kind must be one of {KINDS}, got {self.kind!r}")
         if self.fusion not in FUSIONS:
             raise ValueError(f"evidence.fusion must be one of {FUSIONS}, got {self.fusion!r}")
-        for name in ("threshold", "min_presence", "min_visibility"):
+        for name in ("threshold", "min_presence", "min_visibility", "disagree"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and 0.0 <= v < 1.0):
                 raise ValueError(f"evidence.{name} must lie in [0, 1), got {v!r}")
