@@ -272,6 +272,7 @@ def prepare(take: Take, config: TrackerConfig, device: str | None = None, progre
     by default; see the module docstring)."""
     from .tracker import Tracker
 
+    config = config.for_recording(not needs_plates(take))
     report: dict = {}
     plates = None
     bg = hull_covered = None

@@ -216,6 +216,11 @@ class TrackerConfig:
         return SwarmConfig(algorithm=self.algorithm, particles=self.particles, iterations=self.iterations,
                            swarms=self.swarms, seed=self.seed, **self.swarm_options)
 
+    def for_recording(self, has_plates: bool) -> "TrackerConfig":
+        """These settings with ``[evidence] kind = "auto"`` made concrete for a recording that
+        has (or lacks) its own plates or masks."""
+        return self.with_(evidence=self.evidence.resolved(has_plates))
+
     def with_(self, **changes: Any) -> "TrackerConfig":
         return replace(self, **changes)
 

@@ -80,7 +80,8 @@ class Tracker:
         from ..vision.preprocess import Preprocessor
         self.cameras = cameras
         self.body = body
-        self.config = config or TrackerConfig()
+        # "auto" evidence: background subtraction when plates are given, else the learned evidence
+        self.config = (config or TrackerConfig()).for_recording(backgrounds is not None)
         self._backgrounds = backgrounds
         self._own_preprocess = preprocess is not None      # given explicitly: kept by configure()
         self._always = always_foreground
@@ -130,7 +131,7 @@ class Tracker:
             pose = self.crop_poses.pose_for(self.frame if frame is None else frame, halt=halt)
             if pose is None:
                 return None
-            person = self.person.observe(images, pose)
+            person = self.person.observe(images, pose, frame=self.frame if frame is None else frame)
         return self.preprocessor.observe(images, masks, person=person)
 
     def _build_optimiser(self) -> None:

@@ -33,6 +33,14 @@ from .tracker import FrameEstimate, Tracker
 log = logging.getLogger(__name__)
 
 
+def for_take(config: TrackerConfig, take: Take) -> TrackerConfig:
+    """``config`` with ``[evidence] kind = "auto"`` made concrete for ``take``: background
+    subtraction where the take brings plates or masks, learned evidence where it does not."""
+    from .bootstrap import needs_plates
+
+    return config.for_recording(not needs_plates(take))
+
+
 def take_body(take: Take) -> Body:
     """The take's ``body.toml``, or segment lengths fitted to its ``init.csv``."""
     if take.body is not None:
@@ -151,7 +159,7 @@ def track_take(take: Take, config: TrackerConfig | None = None, frames: int | No
     """
     from .stream import FrameFeed, serial_frames
 
-    config = config or TrackerConfig()
+    config = for_take(config or TrackerConfig(), take)
     if tracker is None:
         start = start or prepare(take, config, device=device, progress=progress, frames=frames)
         tracker = start.tracker(take, config, device=device)
@@ -238,7 +246,7 @@ class TrackRun:
         self.save_every_s = float(save_every_s)
         self._last_save = -float("inf")
         self.take = take
-        self.config = config
+        self.config = config = for_take(config, take)
         self.frames = take.frame_count if frames is None else min(frames, take.frame_count)
         # the frame count is a setting: a start learned from the recording depends on it
         settings = {"take": str(Path(take.path).resolve()), "config": config.to_dict(), "frames": self.frames,

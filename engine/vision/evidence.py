@@ -3,7 +3,9 @@ subtraction make one silhouette.
 
 ``EvidenceConfig`` is the ``[evidence]`` table of ``tracker.toml``:
 
-- ``kind``: ``"background"`` (background subtraction alone, the paper's silhouettes),
+- ``kind``: ``"auto"`` (learned evidence, ``AUTO_LEARNED``, for recordings that bring no
+  empty-scene plates or masks; background subtraction for those that do, such as the
+  lab's takes), ``"background"`` (background subtraction alone, the paper's silhouettes),
   ``"masks"`` (the person's learned mask in the silhouette), ``"keypoints"`` (background
   silhouettes plus the landmark term f3), ``"all"`` (masks and keypoints);
 - ``fusion``: how a view's learned mask ``m`` (soft, ``(H, W)`` in [0, 1]) and its
@@ -23,7 +25,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-KINDS = ("background", "masks", "keypoints", "all")
+KINDS = ("auto", "background", "masks", "keypoints", "all")
+#: What ``kind = "auto"`` becomes for a recording without plates or masks of its own (real
+#: video, whose plates are learned from it); with plates or masks it is "background".
+AUTO_LEARNED = "keypoints"
 FUSIONS = ("restrict", "mask", "union")
 
 
@@ -38,7 +43,9 @@ class EvidenceConfig:
     than this get no weight in f3; w3: the exponent of f3 when keypoints are used;
     disagree: when the model's agreement with the landmarks (f3's per-view term, averaged
     over the views) falls under this, the pose fitted to the frame's triangulated
-    landmarks is tried (and taken when it fits better).
+    landmarks is tried (and taken when it fits better); refresh: each view runs the person
+    models every ``refresh`` frames, staggered (1: every frame), and keeps its last result
+    in between, its landmarks weighted by ``held_weight``.
     """
 
     kind: str = "background"
@@ -49,6 +56,8 @@ class EvidenceConfig:
     min_visibility: float = 0.5
     w3: float = 1.0
     disagree: float = 0.2
+    refresh: int = 1
+    held_weight: float = 0.5
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -61,8 +70,20 @@ class EvidenceConfig:
                 raise ValueError(f"evidence.{name} must lie in [0, 1), got {v!r}")
         if not (isinstance(self.grow_px, (int, float)) and math.isfinite(self.grow_px) and self.grow_px >= 0):
             raise ValueError(f"evidence.grow_px must be >= 0 pixels, got {self.grow_px!r}")
+        if not (isinstance(self.refresh, int) and 1 <= self.refresh <= 8):
+            raise ValueError(f"evidence.refresh must be an integer in [1, 8] frames, got {self.refresh!r}")
+        if not (isinstance(self.held_weight, (int, float)) and 0.0 <= self.held_weight <= 1.0):
+            raise ValueError(f"evidence.held_weight must lie in [0, 1], got {self.held_weight!r}")
         if not (isinstance(self.w3, (int, float)) and math.isfinite(self.w3) and self.w3 >= 0):
             raise ValueError(f"evidence.w3 must be a finite number >= 0, got {self.w3!r}")
+
+    def resolved(self, has_plates: bool) -> "EvidenceConfig":
+        """This config with ``"auto"`` made concrete for a recording with or without plates."""
+        if self.kind != "auto":
+            return self
+        from dataclasses import replace
+
+        return replace(self, kind="background" if has_plates else AUTO_LEARNED)
 
     @property
     def masks(self) -> bool:

@@ -99,6 +99,8 @@ class PersonEvidence:
         self.body = body
         self.config = config
         self.keypoint_map = keypoint_map
+        self._held: list[PersonView | None] = [None] * len(cameras)
+        self._held_frame: int | None = None
         self._own_models = models is None
         self.models = models if models is not None else PersonModels(workers=2)
 
@@ -137,12 +139,33 @@ class PersonEvidence:
                                  keypoint_map=self.keypoint_map)
         return PersonFrame(views=views, keypoints=kp, keypoint_weight=w, ms=(time.perf_counter() - t0) * 1e3)
 
-    def observe(self, images: Sequence[np.ndarray], pose: np.ndarray) -> PersonFrame:
+    def observe(self, images: Sequence[np.ndarray], pose: np.ndarray, frame: int | None = None) -> PersonFrame:
         """The evidence of one frame, its crops from ``pose`` ``(D,)``; a view whose landmarks
-        fit the pose far better with left and right swapped is swapped (``unswap``)."""
+        fit the pose far better with left and right swapped is swapped (``unswap``).
+
+        With ``config.refresh`` = k > 1 and the frame index given, each view runs the models
+        on every k-th frame (views staggered) and keeps its last result in between, its
+        landmarks' weight times ``config.held_weight``; every view runs on a frame that does
+        not follow the last one."""
         joints = forward_kinematics(np.asarray(pose, dtype=np.float64)[None], self.body).joints[0]
-        frame = self.observe_crops(images, crops_from_joints(self.scaled, joints))
-        return self.unswap(frame, joints)
+        crops = crops_from_joints(self.scaled, joints)
+        k = self.config.refresh
+        V = len(crops)
+        fresh = [True] * V
+        if k > 1 and frame is not None and self._held_frame == frame - 1:
+            fresh = [(frame + v) % k == 0 or self._held[v] is None for v in range(V)]
+        run = self.observe_crops(images, [c if f else None for c, f in zip(crops, fresh)])
+        views = [view if f else self._held[v] for v, (view, f) in enumerate(zip(run.views, fresh))]
+        if frame is not None:
+            self._held, self._held_frame = list(views), frame
+        if not all(fresh):
+            lm = np.stack([v.landmarks for v in views])
+            vis = np.stack([v.visibility for v in views])
+            kp, w = keypoint_targets(lm, vis, scale=1.0, min_visibility=self.config.min_visibility,
+                                     keypoint_map=self.keypoint_map)
+            w[~np.array(fresh)] *= self.config.held_weight
+            run = PersonFrame(views=views, keypoints=kp, keypoint_weight=w, ms=run.ms)
+        return self.unswap(run, joints)
 
     def unswap(self, frame: PersonFrame, joints: np.ndarray) -> PersonFrame:
         """``frame`` with the views whose landmarks lie nearer the model ``joints`` ``(15, 3)``
@@ -167,4 +190,11 @@ class PersonEvidence:
         vis = np.stack([v.visibility for v in views])
         kp, w = keypoint_targets(lm, vis, scale=1.0, min_visibility=self.config.min_visibility,
                                  keypoint_map=self.keypoint_map)
+        # a view's weights keep what was made of them (held views count less), swapped with it
+        for v, flip in enumerate(swapped):
+            if not flip:
+                w[v] = frame.keypoint_weight[v]
+            else:
+                ratio = frame.keypoint_weight[v].sum() / max(float(np.sum(w[v])), 1e-9)
+                w[v] *= min(1.0, ratio)
         return PersonFrame(views=views, keypoints=kp, keypoint_weight=w, ms=frame.ms, swapped=tuple(swapped))
