@@ -54,3 +54,27 @@ def test_true_pose_beats_perturbed_poses_and_score_grows_with_the_perturbation(l
         means.append(s.mean())
     assert np.all(np.diff(means) > 0), means
     assert 0.0 < s_true < 0.5
+
+
+def test_keypoint_term_on_a_lab_take_matches_the_oracle_and_prefers_the_truth(lab):
+    """f3 with targets from the take's true joints (mocap, projected by cv2): kernels against
+    the oracle to 1e-4, and the fitted true pose ahead of perturbed ones."""
+    import cv2
+
+    from swarmcap.fitness.host import FitnessConfig
+    from swarmcap.vision.keypoints import KEYPOINTS
+    from swarmcap.world.pose import JOINT_INDEX
+
+    take, body, obs, truth = lab
+    joints = take.ground_truth.as_model_joints()[1][[JOINT_INDEX[j] for j in KEYPOINTS.joints]]
+    kp = np.stack([cv2.projectPoints(joints, c.rvec, c.tvec, c.matrix, c.dist)[0].reshape(-1, 2)
+                   for c in obs.cameras])
+    obs_k = obs.with_keypoints(kp, np.ones(kp.shape[:2]))
+    fit = Fitness(take.cameras, body, config=FitnessConfig(w3=1.0))
+    poses = np.vstack([truth[None], LAYOUT.clip(truth + np.random.default_rng(3).normal(size=(15, LAYOUT.size)) * SIGMA)])
+    scores, terms = fit.evaluate(obs_k, poses, terms=True)
+    ref = oracle_terms(obs_k, obs_k.cameras, poses, body, fit.config)
+    np.testing.assert_allclose(terms.f3, ref["f3"], atol=1e-4)
+    np.testing.assert_allclose(scores, ref["scores"], atol=1e-3)
+    assert terms.f3[0] > terms.f3[1:].max()
+    assert scores[0] < np.median(scores[1:])

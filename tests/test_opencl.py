@@ -134,3 +134,24 @@ def test_cpu_build_options_only_for_avx512_pocl_cpus():
     # the real machine: options only where /proc/cpuinfo has the features
     opts = ocl.cpu_build_options(dev, environ={})
     assert opts == () or "avx512f" in ocl._cpu_flags()
+
+
+@pytest.mark.parametrize("extra", [(), ("-DSC_KEYPOINTS=12",)])
+def test_building_prints_nothing_and_logs_the_compiler_output(capfd, caplog, extra):
+    """A fresh build (a new option, so no PoCL cache hit) writes nothing to stdout or
+    stderr (no "N warnings generated."); the compiler's output is in the debug log."""
+    import logging
+    import time
+
+    dev = ocl.select_device("cpu")
+    ctx, _ = ocl.get_context(dev)
+    nonce = f"-DSC_TEST_FRESH={time.time_ns()}"
+    capfd.readouterr()
+    with caplog.at_level(logging.DEBUG, logger="swarmcap.fitness.opencl"):
+        built = ocl.get_program(ctx, ("kinematics", "project", "raster"), ("-cl-fast-relaxed-math", nonce) + extra)
+    out, err = capfd.readouterr()
+    assert out == "" and err == "", (out, err)
+    assert "score" in built.kernels
+    logs = [r for r in caplog.records if r.levelno == logging.DEBUG and "build log" in r.getMessage()]
+    assert logs and nonce in logs[0].getMessage()
+    assert set(ocl.build_logs(built.program)) == {dev.name.strip()}
