@@ -26,10 +26,15 @@ FULL_SIZE = (1920, 1080)
 def run(hypotheses: int = 6000, repeats: int = 15, warmup: int = 3, device=None, resolutions=RESOLUTIONS,
         oracle_poses: int = 8, out=sys.stdout):
     """Run the benchmark; returns (rows, metadata)."""
+    import cv2
+    import numpy as np
+
     from swarmcap.world.body import default_body
-    from swarmcap.fitness.host import Fitness
+    from swarmcap.fitness.host import Fitness, FitnessConfig
     from swarmcap.fitness.oracle import oracle_terms
-    from swarmcap.world.kinematics import rest_pose
+    from swarmcap.vision.keypoints import KEYPOINTS
+    from swarmcap.world.kinematics import forward_kinematics, rest_pose
+    from swarmcap.world.pose import JOINT_INDEX
     from swarmcap.lab.scenes import corner_cameras, model_observation, perturbed_poses
 
     body = default_body()
@@ -37,55 +42,70 @@ def run(hypotheses: int = 6000, repeats: int = 15, warmup: int = 3, device=None,
     t0 = time.perf_counter()
     fit = Fitness(cams, body, device=device)
     build_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    fit3 = Fitness(cams, body, device=device, config=FitnessConfig(w3=1.0))
+    build3_s = time.perf_counter() - t0
     dev = f"{fit.device.platform.name.strip()} / {fit.device.name.strip()}"
     nthreads = threads(fit.device)
     pose = rest_pose(body)
     poses = perturbed_poses(pose, hypotheses, seed=0)
+    joints = forward_kinematics(pose, body).joints[0][[JOINT_INDEX[j] for j in KEYPOINTS.joints]]
+    n = len(poses)
+
+    def stages_of(f, o):
+        def geometry():
+            f.launch_geometry(poses, project=False)
+            f.queue.finish()
+
+        def scoring():
+            f.launch_scoring(n)
+            f.queue.finish()
+
+        def whole():
+            f.evaluate(o, poses)
+
+        return (("kinematics", geometry), ("projection+raster+reduction", scoring), ("evaluate", whole))
+
     rows = []
     for w, h in resolutions:
         obs = model_observation(cams, w / FULL_SIZE[0], pose, body)
-        fit.set_observation(obs)
-        n = len(poses)
-
-        def geometry():
-            fit.launch_geometry(poses, project=False)
-            fit.queue.finish()
-
-        def scoring():
-            fit.launch_scoring(n)
-            fit.queue.finish()
-
-        def whole():
-            fit.evaluate(obs, poses)
-
-        geometry()
-        stages = (("kinematics", geometry), ("projection+raster+reduction", scoring), ("evaluate", whole))
-        for stage, fn in stages:
-            t = timeit(fn, repeats=repeats, warmup=warmup)
-            rows.append({"resolution": f"{w}x{h}", "stage": stage, "views": len(cams), "hypotheses": n,
-                         "median_ms": t.median * 1e3, "cpu_ms": t.cpu_median * 1e3, "iqr_ms": t.iqr * 1e3,
-                         "min_ms": t.min * 1e3,
-                         "max_ms": t.max * 1e3, "repeats": t.repeats,
-                         "hypotheses_per_s": n / t.median, "device": dev, "threads": nthreads})
+        kp = np.stack([cv2.projectPoints(joints, c.rvec, c.tvec, c.matrix, c.dist)[0].reshape(-1, 2)
+                       for c in obs.cameras])
+        obs3 = obs.with_keypoints(kp, np.ones(kp.shape[:2]))
+        runs = (("0", fit, obs, stages_of(fit, obs)), ("1", fit3, obs3, stages_of(fit3, obs3)))
+        for i in range(3):
+            for w3, f, o, stages in runs:      # w3 = 0 and w3 = 1 stage by stage, same run
+                f.set_observation(o)
+                f.launch_geometry(poses, project=False)
+                f.queue.finish()
+                stage, fn = stages[i]
+                t = timeit(fn, repeats=repeats, warmup=warmup)
+                rows.append({"resolution": f"{w}x{h}", "stage": stage, "w3": w3, "views": len(cams),
+                             "hypotheses": n, "median_ms": t.median * 1e3, "cpu_ms": t.cpu_median * 1e3,
+                             "iqr_ms": t.iqr * 1e3, "min_ms": t.min * 1e3, "max_ms": t.max * 1e3,
+                             "repeats": t.repeats, "hypotheses_per_s": n / t.median, "device": dev,
+                             "threads": nthreads})
     # the numpy oracle, on a small batch at 480x270
     w, h = 480, 270
     obs = model_observation(cams, w / FULL_SIZE[0], pose, body)
     small = poses[:oracle_poses]
     scaled = cams.scaled(w / FULL_SIZE[0])
     t = timeit(lambda: oracle_terms(obs, scaled, small, body, fit.config), repeats=3, warmup=1)
-    rows.append({"resolution": f"{w}x{h}", "stage": "numpy oracle", "views": len(cams),
+    rows.append({"resolution": f"{w}x{h}", "stage": "numpy oracle", "w3": "0", "views": len(cams),
                  "hypotheses": len(small), "median_ms": t.median * 1e3, "cpu_ms": t.cpu_median * 1e3,
                  "iqr_ms": t.iqr * 1e3,
                  "min_ms": t.min * 1e3, "max_ms": t.max * 1e3, "repeats": t.repeats,
                  "hypotheses_per_s": len(small) / t.median, "device": "numpy (1 thread)", "threads": 1})
     meta = metadata(fit.device)
     meta["build_and_warmup_s"] = build_s
+    meta["build_and_warmup_w3_s"] = build3_s
     meta["config"] = {k: getattr(fit.config, k) for k in fit.config.__dataclass_fields__}
     meta["build_options"] = list(getattr(fit, "build_options", ()))
+    meta["build_options_w3"] = list(getattr(fit3, "build_options", ()))
     return rows, meta
 
 
-COLUMNS = (("resolution", "resolution", "s"), ("stage", "stage", "s"), ("hypotheses", "N", "d"),
+COLUMNS = (("resolution", "resolution", "s"), ("stage", "stage", "s"), ("w3", "w3", "s"), ("hypotheses", "N", "d"),
            ("median_ms", "median ms", ".2f"), ("cpu_ms", "CPU ms", ".2f"), ("iqr_ms", "IQR ms", ".2f"),
            ("min_ms", "min ms", ".2f"),
            ("max_ms", "max ms", ".2f"), ("hypotheses_per_s", "hypotheses/s", ",.0f"), ("threads", "threads", "d"))
