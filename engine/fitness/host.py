@@ -54,6 +54,7 @@ projection of X (pinhole, k1 k2 p1 p2 k3, as ``cv2.projectPoints``) and radius
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -120,7 +121,7 @@ class FitnessConfig:
     def __post_init__(self) -> None:
         for name in ("w1", "w2", "w3"):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            if not (isinstance(v, numbers.Real) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"FitnessConfig.{name} must be a finite number >= 0, got {v!r}")
         tol = self.keypoint_tol_mm
         if tol is not None:
