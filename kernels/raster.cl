@@ -211,13 +211,11 @@ SC_INLINE SC_TARGET uint16 sc_span_mask(int16 s, int16 e, int base) {
 /* The work of one (pose, view).  Where SC_TARGET names an instruction set (see
  * common.h) this is a function of its own: PoCL compiles its work-group
  * wrapper of the kernel for the default target, which would drop the attribute. */
-#if defined(SC_HAVE_AVX512)
-__attribute__((noinline)) SC_TARGET
-#elif defined(__clang__) && !defined(SC_PORTABLE)
-SC_INLINE
-#endif
 SC_DEFINE_PROJECT16(sc_project16_t, SC_INLINE SC_TARGET)
 
+#if defined(SC_HAVE_AVX512)
+__attribute__((noinline)) SC_TARGET
+#endif
 void sc_score_one(__global const float *points, __constant float *cams, __global const uint *sil,
                   __global const float *edt, __constant float *ring,
                   __global float *terms, __local uint *band,

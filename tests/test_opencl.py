@@ -155,3 +155,20 @@ def test_building_prints_nothing_and_logs_the_compiler_output(capfd, caplog, ext
     logs = [r for r in caplog.records if r.levelno == logging.DEBUG and "build log" in r.getMessage()]
     assert logs and nonce in logs[0].getMessage()
     assert set(ocl.build_logs(built.program)) == {dev.name.strip()}
+
+
+@pytest.mark.parametrize("extra", [(), ("-DSC_KEYPOINTS=12",)])
+def test_avx512_variant_compiles_on_any_x86_pocl_cpu(extra):
+    """The AVX-512 code of raster.cl (function target attributes, for a CPU PoCL's LLVM
+    targets as AVX2) compiles here too; built only, never run, so any x86-64 CPU will do."""
+    import platform
+
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        pytest.skip("x86-64 only")
+    dev = ocl.select_device("cpu")
+    if not ocl._is_pocl(dev.platform):
+        pytest.skip("PoCL only")
+    ctx, _ = ocl.get_context(dev)
+    built = ocl.get_program(ctx, ("kinematics", "project", "raster"),
+                            ("-cl-fast-relaxed-math", "-DSC_X86_AVX512", "-DSC_X86_VPOPCNT") + extra)
+    assert "score" in built.kernels
