@@ -118,7 +118,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--warmup", type=int, default=3)
     ap.add_argument("--device", default=None, help="OpenCL device (cpu, gpu, a name substring, P:D)")
-    ap.add_argument("--oracle-poses", type=int, default=8)
+    ap.add_argument("--oracle-poses", "--reference-poses", dest="oracle_poses", type=int, default=8,
+                    help="poses the numpy oracle scores (slow)")
     args = ap.parse_args(argv)
     rows, meta = run(args.hypotheses, args.repeats, args.warmup, args.device, oracle_poses=args.oracle_poses)
     print(f"# fitness kernels on {rows[0]['device']}, {rows[0]['threads']} threads, commit {meta['commit']}")

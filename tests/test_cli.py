@@ -26,10 +26,11 @@ def test_synth_command_reports_a_missing_motion(tmp_path, capsys):
 def test_bench_kernels_command_writes_json(tmp_path):
     out = tmp_path / "k.json"
     assert main(["bench", "kernels", "--json", str(out), "--hypotheses", "200", "--repeats", "2", "--warmup", "1",
-                 "--reference-poses", "2"]) == 0
+                 "--oracle-poses", "2"]) == 0
     data = json.loads(out.read_text())
     rows = data["rows"]
     assert {r["resolution"] for r in rows} >= {"240x135", "480x270", "960x540"}
+    assert {r["w3"] for r in rows} == {"0", "1"}
     for r in rows:
         assert {"resolution", "views", "hypotheses", "hypotheses_per_s", "device", "threads"} <= set(r)
         assert r["hypotheses_per_s"] > 0 and r["views"] == 4
