@@ -113,6 +113,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--json", help="write the results here")
     p.add_argument("--frames", type=int, default=50, help="reference frames 0..N-1 for the accuracy (default 50)")
     p.add_argument("--repeats", type=int, default=15, help="timed calls per figure (default 15)")
+    p.add_argument("--parts", default="timing,accuracy,scale", help="which parts to run (default all: timing,accuracy,scale)")
     args = p.parse_args(argv)
 
     import cv2
@@ -127,125 +128,134 @@ def main(argv: Sequence[str] | None = None) -> int:
     crops0 = joint_crops(joints0)
     cut0 = [c.cut(i) for c, i in zip(crops0, imgs0)]
 
-    # ---- cost (frame 0's four views, pinned); the configurations interleaved round by round,
-    # so that the load of a shared machine falls on all of them alike
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    load_before = os.getloadavg()[0]
-    pools = {1: PersonModels(workers=1), 2: PersonModels(workers=2)}
-    configs = ((1, 1), (1, 2), (2, 1), (2, 2))
-    cases = {"one_view": lambda m: observe_person(imgs0[:1], crops0[:1], m),
-             "frame": lambda m: observe_person(imgs0, crops0, m),
-             "landmark_net_frame": lambda m: m.landmarks(cut0)}
-    times = {(c, k): [] for c in configs for k in cases}
-    mask = pools[1].landmarks(cut0[:1])[0].mask
-    side = {"mask_paste_view": lambda: crops0[0].paste(mask, imgs0[0].shape),
-            "selfie_view": lambda: pools[1].segment_all(imgs0[0])}
-    side_times = {k: [] for k in side}
-    warmup = 3
-    for r in range(warmup + args.repeats):
-        for c in configs:
-            cv2.setNumThreads(c[1])
-            for k, fn in cases.items():
-                if k == "one_view" and c != (1, 1):
-                    continue
+    parts = set(args.parts.split(","))
+    if parts - {"timing", "accuracy", "scale"}:
+        raise SystemExit(f"--parts: unknown {sorted(parts - {'timing', 'accuracy', 'scale'})}")
+    if "timing" in parts:
+        # ---- cost (frame 0's four views, pinned); the configurations interleaved round by round,
+        # so that the load of a shared machine falls on all of them alike
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+        load_before = os.getloadavg()[0]
+        pools = {1: PersonModels(threads=1), 2: PersonModels(threads=2)}
+        configs = ((1, 1), (1, 2), (2, 1), (2, 2))
+        cases = {"one_view": lambda m: observe_person(imgs0[:1], crops0[:1], m),
+                 "frame": lambda m: observe_person(imgs0, crops0, m),
+                 "landmark_net_frame": lambda m: m.landmarks(cut0)}
+        times = {(c, k): [] for c in configs for k in cases}
+        cpu = {(c, k): [] for c in configs for k in cases}
+        mask = pools[1].landmarks(cut0[:1])[0].mask
+        side = {"mask_paste_view": lambda: crops0[0].paste(mask, imgs0[0].shape),
+                "selfie_view": lambda: pools[1].segment_all(imgs0[0])}
+        side_times = {k: [] for k in side}
+        warmup = 3
+        for r in range(warmup + args.repeats):
+            for c in configs:
+                cv2.setNumThreads(c[1])
+                for k, fn in cases.items():
+                    if k == "one_view" and c != (1, 1):
+                        continue
+                    c0, t0 = time.process_time(), time.perf_counter()
+                    fn(pools[c[0]])
+                    if r >= warmup:
+                        times[(c, k)].append(time.perf_counter() - t0)
+                        cpu[(c, k)].append(time.process_time() - c0)
+            cv2.setNumThreads(1)
+            for k, fn in side.items():
                 t0 = time.perf_counter()
-                fn(pools[c[0]])
+                fn()
                 if r >= warmup:
-                    times[(c, k)].append(time.perf_counter() - t0)
-        cv2.setNumThreads(1)
-        for k, fn in side.items():
-            t0 = time.perf_counter()
-            fn()
-            if r >= warmup:
-                side_times[k].append(time.perf_counter() - t0)
-    for m in pools.values():
-        m.close()
-    cv2.setNumThreads(cores)
+                    side_times[k].append(time.perf_counter() - t0)
+        for m in pools.values():
+            m.close()
+        cv2.setNumThreads(cores)
 
-    def ms(x):
-        q1, med, q3 = np.percentile(1e3 * np.asarray(x), [25, 50, 75])
-        return {"median": float(med), "q1": float(q1), "q3": float(q3), "min": float(1e3 * min(x)),
-                "max": float(1e3 * max(x)), "repeats": len(x)}
+        def ms(x):
+            q1, med, q3 = np.percentile(1e3 * np.asarray(x), [25, 50, 75])
+            return {"median": float(med), "q1": float(q1), "q3": float(q3), "min": float(1e3 * min(x)),
+                    "max": float(1e3 * max(x)), "repeats": len(x)}
 
-    timing_rows = []
-    for c in configs:
-        row = {"what": "timing", "workers": c[0], "cv2_threads": c[1], "cores": cores, "views": len(imgs0),
-               "image": f"{imgs0[0].shape[1]}x{imgs0[0].shape[0]}"}
-        for k in cases:
-            if times[(c, k)]:
-                row[k + "_ms"] = ms(times[(c, k)])
-        row["view_ms"] = row["frame_ms"]["median"] / len(imgs0)
-        timing_rows.append(row)
-    side_row = {"what": "timing_parts", "cv2_threads": 1, **{k + "_ms": ms(v) for k, v in side_times.items()},
-                "load_average_before": load_before, "load_average_after": os.getloadavg()[0]}
-    rows += timing_rows + [side_row]
-    flat = [{**r, **{k: r[k]["median"] for k in ("frame_ms", "landmark_net_frame_ms")},
-             "frame_iqr": r["frame_ms"]["q3"] - r["frame_ms"]["q1"],
-             "one_view": r.get("one_view_ms", {}).get("median")} for r in timing_rows]
-    print_table(flat, [("workers", "workers", "d"), ("cv2_threads", "cv2 thr", "d"),
-                       ("frame_ms", "frame ms (4 views)", ".1f"), ("frame_iqr", "iqr", ".1f"),
-                       ("view_ms", "ms/view", ".1f"), ("landmark_net_frame_ms", "net only ms/frame", ".1f"),
-                       ("one_view", "1 view, 1 thread", ".1f")])
-    print(f"mask warp back {side_row['mask_paste_view_ms']['median']:.2f} ms/view, selfie segmentation "
-          f"{side_row['selfie_view_ms']['median']:.1f} ms/view (1 thread); load average {load_before:.1f} -> "
-          f"{side_row['load_average_after']:.1f} on {cores} cores")
+        timing_rows = []
+        for c in configs:
+            row = {"what": "timing", "workers": c[0], "cv2_threads": c[1], "cores": cores, "views": len(imgs0),
+                   "image": f"{imgs0[0].shape[1]}x{imgs0[0].shape[0]}"}
+            for k in cases:
+                if times[(c, k)]:
+                    row[k + "_ms"] = ms(times[(c, k)])
+                    row[k + "_cpu_ms"] = float(1e3 * np.median(cpu[(c, k)]))    # all threads of the process
+            row["view_ms"] = row["frame_ms"]["median"] / len(imgs0)
+            timing_rows.append(row)
+        side_row = {"what": "timing_parts", "cv2_threads": 1, **{k + "_ms": ms(v) for k, v in side_times.items()},
+                    "load_average_before": load_before, "load_average_after": os.getloadavg()[0]}
+        rows += timing_rows + [side_row]
+        flat = [{**r, **{k: r[k]["median"] for k in ("frame_ms", "landmark_net_frame_ms")},
+                 "frame_iqr": r["frame_ms"]["q3"] - r["frame_ms"]["q1"],
+                 "one_view": r.get("one_view_ms", {}).get("median")} for r in timing_rows]
+        print_table(flat, [("workers", "workers", "d"), ("cv2_threads", "cv2 thr", "d"),
+                           ("frame_ms", "frame ms (4 views)", ".1f"), ("frame_iqr", "iqr", ".1f"),
+                           ("view_ms", "ms/view", ".1f"), ("landmark_net_frame_ms", "net only ms/frame", ".1f"),
+                           ("frame_cpu_ms", "CPU ms/frame", ".1f"), ("one_view", "1 view, 1 thread", ".1f")])
+        print(f"mask warp back {side_row['mask_paste_view_ms']['median']:.2f} ms/view, selfie segmentation "
+              f"{side_row['selfie_view_ms']['median']:.1f} ms/view (1 thread); load average {load_before:.1f} -> "
+              f"{side_row['load_average_after']:.1f} on {cores} cores")
 
-    # ---- accuracy at 1/4 scale, crop factor
-    acc_rows = []
-    with PersonModels(workers=2) as models:
-        for factor in (3.5, 4.0, 4.5, 5.0, 5.5, 6.0):
-            errs, free, rel, fits, bad, flips = [], [], [], 0, 0, []
-            for f, imgs, joints in data:
-                crops = joint_crops(joints, factor)
-                views = observe_person(imgs, crops, models)
-                e = offsets(views, joints)
-                ef, flipped = flip_free(views, joints)
-                errs.append(e)
-                free.append(ef)
-                flips += [(f, v) for v in np.flatnonzero(flipped)]
-                rel.append(ef / np.array([c.size for c in crops])[:, None])
-                fits += sum(_body_inside(c, j) for c, j in zip(crops, joints))
-                bad += sum(not v.ok for v in views)
-            E, F, R = np.concatenate(errs), np.concatenate(free), np.concatenate(rel)
-            row = {"what": "accuracy", "scale": 0.25, "factor": factor, "frames": f"0-{frames[-1]} (tuning)",
-                   "views": int(E.shape[0]), "views_not_ok": bad, "body_inside_fraction": fits / E.shape[0],
-                   "views_left_right_swapped": len(flips),
-                   "all_median_px": float(np.nanmedian(E)), "all_p90_px": float(np.nanpercentile(E, 90)),
-                   "flip_free_median_px": float(np.nanmedian(F)), "flip_free_p90_px": float(np.nanpercentile(F, 90))}
-            if factor == TORSO_FACTOR:
-                row["swapped_views"] = [f"frame {f} view {v}" for f, v in flips]
-                row["per_joint_px"] = {j: _stats(E[:, k]) for k, j in enumerate(LIMB_JOINTS)}
-                row["per_joint_flip_free_px"] = {j: _stats(F[:, k]) for k, j in enumerate(LIMB_JOINTS)}
-                row["per_joint_flip_free_of_crop_side"] = {j: _stats(R[:, k]) for k, j in enumerate(LIMB_JOINTS)}
-            acc_rows.append(row)
-    rows += acc_rows
-    print_table(acc_rows, [("factor", "factor", ".1f"), ("views_not_ok", "not ok", "d"),
-                           ("body_inside_fraction", "body inside", ".3f"), ("views_left_right_swapped", "swapped", "d"),
-                           ("all_median_px", "median px", ".2f"), ("all_p90_px", "p90 px", ".2f"),
-                           ("flip_free_median_px", "median px, swaps undone", ".2f"),
-                           ("flip_free_p90_px", "p90 px, swaps undone", ".2f")])
-    chosen = next(r for r in acc_rows if r["factor"] == TORSO_FACTOR)
-    print_table([{"joint": j, **s, **{"f_" + k: v for k, v in chosen["per_joint_flip_free_px"][j].items()}}
-                 for j, s in chosen["per_joint_px"].items()],
-                [("joint", "joint (1/4 scale)", "s"), ("median", "median px", ".2f"), ("p90", "p90 px", ".2f"),
-                 ("f_median", "median, swaps undone", ".2f"), ("f_p90", "p90, swaps undone", ".2f")])
+    if "accuracy" in parts:
+        # ---- accuracy at 1/4 scale, crop factor
+        acc_rows = []
+        with PersonModels(threads=2) as models:
+            for factor in (3.5, 4.0, 4.5, 5.0, 5.5, 6.0):
+                errs, free, rel, fits, bad, flips = [], [], [], 0, 0, []
+                for f, imgs, joints in data:
+                    crops = joint_crops(joints, factor)
+                    views = observe_person(imgs, crops, models)
+                    e = offsets(views, joints)
+                    ef, flipped = flip_free(views, joints)
+                    errs.append(e)
+                    free.append(ef)
+                    flips += [(f, v) for v in np.flatnonzero(flipped)]
+                    rel.append(ef / np.array([c.size for c in crops])[:, None])
+                    fits += sum(_body_inside(c, j) for c, j in zip(crops, joints))
+                    bad += sum(not v.ok for v in views)
+                E, F, R = np.concatenate(errs), np.concatenate(free), np.concatenate(rel)
+                row = {"what": "accuracy", "scale": 0.25, "factor": factor, "frames": f"0-{frames[-1]} (tuning)",
+                       "views": int(E.shape[0]), "views_not_ok": bad, "body_inside_fraction": fits / E.shape[0],
+                       "views_left_right_swapped": len(flips),
+                       "all_median_px": float(np.nanmedian(E)), "all_p90_px": float(np.nanpercentile(E, 90)),
+                       "flip_free_median_px": float(np.nanmedian(F)), "flip_free_p90_px": float(np.nanpercentile(F, 90))}
+                if factor == TORSO_FACTOR:
+                    row["swapped_views"] = [f"frame {f} view {v}" for f, v in flips]
+                    row["per_joint_px"] = {j: _stats(E[:, k]) for k, j in enumerate(LIMB_JOINTS)}
+                    row["per_joint_flip_free_px"] = {j: _stats(F[:, k]) for k, j in enumerate(LIMB_JOINTS)}
+                    row["per_joint_flip_free_of_crop_side"] = {j: _stats(R[:, k]) for k, j in enumerate(LIMB_JOINTS)}
+                acc_rows.append(row)
+        rows += acc_rows
+        print_table(acc_rows, [("factor", "factor", ".1f"), ("views_not_ok", "not ok", "d"),
+                               ("body_inside_fraction", "body inside", ".3f"), ("views_left_right_swapped", "swapped", "d"),
+                               ("all_median_px", "median px", ".2f"), ("all_p90_px", "p90 px", ".2f"),
+                               ("flip_free_median_px", "median px, swaps undone", ".2f"),
+                               ("flip_free_p90_px", "p90 px, swaps undone", ".2f")])
+        chosen = next(r for r in acc_rows if r["factor"] == TORSO_FACTOR)
+        print_table([{"joint": j, **s, **{"f_" + k: v for k, v in chosen["per_joint_flip_free_px"][j].items()}}
+                     for j, s in chosen["per_joint_px"].items()],
+                    [("joint", "joint (1/4 scale)", "s"), ("median", "median px", ".2f"), ("p90", "p90 px", ".2f"),
+                     ("f_median", "median, swaps undone", ".2f"), ("f_p90", "p90, swaps undone", ".2f")])
 
-    # ---- input scale (every 5th frame), offsets in full-resolution px
-    scale_rows = []
-    with PersonModels(workers=2) as models:
-        for scale in (0.5, 0.25, 0.125):
-            errs = []
-            for f, imgs, joints in reference_views(frames[::5], scale):
-                errs.append(flip_free(observe_person(imgs, joint_crops(joints), models), joints)[0] / scale)
-            E = np.concatenate(errs)     # left/right swaps undone
-            scale_rows.append({"what": "scale", "scale": scale, "frames": f"0-{frames[-1]} every 5th (tuning)",
-                               "image": f"{imgs[0].shape[1]}x{imgs[0].shape[0]}",
-                               "median_fullres_px": float(np.nanmedian(E)),
-                               "p90_fullres_px": float(np.nanpercentile(E, 90)), "not_ok": int(np.isnan(E[:, 0]).sum())})
-    rows += scale_rows
-    print_table(scale_rows, [("scale", "scale", ".3f"), ("image", "image", "s"),
-                             ("median_fullres_px", "median px (full res)", ".1f"),
-                             ("p90_fullres_px", "p90 px (full res)", ".1f"), ("not_ok", "not ok", "d")])
+    if "scale" in parts:
+        # ---- input scale (every 5th frame), offsets in full-resolution px
+        scale_rows = []
+        with PersonModels(threads=2) as models:
+            for scale in (0.5, 0.25, 0.125):
+                errs = []
+                for f, imgs, joints in reference_views(frames[::5], scale):
+                    errs.append(flip_free(observe_person(imgs, joint_crops(joints), models), joints)[0] / scale)
+                E = np.concatenate(errs)     # left/right swaps undone
+                scale_rows.append({"what": "scale", "scale": scale, "frames": f"0-{frames[-1]} every 5th (tuning)",
+                                   "image": f"{imgs[0].shape[1]}x{imgs[0].shape[0]}",
+                                   "median_fullres_px": float(np.nanmedian(E)),
+                                   "p90_fullres_px": float(np.nanpercentile(E, 90)), "not_ok": int(np.isnan(E[:, 0]).sum())})
+        rows += scale_rows
+        print_table(scale_rows, [("scale", "scale", ".3f"), ("image", "image", "s"),
+                                 ("median_fullres_px", "median px (full res)", ".1f"),
+                                 ("p90_fullres_px", "p90 px (full res)", ".1f"), ("not_ok", "not ok", "d")])
     if args.json:
         meta = metadata()
         meta["note"] = ("frames 0-49 of the balancing trial are tuning frames (crop factor chosen on them); "

@@ -33,7 +33,7 @@ BONES = (("shoulder_l", "elbow_l"), ("elbow_l", "wrist_l"), ("shoulder_r", "elbo
 
 @pytest.fixture(scope="module")
 def models():
-    with PersonModels(workers=2) as m:
+    with PersonModels(threads=2) as m:
         yield m
 
 
@@ -226,7 +226,9 @@ def test_bad_input_is_refused_with_the_shape(models):
     with pytest.raises(ValueError, match="x1 > x0"):
         Crop.from_box(5, 5, 5, 10)
     with pytest.raises(FileNotFoundError, match="missing"):
-        PersonModels(workers=1, model_dir="/nonexistent")
+        PersonModels(threads=1, model_dir="/nonexistent")
+    with pytest.raises(ValueError, match="threads must be an int >= 1, got 0"):
+        PersonModels(threads=0)
     assert isinstance(PersonView.failed("no crop", None, img.shape), PersonView)
 
 

@@ -150,21 +150,24 @@ class _Slot:
 
 
 class PersonModels:
-    """Both networks, loaded once. ``workers`` network copies run views concurrently (each on
-    one OpenCV thread when ``workers > 1``); ``threads`` is what ``cv2.setNumThreads`` is set to
-    when given (OpenCV's thread count is process-wide)."""
+    """Both networks, loaded once.
 
-    def __init__(self, workers: int = 2, threads: int | None = None, model_dir: str | Path | None = None):
-        if workers < 1:
-            raise ValueError(f"workers must be >= 1, got {workers}")
+    threads: the cores the views are spread over: one network copy per thread runs one view at
+    a time in a thread pool (OpenCV releases the GIL in ``forward``), each with reused input
+    buffers. OpenCV's own thread count (``cv2.setNumThreads``, process-wide) is left as it is;
+    ``bench.person`` measures the combinations. ``model_dir``: another folder with the two
+    ``.tflite`` files (default: the copies shipped in ``swarmcap/data/models/mediapipe``).
+    """
+
+    def __init__(self, threads: int = 2, model_dir: str | Path | None = None):
+        if not (isinstance(threads, int) and threads >= 1):
+            raise ValueError(f"threads must be an int >= 1, got {threads!r}")
         folder = Path(model_dir) if model_dir is not None else MODEL_DIR
         paths = [folder / LANDMARK_MODEL, folder / SELFIE_MODEL]
         for p in paths:
             if not p.is_file():
                 raise FileNotFoundError(f"{p}: BlazePose / selfie model missing (see {folder / 'SOURCE.md'})")
-        if threads is not None:
-            cv2.setNumThreads(int(threads))
-        self.workers = int(workers)
+        self.threads = self.workers = threads
         self._slots: queue.SimpleQueue[_Slot] = queue.SimpleQueue()
         for _ in range(self.workers):
             self._slots.put(_Slot(paths[0]))
