@@ -20,6 +20,10 @@ and ``--serial`` (the baseline, same run), ``--repeats`` times; medians are repo
 beside the medians of the per-frame split in each run's ``summary.json``.
 
     python -m swarmcap.bench.frame --end-to-end --json frame_e2e.json
+
+``--end-to-end --recording DIR --evidence background,keypoints,all`` tracks a real recording
+(from its reference start) with each evidence setting in the same run, and reports each
+run's median end-to-end wall time per frame (the start excluded).
 """
 from __future__ import annotations
 
@@ -34,7 +38,8 @@ from .common import metadata, print_table, write_json
 
 
 def _track_process(take: str, out: str, frames: int, scale: float, args, serial: bool,
-                   launcher: list[str] | None = None) -> tuple[float, dict]:
+                   launcher: list[str] | None = None, evidence: str | None = None,
+                   init: str | None = None) -> tuple[float, dict]:
     """Wall seconds of one ``swarmcap track`` process and its summary.json."""
     import json
     import os
@@ -50,6 +55,10 @@ def _track_process(take: str, out: str, frames: int, scale: float, args, serial:
            "--scale", divisor, "--frames", str(frames), "--seed", "0"]
     if serial:
         cmd.append("--serial")
+    if evidence:
+        cmd += ["--evidence", evidence]
+    if init:
+        cmd += ["--init", init]
     shutil.rmtree(out, ignore_errors=True)
     t0 = time.perf_counter()
     done = subprocess.run(cmd, capture_output=True, text=True, env=os.environ.copy())
@@ -70,6 +79,8 @@ def end_to_end(args) -> int:
 
     rows = []
     work = tempfile.mkdtemp(prefix="swarmcap-e2e-")
+    if args.recording:
+        return _recording(args, work)
     for fmt in [f.strip() for f in args.formats.split(",") if f.strip()]:
         # "mp4": H.264 as cameras deliver it; "mpeg4": mp4 of MPEG-4 part 2 (OpenCV's "mp4v")
         folder = standard_take(args.take, args.cache, render_scale=1.0, image_format="mp4" if fmt == "mpeg4" else fmt,
@@ -123,6 +134,52 @@ def end_to_end(args) -> int:
     return 0
 
 
+def _recording(args, work: str) -> int:
+    """A recording folder (``--recording``: a Pose2Sim trial) tracked whole, from its
+    reference start where it has one, with each ``--evidence`` setting, streamed and
+    ``--serial``, ``--repeats`` times: the median over frames of each run's end-to-end wall
+    time (``summary.json``: from one frame's estimate to the next, decoding, observation and
+    the person models included, the start excluded) and its split."""
+    import shutil
+
+    from swarmcap.track.config import scale_argument
+
+    folder = Path(args.recording)
+    init = folder / "reference_frames_0-49.trc"
+    rows = []
+    for scale in [scale_argument(x) for x in args.scales.split(",")]:
+        for evidence in [e.strip() for e in args.evidence.split(",") if e.strip()]:
+            for mode, serial in (("serial", True), ("streamed", False)):
+                walls, summaries = [], []
+                for r in range(args.repeats):
+                    frames = args.frames or 10 ** 6
+                    _, summary = _track_process(str(folder), f"{work}/run", frames, scale, args, serial,
+                                                evidence=evidence, init=str(init) if init.exists() else None)
+                    summaries.append(summary["ms_per_frame"])
+                    walls.append(summary["ms_per_frame"]["wall"])
+                    print(f"  {folder.name} 1/{1 / scale:g} {evidence} {mode} run {r}: {walls[-1]:.1f} ms/frame "
+                          f"(median wall over {summary['frames']} frames)", flush=True)
+
+                def med(key):
+                    vals = [s_[key] for s_ in summaries if s_.get(key) is not None]
+                    return float(np.median(vals)) if vals else None
+
+                rows.append({"recording": folder.name, "evidence": evidence, "scale": scale, "pipeline": mode,
+                             "repeats": args.repeats, "algorithm": args.algorithm, "particles": args.particles,
+                             "iterations": args.iterations, "summary_wall_ms": float(np.median(walls)),
+                             "summary_wall_ms_runs": walls, "summary_read_ms": med("read"),
+                             "summary_observation_ms": med("observation"),
+                             "summary_optimisation_ms": med("optimisation")})
+    shutil.rmtree(work, ignore_errors=True)
+    print_table(rows, [("evidence", "evidence", "s"), ("pipeline", "pipeline", "s"),
+                       ("summary_wall_ms", "wall ms/frame", ".1f"), ("summary_read_ms", "read", ".1f"),
+                       ("summary_observation_ms", "observation + person", ".1f"),
+                       ("summary_optimisation_ms", "optimisation", ".1f")])
+    if args.json:
+        write_json(args.json, rows, metadata(), "frame_recording")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     from swarmcap.track.config import TrackerConfig
     from swarmcap.lab.standard_takes import standard_take
@@ -139,6 +196,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--short", type=int, default=4, help="end to end: frames of the short run whose time is subtracted")
     p.add_argument("--baseline", help="end to end: also run this command's `track` (e.g. an older checkout's "
                                       "swarmcap script), as a baseline in the same run")
+    p.add_argument("--recording", help="end to end: a recording folder (e.g. the bundled Pose2Sim trial) "
+                                        "instead of a lab take")
+    p.add_argument("--evidence", default="background",
+                   help="end to end on --recording: comma-separated --evidence settings (default background)")
     p.add_argument("--repeats", type=int, default=2, help="passes over the frames")
     p.add_argument("--warmup", type=int, default=2, help="untimed frames first")
     p.add_argument("--scales", default=None,
