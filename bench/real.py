@@ -21,7 +21,9 @@ The reference's keypoints are image landmarks, not joint centres: the offset bet
 them and the model is measured on frame 0, where the first run starts, as (a) the
 residual of the body and pose fitted to the reference (what the model's geometry cannot
 follow) and (b) the distance per joint after tracking frame 0 (where the silhouettes put
-each joint against its landmark). Nothing is tuned on frames past 0 of the reference.
+each joint against its landmark). The reference-start run fits the body to frame 0 only.
+This trial is not held out: settings were chosen by scoring runs against the reference's
+frames 0-49 (:data:`TUNED_ON`, printed with every run), so its figures are tuning figures.
 Where the rest of the error lies is measured by ``fitness_gap``: the floor of the run's
 body fitted to the reference on every frame, and whether f(x) prefers the tracked pose
 to that fit (then the optimiser found the fitness minimum, and the gap is in the
@@ -41,6 +43,11 @@ from typing import Sequence
 import numpy as np
 
 from .common import metadata, print_table, write_json
+
+#: What was chosen on this recording by scoring against the reference (frames 0-49).
+TUNED_ON = ("[init] headings, hypotheses and rounds (raised after scoring against the reference)",
+            "the width-fit grid (swarmcap.track.shape.GRID)")
+TUNED_LINE = "tuned on this trial (frames 0-49 of the reference): " + "; ".join(TUNED_ON)
 
 LIMBS = ("hip_l", "hip_r", "knee_l", "knee_r", "ankle_l", "ankle_r", "shoulder_l", "shoulder_r", "elbow_l",
          "elbow_r", "wrist_l", "wrist_r")
@@ -231,6 +238,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"{len(gap['frames'])} frames (mean {np.mean(gap['tracked_fitness']):.4f} against "
                 f"{np.mean(gap['reference_fit_fitness']):.4f})")
     print(gap_line)
+    print(TUNED_LINE)
     if args.markdown:
         import io
 
@@ -239,6 +247,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("", file=buf)
         print_table(joint_rows, jcols, file=buf)
         print(gap_line, file=buf)
+        print(TUNED_LINE, file=buf)
         Path(args.markdown).parent.mkdir(parents=True, exist_ok=True)
         Path(args.markdown).write_text(buf.getvalue())
     if args.json:

@@ -1,9 +1,9 @@
-"""Malformed input, as a user meets it: the README's table of bad input, case by case.
+"""Malformed input, as a user meets it: the table of bad input in docs/bad-input.md, case by case.
 
 Each case makes its bad input, runs the command as the console script does
 (``swarmcap.app.cli.main``), and checks the exit code, that the message names the
 file, line, frame or option, and that nothing is left at the output path (no
-half-written file, no temporary file). The README's table must show each case's message.
+half-written file, no temporary file). That table must show each case's message.
 """
 import os
 from pathlib import Path
@@ -15,7 +15,7 @@ from runfactory import write_run
 from swarmcap.app.cli import main
 from swarmcap.world.recordings import bundled_recording
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+BAD_INPUT_DOC = Path(__file__).resolve().parents[1] / "docs" / "bad-input.md"
 QCA = bundled_recording("pose2sim_balancing") / "calibration" / "Calib.qca.txt"
 GOOD_TOML = """[cam_0]
 name = "a"
@@ -245,8 +245,8 @@ def test_bad_input_gets_a_clear_error_and_leaves_nothing(tmp_path, capsys, make,
 
 
 @pytest.mark.parametrize("make,code,message", CASES, ids=[c[0].__name__[5:] for c in CASES])
-def test_the_readme_table_shows_each_case(make, code, message):
-    text = README.read_text()
+def test_the_docs_table_shows_each_case(make, code, message):
+    text = BAD_INPUT_DOC.read_text()
     row = next((ln for ln in text.splitlines() if ln.startswith("| ") and message.replace("|", "\\|") in ln), None)
-    assert row is not None, f"README's bad-input table lacks: {message}"
+    assert row is not None, f"docs/bad-input.md's table lacks: {message}"
     assert row.rstrip().endswith(f"| {code} |"), row

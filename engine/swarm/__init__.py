@@ -11,7 +11,7 @@ What each one is:
   bests), but gives neither the pool's size nor the quantisation nor how particles use
   it, so that algorithm is not reconstructed here; the paper's own pool is RAPSO's
   record G. Because u^alpha is monotone, the smoothing alone cannot change APSO's
-  choices, and on the lab takes APSO does not beat PSO (README, Accuracy): a
+  choices, and on the lab takes APSO does not beat PSO (docs/benchmarks.md, Accuracy): a
   measured finding about this annealing of omega, not a claim about [11].
 - RAPSO: lines 1-19 of the pseudo-code (:mod:`.rapso`).
 - APF: Deutscher and Reid's annealed particle filter, as a baseline at equal evaluations.
@@ -60,9 +60,9 @@ iterations, 30 frames), with smoothing = "improved": mean RMS error over seeds 1
 PSO 0.096, APSO 0.097, RAPSO 0.086 (RAPSO better than PSO on 95 % of seeds); with
 "every", RAPSO 0.088 (better than PSO on 90 %). Without noise PSO was best (0.029 vs
 APSO 0.034, RAPSO 0.036); APSO did not robustly beat PSO in any setting tried.
-smoothing = "every" and loop = "1..K" were chosen on the four lab takes (RAPSO 300x20,
-10 seeds, mean joint error 25.9 mm against 29.4 mm for "improved"; "0..K" at equal
-evaluations 25.7 mm, within the seed noise): README, "Two readings of the pseudo-code".
+smoothing = "every" and loop = "1..K" were chosen on the four lab walks (CMU 02_01 and
+OpenSim, RAPSO 300x20, 10 seeds); the figures are in docs/benchmarks.md, "Two readings of
+the pseudo-code" (generated from bench/results/rapso_*.json).
 """
 from __future__ import annotations
 

@@ -3,8 +3,8 @@
 Per iteration k = 1..K, or k = 0..K with ``loop = "0..K"`` (the initialisation, lines
 1-6, uses alpha_0):
   8.  omega_k from eq. (2);
-  9.  s = linear scaling of the smoothed personal-best fitness u~ to [0, 1]; u~ as line 18
-      left it ("improved", default), or every u^alpha_k recomputed now ("every");
+  9.  s = linear scaling of the smoothed personal-best fitness u~ to [0, 1]; every u~
+      recomputed now as u^alpha_k ("every", default), or u~ as line 18 left it ("improved");
   10. weights w = exp(-beta s) ("exp", default) or w = 1 - s ("linear"); lower is better;
   11. normalise;
   12. draw the record G of personal bests p by the weights (systematic resampling by

@@ -1,0 +1,472 @@
+"""The figure tables of the docs, generated from ``bench/results/*.json``.
+
+``python -m swarmcap.bench.tables`` rewrites every block between ``<!-- tables:NAME -->``
+and ``<!-- /tables:NAME -->`` in README.md and docs/*.md with the table NAME made from the
+committed result files, each with the commit, CPU and file it came from;
+``--check`` only reports the blocks that differ (exit 1), as the tests do. A table is
+never typed by hand, so it cannot drift from its JSON.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import statistics
+import sys
+from pathlib import Path
+from typing import Callable
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "bench" / "results"
+DOCUMENTS = ("README.md", "docs/*.md")
+BLOCK = re.compile(r"(<!-- tables:([a-z0-9_]+) -->\n)(.*?)(<!-- /tables:\2 -->)", re.S)
+
+TAKES = ("cmu_straight", "cmu_diagonal", "opensim_straight", "opensim_diagonal", "cmu49_straight", "cmu49_diagonal")
+WALKS = TAKES[:4]
+TAKE_NAMES = {"cmu_straight": "CMU straight", "cmu_diagonal": "CMU diagonal", "opensim_straight": "OpenSim straight",
+              "opensim_diagonal": "OpenSim diagonal", "cmu49_straight": "CMU 49_19 straight",
+              "cmu49_diagonal": "CMU 49_19 diagonal"}
+ALGORITHMS = ("pso", "apso", "rapso", "apf")
+
+
+class Results:
+    """The result files under ``root``, read once each; links are written relative to the document."""
+
+    def __init__(self, root: Path = RESULTS) -> None:
+        self.root = root
+        self._cache: dict[str, dict] = {}
+
+    def __call__(self, name: str) -> dict:
+        if name not in self._cache:
+            path = self.root / name
+            try:
+                self._cache[name] = json.loads(path.read_text())
+            except (OSError, ValueError) as exc:
+                raise SystemExit(f"{path}: unreadable result file ({exc})") from exc
+        return self._cache[name]
+
+
+def short(commit: str | None) -> str:
+    if not commit:
+        return "unknown"
+    dirty = commit.endswith("+dirty")
+    return commit[:7] + (" (uncommitted edits)" if dirty else "")
+
+
+def source(results: Results, prefix: str, *names: str, command: str | None = None, commit: str | None = None) -> str:
+    """The line under a table: file links, commit(s), CPU, threads, and the command."""
+    metas = [results(n).get("metadata", {}) for n in names]
+    commits = sorted({short(commit or m.get("commit")) for m in metas})
+    run_commits = sorted({short(c) for m in metas for c in m.get("run_commits", [])})
+    cpus = sorted({f"{m['cpu']}, {m.get('cpus', '?')} cores" for m in metas if m.get("cpu")})
+    threads = sorted({str(m["threads"]) for m in metas if m.get("threads")})
+    links = ", ".join(f"[{n}]({prefix}bench/results/{n})" for n in names)
+    line = f"From {links}; commit {', '.join(commits)}"
+    if run_commits and run_commits != commits:
+        line += f" (runs made at {', '.join(run_commits)}"
+        codes = sorted({m["code"] for m in metas if m.get("code")})
+        line += f", code digest {', '.join(codes)})" if codes else ")"
+    if cpus:
+        line += f"; CPU {'; '.join(cpus)}"
+    if threads:
+        line += f", PoCL threads: {'/'.join(threads)}"
+    line += "."
+    if command:
+        line += f" `{command}`"
+    return line
+
+
+def table(header: list[str], rows: list[list]) -> str:
+    out = ["| " + " | ".join(header) + " |", "| " + " | ".join("---" for _ in header) + " |"]
+    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def cell(row: dict | None) -> str:
+    return "-" if row is None else f"{row['mean_mm']:.1f} ± {row['std_mm']:.1f}"
+
+
+def by_take(data: dict, **match) -> dict[str, dict]:
+    return {r["take"]: r for r in data["rows"] if all(r.get(k) == v for k, v in match.items())}
+
+
+def chosen_on(take: str, data: dict) -> str:
+    """What was chosen (tuned) on a take: the JSON's ``chosen``, else the take list's, else not recorded."""
+    for row in data.get("rows", []):
+        if row.get("take") == take and "chosen" in row:
+            return _chosen_text(row["chosen"])
+    meta_takes = data.get("metadata", {}).get("takes")
+    if isinstance(meta_takes, dict) and isinstance(meta_takes.get(take), dict) and "chosen" in meta_takes[take]:
+        return _chosen_text(meta_takes[take]["chosen"])
+    try:
+        from swarmcap.lab import standard_takes
+    except ImportError:
+        return "not recorded"
+    entry = getattr(standard_takes, "STANDARD_TAKES", {}).get(take)
+    if entry is not None and hasattr(entry, "chosen"):
+        return _chosen_text(entry.chosen)
+    chosen = getattr(standard_takes, "CHOSEN", None)
+    if isinstance(chosen, dict) and take in chosen:
+        return _chosen_text(chosen[take])
+    return "not recorded"
+
+
+def _chosen_text(chosen) -> str:
+    return ", ".join(chosen) if chosen else "nothing (held out)"
+
+
+# --- the tables -------------------------------------------------------------------------------------------------
+
+def t_takes(r: Results, prefix: str) -> str:
+    data = r("accuracy.json")
+    rows = [[TAKE_NAMES[t], f"`{t}`", chosen_on(t, data)] for t in TAKES]
+    return table(["take", "name", "chosen on this take"], rows) + "\n\n" + source(r, prefix, "accuracy.json")
+
+
+def t_accuracy(r: Results, prefix: str) -> str:
+    data = r("accuracy.json")
+    budgets = sorted({(x["particles"], x["iterations"]) for x in data["rows"]})
+    rows = []
+    for alg in ALGORITHMS:
+        for p, k in budgets:
+            cells = by_take(data, algorithm=alg, particles=p, iterations=k)
+            if cells:
+                rows.append([alg.upper(), p, k] + [cell(cells.get(t)) for t in TAKES])
+    seeds = sorted({x["seeds"] for x in data["rows"]})
+    note = (f"mm, mean ± std over frames, averaged over {'/'.join(map(str, seeds))} seeds; "
+            f"take scale {data['metadata'].get('scale')}, 480x270 working images.")
+    return (table(["algorithm", "particles", "it."] + [TAKE_NAMES[t] for t in TAKES], rows) + "\n\n" + note + "\n"
+            + source(r, prefix, "accuracy.json",
+                     command="python -m swarmcap.bench.accuracy --json bench/results/accuracy.json"))
+
+
+def t_accuracy_rapso(r: Results, prefix: str) -> str:
+    data = r("accuracy.json")
+    cells = by_take(data, algorithm="rapso", particles=300, iterations=20)
+    rows = [[TAKE_NAMES[t], f"{c['mean_mm']:.1f}", f"{c['seed_spread_mm']:.1f}", f"{c['max_frame_mm']:.0f}",
+             f"{c['wrists_mm']:.1f}", f"{c['elbows_mm']:.1f}", chosen_on(t, data)]
+            for t in TAKES if (c := cells.get(t))]
+    return (table(["take", "mean mm", "seed spread mm", "worst frame mm", "wrists mm", "elbows mm",
+                   "chosen on this take"], rows)
+            + "\n\nRAPSO 300x20. Seed spread: largest minus smallest per-seed mean.\n"
+            + source(r, prefix, "accuracy.json"))
+
+
+def _walk_mean(cells: dict) -> float:
+    return statistics.fmean(cells[t]["mean_mm"] for t in WALKS)
+
+
+def t_rapso_readings(r: Results, prefix: str) -> str:
+    files = [("improved", "1..K", "rapso_improved_1K.json"), ("improved", "0..K", "rapso_improved_0K.json"),
+             ("improved", "0..K", "rapso_improved_0K_300x19.json"), ("every", "1..K", "rapso_every_1K.json"),
+             ("every", "0..K", "rapso_every_0K.json"), ("every", "0..K", "rapso_every_0K_300x19.json")]
+    rows = []
+    for smoothing, loop, name in files:
+        cells = by_take(r(name))
+        any_row = next(iter(cells.values()))
+        rows.append([smoothing, loop, f"{any_row['particles']}x{any_row['iterations']}", any_row["evaluations"]]
+                    + [cell(cells.get(t)) for t in WALKS]
+                    + [f"{_walk_mean(cells):.1f}", f"{max(c['max_frame_mm'] for c in cells.values()):.0f}"])
+    return (table(["smoothing", "loop", "particles x K", "evaluations per frame"] + [TAKE_NAMES[t] for t in WALKS]
+                  + ["mean of the four", "worst frame"], rows)
+            + "\n\nRAPSO, 10 seeds per take, mm.\n" + source(r, prefix, *(f for _, _, f in files)))
+
+
+def t_swarms(r: Results, prefix: str) -> str:
+    base = by_take(r("accuracy.json"), algorithm="rapso", particles=300, iterations=20)
+    rows = [["1 swarm of 300, centre g_{t-1}", base[WALKS[0]]["seeds"]] + [cell(base.get(t)) for t in WALKS]]
+    for s in (2, 4, 8):
+        cells = by_take(r(f"accuracy_swarms{s}.json"))
+        rows.append([f"{s} sub-swarms", next(iter(cells.values()))["seeds"]] + [cell(cells.get(t)) for t in WALKS])
+    cells = by_take(r("accuracy_velocity.json"))
+    rows.append(["1 x 300, constant-velocity centre", next(iter(cells.values()))["seeds"]]
+                + [cell(cells.get(t)) for t in WALKS])
+    return (table(["setting", "seeds"] + [TAKE_NAMES[t] for t in WALKS], rows) + "\n\nRAPSO 300x20, one process, mm.\n"
+            + source(r, prefix, "accuracy.json", "accuracy_swarms2.json", "accuracy_swarms4.json",
+                     "accuracy_swarms8.json", "accuracy_velocity.json"))
+
+
+def t_edge_tuning(r: Results, prefix: str) -> str:
+    files = [("Canny edges of the whole image", "none.json"), ("edges within 20 px of the silhouette", "band20.json"),
+             ("edges within 40 px (the default)", "band40.json"), ("edges within 80 px", "band80.json"),
+             ("40 px, Σ0 of shoulders 0.30, elbows 0.35 rad", "sig.json"), ("40 px, edge weight w2 = 2", "w2.json"),
+             ("40 px, d_max = 8 px", "dmax.json"), ("40 px, Canny thresholds 20 / 60", "canny.json"),
+             ("40 px, Canny thresholds 60 / 160", "canny_hi.json")]
+    rows = []
+    for label, name in files:
+        c = by_take(r(f"tuning/{name}"))
+        s, d = c["cmu_straight"], c["cmu_diagonal"]
+        rows.append([label, f"{s['mean_mm']:.1f} ({s['max_frame_mm']:.0f})", f"{d['mean_mm']:.1f} ({d['max_frame_mm']:.0f})",
+                     f"{s['wrists_mm']:.1f} / {d['wrists_mm']:.1f}", f"{s['elbows_mm']:.1f} / {d['elbows_mm']:.1f}"])
+    return (table(["setting", "CMU straight", "CMU diagonal", "wrists", "elbows"], rows)
+            + "\n\nRAPSO 300x20, 3 seeds; mean mm (worst frame); wrists and elbows straight / diagonal.\n"
+            + source(r, prefix, *(f"tuning/{n}" for _, n in files)))
+
+
+def t_arms_band(r: Results, prefix: str) -> str:
+    whole, band = by_take(r("accuracy_arms_band0.json")), by_take(r("accuracy_arms_band40.json"))
+    data = r("accuracy.json")
+    rows = [[TAKE_NAMES[t], chosen_on(t, data), cell(whole.get(t)), cell(band.get(t)), f"{band[t]['wrists_mm']:.1f}",
+             f"{band[t]['elbows_mm']:.1f}", f"{band[t]['max_frame_mm']:.0f}"] for t in TAKES if t in band]
+    return (table(["take", "chosen on this take", "edges: whole image", "edges: 40 px band", "wrists (band)",
+                   "elbows (band)", "worst frame (band)"], rows)
+            + "\n\nRAPSO 300x20, 5 seeds, mm.\n" + source(r, prefix, "accuracy_arms_band0.json", "accuracy_arms_band40.json"))
+
+
+def t_real(r: Results, prefix: str) -> str:
+    data = r("real.json")
+    rows = [[x["run"], x["joints"], f"{x['mean']:.1f}", f"{x['spread']:.1f}", f"{x['std']:.1f}", f"{x['worst']:.1f}",
+             x["reinit"], x["frames"], f"{x['ms']:.1f}", f"{x['start_s']:.1f}", f"{x['track_ms']:.1f}",
+             f"{x['decode_ms']:.1f}"] for x in data["rows"]]
+    gap = data["metadata"]["fitness_gap"]
+    note = (f"The run's body fitted to the reference on every frame (the floor): {gap['floor_mean_mm']:.1f} mm; the "
+            f"tracked pose has the lower f(x) on {gap['frames_tracked_scores_lower']} of {len(gap['frames'])} frames "
+            f"scored (mean {statistics.fmean(gap['tracked_fitness']):.4f} against "
+            f"{statistics.fmean(gap['reference_fit_fitness']):.4f}).")
+    return (table(["run", "joints", "mean mm", "seed spread", "std over frames", "worst frame mm", "re-inits", "frames",
+                   "wall ms/frame", "of which start s", "tracking ms/frame", "decode-only ms/frame"], rows)
+            + "\n\n" + note + "\n" + source(r, prefix, "real.json",
+                                            command="python -m swarmcap.bench.real --json bench/results/real.json"))
+
+
+def t_real_joints(r: Results, prefix: str) -> str:
+    meta = r("real.json")["metadata"]
+    runs = list(meta["results"])
+    off = meta["frame0_offsets"]
+    joints = list(off["fit_residual_mm"])
+    rows = []
+    for j in joints:
+        per_run = [statistics.fmean(s["raw"]["per_joint_mm"][j] for s in meta["results"][n]["seeds"]) for n in runs]
+        rows.append([j] + [f"{v:.1f}" for v in per_run] + [f"{off['fit_residual_mm'][j]:.1f}",
+                                                          f"{off['tracked_frame0_mm'][j]:.1f}"])
+    return (table(["joint"] + [f"{n} mm" for n in runs] + ["frame-0 fit residual", "frame 0 tracked"], rows)
+            + "\n\n" + source(r, prefix, "real.json"))
+
+
+def t_parsec(r: Results, prefix: str) -> str:
+    data = r("parsec.json")
+    rows = [[x["what"], " / ".join(f"{x[f'view{v}']:.2f}" for v in range(1, 5)), f"{x['mean']:.3f}",
+             f"{x['worst_segment']:.1f}"] for x in data["rows"] if x["frame"] == 0 and x.get("seed") is None]
+    return (table(["pose (frame 0)", "views 1-4", "mean", "worst segment"], rows)
+            + "\n\nShare of limb axis points that project onto the real FG masks.\n"
+            + source(r, prefix, "parsec.json", command="python -m swarmcap.bench.parsec --seeds 5 --json bench/results/parsec.json"))
+
+
+def t_parsec_tracked(r: Results, prefix: str) -> str:
+    tracked = [x for x in r("parsec.json")["rows"] if x.get("seed") is not None]
+    groups: dict[tuple, list] = {}
+    for x in tracked:
+        groups.setdefault((x["scale"], x["frame"]), []).append(x)
+    rows = []
+    for (scale, frame), xs in sorted(groups.items(), key=lambda kv: (-len(kv[0][0]), kv[0][0], kv[0][1])):
+        better = sum(x["f_tracked"] < x["f_start"] for x in xs)
+        rows.append([scale, frame, f"{xs[0]['f_start']:.4f}", f"{statistics.fmean(x['f_tracked'] for x in xs):.4f}",
+                     f"{better} of {len(xs)} seeds", f"{statistics.fmean(x['mean'] for x in xs):.3f}"])
+    return (table(["scale", "frame", "f(x) of the start pose", "f(x) tracked (mean)", "better than the start",
+                   "limb points on the masks"], rows)
+            + "\n\nRAPSO 300x20 from the masks; lower f(x) is better.\n" + source(r, prefix, "parsec.json"))
+
+
+def t_kernels(r: Results, prefix: str) -> str:
+    data = r("kernels_review.json")
+    rows = [[x["resolution"], x["stage"], x["hypotheses"], f"{x['median_ms']:.1f}", f"{x['cpu_ms']:.1f}",
+             _rate(x["hypotheses_per_s"])] for x in data["rows"] if x.get("stage")]
+    return (table(["resolution", "stage", "hypotheses", "ms (median)", "CPU ms", "hypotheses/s"], rows)
+            + "\n\n4 views. " + source(r, prefix, "kernels_review.json",
+                                       command="python -m swarmcap.bench.kernels --json bench/results/kernels_review.json"))
+
+
+def _rate(per_s: float) -> str:
+    return f"{per_s / 1e3:.0f}k" if per_s >= 1e4 else f"{per_s:.0f}"
+
+
+def t_frame_e2e(r: Results, prefix: str) -> str:
+    data = r("frame_e2e_quiet.json")
+    fmt = {"mp4": "4 x H.264 mp4", "mpeg4": "4 x MPEG-4 part 2 mp4", "jpeg": "JPEG files"}
+    rows = []
+    for f, label in fmt.items():
+        x = {y["pipeline"]: y for y in data["rows"] if y["format"] == f}
+        if "serial" in x and "streamed" in x:
+            s = x["streamed"]
+            rows.append([label, f"{x['serial']['process_ms_per_frame']:.1f}", f"**{s['process_ms_per_frame']:.1f}**",
+                         f"{s['summary_wall_ms']:.1f} ({s['summary_read_ms']:.1f} / {s['summary_observation_ms']:.1f} / "
+                         f"{s['summary_optimisation_ms']:.1f})"])
+    return (table(["take stored as", "`--serial` ms/frame", "streamed", "streamed, summary.json `wall` "
+                   "(read / observation / optimisation)"], rows)
+            + "\n\nRAPSO 300x20 at 480x270, 72 frames, whole processes, start-up subtracted, median of 2 runs.\n"
+            + source(r, prefix, "frame_e2e_quiet.json",
+                     command="python -m swarmcap.bench.frame --end-to-end --formats mp4,mpeg4,jpeg --repeats 2 "
+                             "--json bench/results/frame_e2e_quiet.json"))
+
+
+def _cluster_source(r: Results, prefix: str, part: str) -> str:
+    prov = r("cluster.json")["results"]["provenance"].get(part, {})
+    return source(r, prefix, "cluster.json", commit=prov.get("commit"),
+                  command="python -m swarmcap.bench.cluster --rounds 4 --json bench/results/cluster.json")
+
+
+def t_cluster_speed(r: Results, prefix: str) -> str:
+    res = r("cluster.json")["results"]
+    rows = []
+    for x in res["speed"]:
+        workers = x["mode"] == "workers"
+        ages = x.get("age_at_use_ms_median_per_worker") or []
+        rows.append([x["mode"], x["processes"], x["swarms"], x["particles_per_process"], f"{x['total_ms']['median']:.1f}",
+                     f"{x['optimisation_ms']['median']:.1f}",
+                     f"{x['busiest_worker_ms']['median']:.1f}" if workers else "",
+                     f"{x['exchange_ms_per_iteration']['median']:.2f} ms" if workers else "",
+                     f"{statistics.median(ages):.1f} ms" if ages else ""])
+    prov = res["provenance"].get("speed", {})
+    load = prov.get("load_average_before", [None])[0], prov.get("load_average_after", [None])[0]
+    return (table(["where", "worker processes", "sub-swarms", "particles per process", "ms/frame (median)",
+                   "optimisation", "busiest worker", "exchange per iteration", "a best's age at use"], rows)
+            + f"\n\nLoad average {load[0]:.1f} before, {load[1]:.1f} after the run.\n"
+            + _cluster_source(r, prefix, "speed"))
+
+
+def t_cluster_accuracy(r: Results, prefix: str) -> str:
+    res = r("cluster.json")["results"]
+    groups: dict[tuple, dict[str, list]] = {}
+    for x in res["accuracy"]:
+        groups.setdefault((x["swarms"], x["processes"]), {}).setdefault(x["take"], []).append(x)
+    rows = []
+    for (s, w), takes in sorted(groups.items()):
+        cells = [f"{statistics.fmean(y['error_mm'] for y in takes[t]):.1f} ± "
+                 f"{statistics.fmean(y['error_std_mm'] for y in takes[t]):.1f}" if t in takes else "-" for t in WALKS]
+        mean = statistics.fmean(statistics.fmean(y["error_mm"] for y in takes[t]) for t in WALKS if t in takes)
+        each = f"{300 // s}" if 300 % s == 0 else f"{300 // s}-{300 // s + 1}"
+        rows.append([f"{s} x {each}", w] + cells + [f"{mean:.1f}"])
+    seeds = len({x["seed"] for x in res["accuracy"]})
+    return (table(["sub-swarms x particles", "workers"] + [TAKE_NAMES[t] for t in WALKS] + ["mean"], rows)
+            + f"\n\nRAPSO 300x20 over worker daemons, {seeds} seeds, mm.\n" + _cluster_source(r, prefix, "accuracy"))
+
+
+def t_cluster_model(r: Results, prefix: str) -> str:
+    res = r("cluster.json")["results"]
+    best: dict[tuple, dict] = {}
+    for p in res["model"]["predictions"]:
+        key = (p["nodes"], p["swarms"])
+        if key not in best or p["total_ms"] < best[key]["total_ms"]:
+            best[key] = p
+    rows = [[p["nodes"], p["swarms"], p["particles_per_node"], p["observation"], f"{p['send_ms']:.1f}",
+             f"{p['optimise_ms']:.1f}", f"{p['total_ms']:.1f}", f"{p['fps']:.1f}"] for _, p in sorted(best.items())]
+    return (table(["nodes", "sub-swarms", "particles per node", "observation sent", "sending", "optimisation",
+                   "ms/frame", "fps"], rows)
+            + "\n\n**Predicted by a cost model, not measured** (fitted to the measured rows above; per row the faster of "
+              "a plain or zlib observation).\n" + _cluster_source(r, prefix, "model"))
+
+
+def t_iou(r: Results, prefix: str) -> str:
+    data = r("iou.json")
+    rows = [[x["source"], x["camera"], x["size"], x["frames"], f"{x['iou_mean']:.3f}", f"{x['iou_min']:.3f}"]
+            for x in data["rows"]]
+    return (table(["take", "camera", "size", "frames", "IoU mean", "IoU min"], rows) + "\n\n"
+            + source(r, prefix, "iou.json", command="python -m swarmcap.bench.silhouette_iou --json bench/results/iou.json"))
+
+
+def t_headline(r: Results, prefix: str) -> str:
+    acc = r("accuracy.json")
+    cells = by_take(acc, algorithm="rapso", particles=300, iterations=20)
+    real = {(x["run"], x["joints"]): x for x in r("real.json")["rows"]}
+    kern = next(x for x in r("kernels_review.json")["rows"] if x["resolution"] == "480x270" and x["stage"] == "evaluate")
+    e2e = {(y["format"], y["pipeline"]): y for y in r("frame_e2e_quiet.json")["rows"]}
+    clus = {(x["swarms"], x["processes"]): [] for x in r("cluster.json")["results"]["accuracy"]}
+    for x in r("cluster.json")["results"]["accuracy"]:
+        clus[(x["swarms"], x["processes"])].append(x["error_mm"])
+    ping = r("cluster.json")["results"]["ping"]["latency_ms"]["median"]
+    cluster_commit = r("cluster.json")["results"]["provenance"]["accuracy"]["commit"]
+
+    def link(name: str, doc: str) -> str:
+        return f"[{name}]({prefix}bench/results/{name}), [{doc}]({prefix}docs/benchmarks.md#{doc.lower().replace(' ', '-')})"
+
+    def commit(name: str) -> str:
+        return short(r(name)["metadata"]["commit"])
+
+    walks = statistics.fmean(cells[t]["mean_mm"] for t in WALKS)
+    rows = [
+        ["lab takes, RAPSO 300x20, 10 seeds: mean joint error",
+         f"{cells['cmu_diagonal']['mean_mm']:.1f}-{max(c['mean_mm'] for c in cells.values()):.1f} mm per take "
+         f"(four walks {walks:.1f} mm); the paper's best 35.3 mm", link("accuracy.json", "Accuracy"),
+         commit("accuracy.json")],
+        ["real Pose2Sim trial, 12 limb joints vs the markerless reference (tuned on)",
+         f"{real[('reference-start', 'raw')]['mean']:.1f} mm from its frame 0, "
+         f"{real[('no-start', 'raw')]['mean']:.1f} mm from nothing", link("real.json", "Real recording"),
+         commit("real.json")],
+        ["fitness of 6000 poses x 4 views at 480x270, 2 threads",
+         f"{kern['median_ms']:.1f} ms ({kern['hypotheses_per_s'] / 1e3:.0f}k poses/s)",
+         link("kernels_review.json", "Kernels"), commit("kernels_review.json")],
+        ["end to end, `swarmcap track`, MPEG-4 / H.264 / JPEG take, 480x270",
+         f"{e2e[('mpeg4', 'streamed')]['process_ms_per_frame']:.0f} / {e2e[('mp4', 'streamed')]['process_ms_per_frame']:.0f}"
+         f" / {e2e[('jpeg', 'streamed')]['process_ms_per_frame']:.0f} ms per frame (`--serial` "
+         f"{e2e[('mpeg4', 'serial')]['process_ms_per_frame']:.0f} / {e2e[('mp4', 'serial')]['process_ms_per_frame']:.0f}"
+         f" / {e2e[('jpeg', 'serial')]['process_ms_per_frame']:.0f})", link("frame_e2e_quiet.json", "End to end"),
+         commit("frame_e2e_quiet.json")],
+        ["8 sub-swarms on 4 worker daemons against 1 swarm of 300, four walks, 3 seeds",
+         f"{statistics.fmean(clus[(8, 4)]):.1f} against {statistics.fmean(clus[(1, 1)]):.1f} mm",
+         link("cluster.json", "Cluster"), short(cluster_commit)],
+        ["a best's trip between processes (loopback)", f"{ping:.2f} ms median", link("cluster.json", "Cluster"),
+         short(cluster_commit)],
+    ]
+    cpus = sorted({r(n)["metadata"].get("cpu", "?") for n in ("accuracy.json", "real.json", "kernels_review.json",
+                                                                "frame_e2e_quiet.json", "cluster.json")})
+    return (table(["what", "measured", "where", "commit"], rows)
+            + f"\n\nCPU: {', '.join(cpus)}, 2 cores, PoCL 3.0; figures from the JSON files, regenerated by "
+              "`python -m swarmcap.bench.tables`.")
+
+
+TABLES: dict[str, Callable[[Results, str], str]] = {
+    "headline": t_headline, "takes": t_takes, "accuracy": t_accuracy, "accuracy_rapso": t_accuracy_rapso,
+    "rapso_readings": t_rapso_readings, "swarms": t_swarms, "edge_tuning": t_edge_tuning, "arms_band": t_arms_band,
+    "real": t_real, "real_joints": t_real_joints, "parsec": t_parsec, "parsec_tracked": t_parsec_tracked, "kernels": t_kernels, "frame_e2e": t_frame_e2e,
+    "cluster_speed": t_cluster_speed, "cluster_accuracy": t_cluster_accuracy, "cluster_model": t_cluster_model,
+    "iou": t_iou,
+}
+
+
+def documents(root: Path = ROOT) -> list[Path]:
+    out = []
+    for pattern in DOCUMENTS:
+        out += sorted(root.glob(pattern))
+    return out
+
+
+def render(text: str, path: Path, results: Results, root: Path = ROOT) -> str:
+    """``text`` with every tables block regenerated; links relative to ``path``'s folder."""
+    depth = len(path.resolve().relative_to(root.resolve()).parts) - 1
+    prefix = "../" * depth
+
+    def fill(m: re.Match) -> str:
+        name = m.group(2)
+        if name not in TABLES:
+            raise SystemExit(f"{path}: unknown table {name!r} in a tables marker; known: {', '.join(TABLES)}")
+        return m.group(1) + TABLES[name](results, prefix) + "\n" + m.group(4)
+
+    return BLOCK.sub(fill, text)
+
+
+def stale(root: Path = ROOT, results_root: Path | None = None) -> list[Path]:
+    """Documents whose tables differ from what the result files give."""
+    results = Results(results_root or root / "bench" / "results")
+    return [p for p in documents(root) if render(p.read_text(), p, results, root) != p.read_text()]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m swarmcap.bench.tables", description=__doc__.splitlines()[0])
+    ap.add_argument("--check", action="store_true", help="only report documents whose tables are stale (exit 1)")
+    args = ap.parse_args(argv)
+    results = Results()
+    changed = []
+    for path in documents():
+        text = path.read_text()
+        new = render(text, path, results)
+        if new != text:
+            changed.append(path)
+            if not args.check:
+                path.write_text(new)
+    for path in changed:
+        print(f"{'stale' if args.check else 'rewrote'}: {path.relative_to(ROOT)}")
+    return 1 if args.check and changed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
