@@ -146,9 +146,9 @@ def t_accuracy_rapso(r: Results, prefix: str) -> str:
     rows = [[TAKE_NAMES[t], f"{c['mean_mm']:.1f}", f"{c['seed_spread_mm']:.1f}", f"{c['max_frame_mm']:.0f}",
              f"{c['wrists_mm']:.1f}", f"{c['elbows_mm']:.1f}", chosen_on(t, data)]
             for t in TAKES if (c := cells.get(t))]
-    return (table(["take", "mean mm", "seed spread mm", "worst frame mm", "wrists mm", "elbows mm",
+    return (table(["take", "mean mm", "std over seeds mm", "worst frame mm", "wrists mm", "elbows mm",
                    "chosen on this take"], rows)
-            + "\n\nRAPSO 300x20. Seed spread: largest minus smallest per-seed mean.\n"
+            + "\n\nRAPSO 300x20. Std over seeds: the standard deviation of the per-seed means.\n"
             + source(r, prefix, "accuracy.json"))
 
 
@@ -299,6 +299,44 @@ def t_frame_e2e(r: Results, prefix: str) -> str:
                              "--json bench/results/frame_e2e_quiet.json"))
 
 
+def t_frame_e2e_loaded(r: Results, prefix: str) -> str:
+    data = r("frame_e2e.json")
+    fmt = {"mp4": "4 x H.264 mp4", "mpeg4": "4 x MPEG-4 part 2 mp4", "jpeg": "JPEG files"}
+    rows = []
+    for f, label in fmt.items():
+        x = {y["pipeline"]: y for y in data["rows"] if y["format"] == f}
+        if {"baseline", "serial", "streamed"} <= set(x):
+            rows.append([label, f"{x['baseline']['process_ms_per_frame']:.0f}", f"{x['serial']['process_ms_per_frame']:.0f}",
+                         f"**{x['streamed']['process_ms_per_frame']:.0f}**"])
+    return (table(["take stored as", "commit 5ba7f53 ms/frame", "`--serial`", "streamed"], rows)
+            + "\n\nThe same take and settings under a load average of 6.5-8; the older code run from its own checkout "
+              "in the same run.\n"
+            + source(r, prefix, "frame_e2e.json",
+                     command="python -m swarmcap.bench.frame --end-to-end --formats mp4,mpeg4,jpeg --repeats 2 "
+                             "--baseline OLD/.venv/bin/swarmcap --json bench/results/frame_e2e.json"))
+
+
+def t_cpu(r: Results, prefix: str) -> str:
+    data = r("cpu_compare.json")["rows"]
+    parts = [("evaluate_6000_cpu_ms", "fitness of 6000 poses, 4 views, 480x270, one call"),
+             ("evaluate_20x300_cpu_ms", "the same as a frame makes it: 20 calls of 300"),
+             ("evaluate_20x300_host_cpu_ms", "... of which the calling thread (Python side, launches)"),
+             ("optimiser_cpu_ms", "RAPSO 300x20's own work per frame (a free stand-in fitness)"),
+             ("observe_full_1t_cpu_ms", "observation of four 1920x1080 views to 480x270, 1 thread"),
+             ("observe_working_1t_cpu_ms", "observation from images decoded at 480x270, 1 thread")]
+
+    def med(side: str, key: str) -> str:
+        vals = [x[key] for x in data[side] if key in x]
+        return f"{statistics.median(vals):.1f} ({min(vals):.1f}-{max(vals):.1f})" if vals else "-"
+
+    rows = [[label, med("base_5ba7f53", key), med("this_branch", key)] for key, label in parts]
+    newer = short(r("cpu.json")["metadata"].get("commit"))
+    return (table(["part (CPU ms per frame)", "commit 5ba7f53", f"commit {newer}"], rows)
+            + "\n\nMedians (ranges) of three alternated rounds. "
+            + f"From [cpu_compare.json]({prefix}bench/results/cpu_compare.json) (it records no commit; the newer "
+              f"code's is that of [cpu.json]({prefix}bench/results/cpu.json), written by the same rounds). `python -m swarmcap.bench.cpu --json bench/results/cpu.json`")
+
+
 def _cluster_source(r: Results, prefix: str, part: str) -> str:
     prov = r("cluster.json")["results"]["provenance"].get(part, {})
     return source(r, prefix, "cluster.json", commit=prov.get("commit"),
@@ -417,7 +455,7 @@ def t_headline(r: Results, prefix: str) -> str:
 TABLES: dict[str, Callable[[Results, str], str]] = {
     "headline": t_headline, "takes": t_takes, "accuracy": t_accuracy, "accuracy_rapso": t_accuracy_rapso,
     "rapso_readings": t_rapso_readings, "swarms": t_swarms, "edge_tuning": t_edge_tuning, "arms_band": t_arms_band,
-    "real": t_real, "real_joints": t_real_joints, "parsec": t_parsec, "parsec_tracked": t_parsec_tracked, "kernels": t_kernels, "frame_e2e": t_frame_e2e,
+    "real": t_real, "real_joints": t_real_joints, "parsec": t_parsec, "parsec_tracked": t_parsec_tracked, "kernels": t_kernels, "frame_e2e": t_frame_e2e, "frame_e2e_loaded": t_frame_e2e_loaded, "cpu": t_cpu,
     "cluster_speed": t_cluster_speed, "cluster_accuracy": t_cluster_accuracy, "cluster_model": t_cluster_model,
     "iou": t_iou,
 }
