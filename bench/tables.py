@@ -95,9 +95,12 @@ def chosen_on(take: str, data: dict) -> str:
     for row in data.get("rows", []):
         if row.get("take") == take and "chosen" in row:
             return _chosen_text(row["chosen"])
-    meta_takes = data.get("metadata", {}).get("takes")
+    meta = data.get("metadata", {})
+    meta_takes = meta.get("takes")
     if isinstance(meta_takes, dict) and isinstance(meta_takes.get(take), dict) and "chosen" in meta_takes[take]:
         return _chosen_text(meta_takes[take]["chosen"])
+    if isinstance(meta.get("chosen"), dict) and take in meta["chosen"]:
+        return _chosen_text(meta["chosen"][take])
     try:
         from swarmcap.lab import standard_takes
     except ImportError:
@@ -105,6 +108,8 @@ def chosen_on(take: str, data: dict) -> str:
     entry = getattr(standard_takes, "STANDARD_TAKES", {}).get(take)
     if entry is not None and hasattr(entry, "chosen"):
         return _chosen_text(entry.chosen)
+    if isinstance(entry, dict) and "chosen" in entry:
+        return _chosen_text(entry["chosen"])
     chosen = getattr(standard_takes, "CHOSEN", None)
     if isinstance(chosen, dict) and take in chosen:
         return _chosen_text(chosen[take])
@@ -420,12 +425,11 @@ def t_headline(r: Results, prefix: str) -> str:
     def commit(name: str) -> str:
         return short(r(name)["metadata"]["commit"])
 
-    walks = statistics.fmean(cells[t]["mean_mm"] for t in WALKS)
     rows = [
-        ["lab takes, RAPSO 300x20, 10 seeds: mean joint error",
-         f"{cells['cmu_diagonal']['mean_mm']:.1f}-{max(c['mean_mm'] for c in cells.values()):.1f} mm per take "
-         f"(four walks {walks:.1f} mm); the paper's best 35.3 mm", link("accuracy.json", "Accuracy"),
-         commit("accuracy.json")],
+        ["lab takes, RAPSO 300x20, 10 seeds: mean joint error (15 joints)",
+         f"{min(c['mean_mm'] for c in cells.values()):.1f}-{max(c['mean_mm'] for c in cells.values()):.1f} mm per take; "
+         f"held out (CMU 49_19): {cells['cmu49_straight']['mean_mm']:.1f} and {cells['cmu49_diagonal']['mean_mm']:.1f} mm; "
+         f"the paper's best 35.3 mm", link("accuracy.json", "Accuracy"), commit("accuracy.json")],
         ["real Pose2Sim trial, 12 limb joints vs the markerless reference (tuned on)",
          f"{real[('reference-start', 'raw')]['mean']:.1f} mm from its frame 0, "
          f"{real[('no-start', 'raw')]['mean']:.1f} mm from nothing", link("real.json", "Real recording"),

@@ -60,6 +60,8 @@ def test_chosen_on_a_take_comes_from_the_json_when_it_has_it():
     data = {"rows": [{"take": "cmu49_straight", "chosen": []}, {"take": "cmu_straight", "chosen": ["edge band"]}]}
     assert tables.chosen_on("cmu49_straight", data) == "nothing (held out)"
     assert tables.chosen_on("cmu_straight", data) == "edge band"
+    meta = {"rows": [], "metadata": {"takes": {"opensim_straight": {"chosen": ["arm radii", "Sigma_0"]}}}}
+    assert tables.chosen_on("opensim_straight", meta) == "arm radii, Sigma_0"
 
 
 def _anchors(path: Path) -> set[str]:
