@@ -15,6 +15,9 @@ The take folder (see ``swarmcap.world.take``)::
                                 scoring; not in masks/, so a tracker does background subtraction
     meta.toml                   fps, source motion, seed, subject, path, noise, image_scale, placement
     init.csv, ground_truth.csv  the recording's joints after the same rigid placement (mm)
+    people/person<k>/           with ``--people N`` (N > 1), person k's ground_truth.csv, init.csv
+                                and truth_masks/ (where person k is seen); the files above
+                                stay person 0's (truth_masks/: where person 0 is seen)
 
 The same arguments and seed give byte-identical PNGs. The folder is rendered into a
 temporary sibling and renamed into place at the end.
@@ -37,10 +40,10 @@ import numpy as np
 from ..world.cameras import CameraGroup
 from ..world.pose import JOINT_INDEX, JOINT_NAMES
 from .layout import FULL_SIZE, PATHS, Room, image_scale, lab_cameras, place_walk
-from .render import ray_map, raycast, shadow_mask
+from .render import Hits, ray_map, raycast, shadow_mask
 from .scene import (LIGHT_DIR, NoiseConfig, RoomTextures, Sensor, light_falloff, noise_config,
                     render_background, shade_subject)
-from .subject import PRESETS, SubjectShape, body_frame, build_subject, make_subject
+from .subject import MATERIALS, PRESETS, SubjectShape, body_frame, build_subject, make_subject
 
 log = logging.getLogger(__name__)
 
@@ -51,6 +54,8 @@ JPEG_QUALITY = 90
 H264_CRF = 18
 MPEG4_BITRATE = 10_000_000
 CODECS = ("h264", "mpeg4")
+#: person k > 0 of a take with several people: ground truth, start joints, masks
+PEOPLE_DIR = "people"
 
 
 def fill_gaps(joints: np.ndarray) -> np.ndarray:
@@ -100,7 +105,8 @@ class LabRenderer:
     """
 
     def __init__(self, joints: np.ndarray, cameras: CameraGroup, scale: float, subject: SubjectShape,
-                 noise: NoiseConfig, seed: int = 0, room: Room = Room(), fps: float = FPS):
+                 noise: NoiseConfig, seed: int = 0, room: Room = Room(), fps: float = FPS,
+                 others: Sequence[tuple[np.ndarray, SubjectShape]] = ()):
         self.joints = fill_gaps(joints)
         self.cameras = cameras
         self.scale = float(scale)
@@ -114,6 +120,22 @@ class LabRenderer:
         tex = RoomTextures.make(np.random.default_rng([self.seed, 1]), room)
         self.radiance, self.floor = zip(*(render_background(r, room, tex) for r in self.rays))
         self.colours = np.array(subject.colours, np.float32)
+        #: the other people: (joints (T, 15, 3) gaps filled, shape, walking directions)
+        self.others = []
+        #: how ``prepare_lab`` placed them: dicts of companion, shape and motion
+        self.companions: list[dict] = []
+        for j, shape in others:
+            j = fill_gaps(j)
+            if len(j) != len(self.joints):
+                raise ValueError(f"every person needs {len(self.joints)} frames, got {len(j)}")
+            self.others.append((j, shape, walking_directions(j, fps)))
+        if self.others:
+            self.colours = np.concatenate([self.colours] + [np.array(s.colours, np.float32)
+                                                            for _, s, _ in self.others])
+
+    @property
+    def people(self) -> int:
+        return 1 + len(self.others)
 
     @property
     def frame_count(self) -> int:
@@ -133,17 +155,48 @@ class LabRenderer:
         return self.noise.shadow_blur * cam.matrix[0, 0] / dist
 
     def frame(self, i: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
-        """Frame ``i``: images (uint8 BGR ``(H, W, 3)``) and true masks (uint8 0/255 ``(H, W)``)."""
+        """Frame ``i``: images (uint8 BGR ``(H, W, 3)``) and true masks (uint8 0/255 ``(H, W)``)
+        of person 0 where it is seen (in front of the others)."""
+        images, visible, _ = self.frame_people(i)
+        return images, visible[0]
+
+    def _cast(self, rays, i: int) -> tuple[Hits, list, np.ndarray | None]:
+        """Every person's hits on one camera merged by depth; each person's own hits
+        (None with one person) and the floor shadow of all."""
+        prims = [build_subject(self.joints[i], self.subject, self.forward[i])]
+        prims += [build_subject(j[i], shape, fwd[i]) for j, shape, fwd in self.others]
+        own = [raycast(rays, p) for p in prims]
+        shadow = None
+        if self.noise.shadow > 0:
+            shadow = shadow_mask(rays.camera, prims[0], LIGHT_DIR)
+            for p in prims[1:]:
+                shadow = np.maximum(shadow, shadow_mask(rays.camera, p, LIGHT_DIR))
+        if len(own) == 1:
+            return own[0], own, shadow
+        depth = np.stack([h.depth for h in own])
+        who = np.argmin(depth, axis=0)
+        hit = np.isfinite(np.min(depth, axis=0))
+        label = np.full(who.shape, -1, np.int16)
+        normal = np.zeros(who.shape + (3,))
+        for p, h in enumerate(own):
+            sel = hit & (who == p)
+            label[sel] = h.label[sel] + p * len(MATERIALS)
+            normal[sel] = h.normal[sel]
+        return Hits(np.min(depth, axis=0), normal, label), own, shadow
+
+    def frame_people(self, i: int) -> tuple[list[np.ndarray], list[list[np.ndarray]], list[list[np.ndarray]]]:
+        """Frame ``i``: images (uint8 BGR ``(H, W, 3)``), and per person ``[P][V]`` the
+        masks (uint8 0/255 ``(H, W)``) where that person is seen and their whole
+        silhouettes (as if alone, occluded parts included)."""
         if not 0 <= i < self.frame_count:
             raise IndexError(f"frame {i} out of range 0..{self.frame_count - 1}")
-        prims = build_subject(self.joints[i], self.subject, self.forward[i])
-        images, masks = [], []
+        P = self.people
+        images, visible, whole = [], [[] for _ in range(P)], [[] for _ in range(P)]
         for k, rays in enumerate(self.rays):
-            hits = raycast(rays, prims)
+            hits, own, sh = self._cast(rays, i)
             mask = hits.mask
             scene = self.radiance[k].copy()
-            if self.noise.shadow > 0:
-                sh = shadow_mask(rays.camera, prims, LIGHT_DIR)
+            if sh is not None:
                 sigma = self._shadow_sigma(k)
                 if sigma > 0.3:
                     sh = cv2.GaussianBlur(sh, (0, 0), sigma)
@@ -155,8 +208,11 @@ class LabRenderer:
             rng = self._rng(3, i, k)
             gain = self.sensor.gain(i, self.frame_count, k, rng)
             images.append(self.sensor.expose(scene, gain, rng))
-            masks.append(np.where(mask, 255, 0).astype(np.uint8))
-        return images, masks
+            for p in range(P):
+                seen = mask if P == 1 else mask & (hits.label // len(MATERIALS) == p)
+                visible[p].append(np.where(seen, 255, 0).astype(np.uint8))
+                whole[p].append(np.where(own[p].mask, 255, 0).astype(np.uint8))
+        return images, visible, whole
 
 
 def _load(motion, skeleton=None, markers=None):
@@ -169,12 +225,18 @@ def _load(motion, skeleton=None, markers=None):
 
 def prepare_lab(motion, frames: int | None = None, path: str = "straight", scale: float = 1.0,
                 subject: str | SubjectShape = "average", noise: str | float | NoiseConfig = "medium", seed: int = 0,
-                skeleton=None, markers=None, room: Room = Room()):
+                skeleton=None, markers=None, room: Room = Room(), people: int = 1):
     """Load, resample to 25 fps, place the motion on ``path`` and build its renderer.
 
     motion: a file path (``.amc``/``.trc``) or a ``Motion``-like object (``.joints``, ``.fps``).
+    people: 1, or up to ``people.MAX_PEOPLE`` with companions from the bundled motions
+    (``swarmcap.lab.people``; the renderer's ``companions`` lists them).
     Returns ``(renderer, placed_joints (T, 15, 3) with NaN kept, placement, source)``.
     """
+    from .people import MAX_PEOPLE
+
+    if not 1 <= int(people) <= MAX_PEOPLE:
+        raise ValueError(f"people must be 1..{MAX_PEOPLE}, got {people}")
     if path not in PATHS:
         raise ValueError(f"unknown path {path!r}; choose one of {', '.join(PATHS)}")
     size = (round(FULL_SIZE[0] * scale), round(FULL_SIZE[1] * scale))
@@ -191,9 +253,32 @@ def prepare_lab(motion, frames: int | None = None, path: str = "straight", scale
     placed = placement.apply(joints)
     cameras = lab_cameras(room, size)
     shape = subject if isinstance(subject, SubjectShape) else make_subject(subject, np.random.default_rng([int(seed), 0]))
-    renderer = LabRenderer(placed, cameras, scale, shape, noise_config(noise), seed, room)
+    companions = _companions(int(people), placed, shape, seed)
+    renderer = LabRenderer(placed, cameras, scale, shape, noise_config(noise), seed, room,
+                           others=[(c["companion"].joints, c["shape"]) for c in companions])
+    renderer.companions = companions
     source = str(getattr(m, "source", motion if isinstance(motion, (str, os.PathLike)) else "motion"))
     return renderer, placed, placement, source
+
+
+def _companions(people: int, placed: np.ndarray, main_shape: SubjectShape, seed: int) -> list[dict]:
+    """Persons 1.. placed beside the main subject (``swarmcap.lab.people``), each with its
+    own seeded shape (the "average" preset varied) and clothes unlike the others'."""
+    from ..mocap import bundled
+    from .people import COMPANION_MOTIONS, distinct_clothes, place_companion
+
+    out, shapes = [], [main_shape]
+    for k in range(1, people):
+        name = COMPANION_MOTIONS[k - 1]
+        m = _load(bundled(name))
+        if abs(float(m.fps) - FPS) > 1e-6:
+            m = m.resample(FPS)
+        comp = place_companion(k, np.asarray(m.joints, np.float64), placed)
+        shape = make_subject("average", np.random.default_rng([int(seed), 0, k]))
+        shape = distinct_clothes(shape, shapes, k)
+        shapes.append(shape)
+        out.append({"companion": comp, "shape": shape, "motion": name})
+    return out
 
 
 def _toml_value(v) -> str:
@@ -297,7 +382,7 @@ class _VideoWriter:
 def make_take(motion, out_dir, frames: int | None = None, path: str = "straight", scale: float = 1.0,
               subject: str | SubjectShape = "average", noise: str | float | NoiseConfig = "medium", seed: int = 0,
               progress: bool = True, skeleton=None, markers=None, overwrite: bool = False,
-              room: Room = Room(), image_format: str = "png", codec: str = "h264") -> Path:
+              room: Room = Room(), image_format: str = "png", codec: str = "h264", people: int = 1) -> Path:
     """Render a lab take of ``motion`` into ``out_dir`` and return its path.
 
     frames: the first N frames at 25 fps (default all). path: "straight" or "diagonal".
@@ -305,7 +390,9 @@ def make_take(motion, out_dir, frames: int | None = None, path: str = "straight"
     calibration is written at that size. subject: a preset name (``PRESETS``) varied by
     ``seed``. noise: a preset (none/low/medium/high), a factor, or a ``NoiseConfig``.
     image_format: "png" (lossless), "jpeg" or "mp4" (see the module docstring); codec: the
-    mp4's, "h264" or "mpeg4".
+    mp4's, "h264" or "mpeg4". people: more than 1 adds companions (``swarmcap.lab.people``);
+    person 0's files stay as with one person (``truth_masks/`` holds where person 0 is
+    seen), and person k's ground truth, start joints and masks go to ``people/person<k>/``.
     """
     from tqdm import tqdm
 
@@ -320,7 +407,7 @@ def make_take(motion, out_dir, frames: int | None = None, path: str = "straight"
     if out.exists() and not overwrite:
         raise FileExistsError(f"{out} exists; pass overwrite=True (--overwrite) to replace it")
     renderer, placed, placement, source = prepare_lab(motion, frames, path, scale, subject, noise, seed,
-                                                      skeleton, markers, room)
+                                                      skeleton, markers, room, people=people)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
     try:
@@ -331,15 +418,21 @@ def make_take(motion, out_dir, frames: int | None = None, path: str = "straight"
         writers = [_ViewWriter(tmp, cam.name, image_format, cam.size, FPS, codec) for cam in cams]
         try:
             for i in tqdm(range(renderer.frame_count), desc=f"synth {out.name}", unit="frame", disable=not progress):
-                images, masks = renderer.frame(i)
-                for cam, writer, img, mask in zip(cams, writers, images, masks):
+                images, visible, _ = renderer.frame_people(i)
+                for cam, writer, img, mask in zip(cams, writers, images, visible[0]):
                     writer.write(i, img)
                     _imwrite(tmp / "truth_masks" / cam.name / f"{i:06d}.png", mask)
+                for k in range(1, renderer.people):
+                    for cam, mask in zip(cams, visible[k]):
+                        _imwrite(tmp / PEOPLE_DIR / f"person{k}" / "truth_masks" / cam.name / f"{i:06d}.png", mask)
         finally:
             for writer in writers:
                 writer.close()
         write_joints_csv(tmp / "ground_truth.csv", placed)
         write_joints_csv(tmp / "init.csv", placed[:1])
+        for k, c in enumerate(renderer.companions, start=1):
+            write_joints_csv(tmp / PEOPLE_DIR / f"person{k}" / "ground_truth.csv", c["companion"].joints)
+            write_joints_csv(tmp / PEOPLE_DIR / f"person{k}" / "init.csv", c["companion"].joints[:1])
         shape = renderer.subject
         meta = {
             "fps": FPS, "frames": renderer.frame_count, "source": source, "motion": Path(source).name,
@@ -357,6 +450,16 @@ def make_take(motion, out_dir, frames: int | None = None, path: str = "straight"
             "noise_config": asdict(renderer.noise),
             "light": {"direction": [float(v) for v in LIGHT_DIR]},
         }
+        if renderer.people > 1:
+            meta["people"] = renderer.people
+            for k, c in enumerate(renderer.companions, start=1):
+                comp = c["companion"]
+                tables[f"person{k}"] = {
+                    "motion": Path(c["motion"]).name, "path": comp.path, "time_offset_frames": comp.time_offset,
+                    "angle_deg": math.degrees(comp.placement.angle),
+                    "translation_mm": list(comp.placement.translation),
+                    "colours_bgr": [float(v) for v in np.ravel(c["shape"].colours)],
+                    "files": f"{PEOPLE_DIR}/person{k}/: ground_truth.csv, init.csv, truth_masks/<camera>/NNNNNN.png"}
         (tmp / "meta.toml").write_text(_meta_toml(meta, tables))
         if out.exists():
             trash = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
@@ -405,6 +508,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--codec", choices=CODECS, default="h264", help="the mp4's codec (default h264)")
     p.add_argument("--subject", choices=sorted(PRESETS), default="average", help="subject shape preset")
     p.add_argument("--noise", default="medium", help="none, low, medium, high, or a factor on medium")
+    p.add_argument("--people", type=int, default=1,
+                   help="people in the lab (1-3): person 1 walks the OpenSim walk across the path, person 2 "
+                        "stands beside it moving the arms (CMU 49_19)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--overwrite", action="store_true", help="replace an existing take folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -418,7 +524,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         out = make_take(args.motion, args.out, frames=args.frames, path=args.path, scale=args.size,
                         subject=args.subject, noise=args.noise, seed=args.seed, progress=not args.quiet,
                         skeleton=args.skeleton, markers=args.markers, overwrite=args.overwrite,
-                        image_format=args.format, codec=args.codec)
+                        image_format=args.format, codec=args.codec, people=args.people)
     except (ValueError, FileExistsError, FileNotFoundError) as exc:
         print(f"swarmcap synth: error: {exc}", file=__import__("sys").stderr)
         return 2

@@ -292,6 +292,9 @@ class Take:
     notes: list[str] = field(default_factory=list)
     #: problems worth a user's attention that did not stop loading
     warnings: list[str] = field(default_factory=list)
+    #: ground truth of each person in a take with several (lab ``people/person<k>/``),
+    #: person 0 first (``ground_truth``); empty when the take has no per-person files
+    people_truth: list[JointTrack] = field(default_factory=list)
 
     def _check_index(self, i: int) -> None:
         if not 0 <= i < self.frame_count:
@@ -468,9 +471,29 @@ def load_take(path: str | os.PathLike, calibration: str | os.PathLike | None = N
              f"{count} frames at {float(fps):g} fps ({'meta.toml' if 'fps' in meta else 'not stored: assumed'})"]
     notes += [f"{what}: {name}" for what, name in (("backgrounds", "background/"), ("masks", "masks/"))
               if (root / name).is_dir()]
+    truth = _optional_joints(root / "ground_truth.csv")
+    people = _people_truth(root, truth)
+    if people:
+        notes.append(f"people: {len(people)} with ground truth (people/person<k>/ beside person 0's files)")
     return Take(path=root, cameras=cameras, frame_count=count, fps=float(fps), meta=meta,
-                init=_optional_joints(root / "init.csv"), ground_truth=_optional_joints(root / "ground_truth.csv"),
-                body=body, _views=views, _masks=masks, _backgrounds=backgrounds, notes=notes)
+                init=_optional_joints(root / "init.csv"), ground_truth=truth,
+                body=body, _views=views, _masks=masks, _backgrounds=backgrounds, notes=notes, people_truth=people)
+
+
+def _people_truth(root: Path, person0: JointTrack | None) -> list[JointTrack]:
+    """Person 0's ground truth and ``people/person1/ground_truth.csv``, ``person2``, ... in
+    order, or [] when there is no ``people/`` folder."""
+    folder = root / "people"
+    if not folder.is_dir():
+        return []
+    if person0 is None:
+        raise TakeError(f"{folder}: other people's ground truth without person 0's ({root / 'ground_truth.csv'})")
+    out = [person0]
+    while (path := folder / f"person{len(out)}" / "ground_truth.csv").exists():
+        out.append(read_joints_csv(path))
+    if len(out) == 1:
+        raise TakeError(f"{folder}: no person1/ground_truth.csv")
+    return out
 
 
 def bundled_parsec() -> Path:
