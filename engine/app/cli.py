@@ -105,6 +105,8 @@ def _track(args: argparse.Namespace) -> int:
         line += f", joint error {summary['error']['mean_mm']:.1f} ± {summary['error']['std_mm']:.1f} mm"
     print(line)
     print(f"smoothing of poses.csv: {run.smoothing.describe(take.fps)}")
+    for w in summary.get("warnings") or []:
+        print(f"warning ({w['kind'].replace('_', ' ')}): {w['message']}")
     if cluster is not None:
         print(f"on {len(cluster['workers'])} workers: {cluster['frames_with_missing_worker']} frames with a missing "
               f"worker, {cluster['late_answers']} late answers, {cluster['rejoins']} rejoins; "

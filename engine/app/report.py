@@ -1,7 +1,8 @@
 """``swarmcap report RUN``: one HTML page of a run that opens offline (images embedded).
 
 The page holds the settings, the summary table (frames, ms per frame, fitness, the joint
-error against ground truth when the take has one, per joint), the plots (matplotlib,
+error against ground truth when the take has one, per joint), the run's warnings per
+frame range (poor fit, uncertain start, unexplained foreground), the plots (matplotlib,
 ``swarmcap.app.plots``), a few overlay frames of the model on all views, and OpenSim's
 inverse-kinematics errors when ``swarmcap opensim`` was run (``--opensim DIR``, default
 ``RUN/opensim`` when it exists).
@@ -89,6 +90,19 @@ def _summary_rows(run: Run, truth: np.ndarray | None, truth_label: str) -> list[
     return rows
 
 
+def _warnings_section(warnings: list | None) -> str:
+    """The run's quality warnings (``swarmcap.track.quality``), one row per frame range."""
+    if warnings is None:
+        return ""
+    if not warnings:
+        return ('<h2>Warnings</h2><p class="ok">None: the fit stayed good, the start was clear and the '
+                "silhouettes were explained by the body.</p>")
+    rows = [(w["kind"].replace("_", " "), f"{w['first_frame']}-{w['last_frame']}", w["frames"], w["message"])
+            for w in warnings]
+    return (f'<h2>Warnings</h2><p class="bad">{len(warnings)} warning(s): the poses in these frames may be wrong.</p>'
+            + _table(rows, ("kind", "frames", "count", "what was measured")))
+
+
 def _opensim_section(folder: Path) -> str:
     from ..export.opensim import MAX_LIMIT_M, RMS_LIMIT_M
     from .plots import ik_errors
@@ -129,6 +143,7 @@ def report_html(run: Run, take, opensim: Path | None = None, overlays: int = 4, 
         rows = [(n, float(np.nanmean(e[:, j])), float(np.nanmax(e[:, j])))
                 for j, n in enumerate(JOINT_NAMES) if np.isfinite(e[:, j]).any()]
         parts.append("<h2>Error per joint</h2>" + _table(rows, ("joint", "mean [mm]", "worst frame [mm]")))
+    parts.append(_warnings_section(run.summary.get("warnings")))
     bar.update(1)
     plots = run_plots(run, truth)
     parts.append("<h2>Plots</h2><div class=\"grid\">" +

@@ -73,10 +73,11 @@ def _section_classes() -> dict[str, type]:
     from ..vision.background import BackgroundConfig
     from ..vision.preprocess import PreprocessConfig
     from .auto_init import InitConfig
+    from .quality import WarningsConfig
     from .recovery import RecoveryConfig
 
     return {"preprocess": PreprocessConfig, "background": BackgroundConfig, "init": InitConfig,
-            "recovery": RecoveryConfig, "cluster": ClusterConfig}
+            "recovery": RecoveryConfig, "cluster": ClusterConfig, "warnings": WarningsConfig}
 
 
 def _section(name: str, table: Mapping[str, Any]):
@@ -89,7 +90,7 @@ def _section(name: str, table: Mapping[str, Any]):
     return cls(**values)
 
 
-SECTIONS = ("preprocess", "background", "init", "recovery", "cluster")
+SECTIONS = ("preprocess", "background", "init", "recovery", "cluster", "warnings")
 
 
 #: SwarmConfig fields that the [tracker] table owns.
@@ -182,6 +183,7 @@ class TrackerConfig:
     init: Any = field(default_factory=lambda: _section("init", _defaults().get("init", {})))
     recovery: Any = field(default_factory=lambda: _section("recovery", _defaults().get("recovery", {})))
     cluster: Any = field(default_factory=lambda: _section("cluster", _defaults().get("cluster", {})))
+    warnings: Any = field(default_factory=lambda: _section("warnings", _defaults().get("warnings", {})))
 
     def __post_init__(self) -> None:
         if float(self.scale) not in SCALES:

@@ -54,6 +54,10 @@ class FrameEstimate:
     #: "kept" when it searched and found nothing better
     recovery: str = ""
     cluster: "ClusterFrame | None" = None     # with workers: which answered, bytes, waits
+    #: per view ``(V,)``: the estimate's overlap o_v (share of the model on the silhouette)
+    #: and coverage c_v (share of the silhouette under the model); None when not scored here
+    overlap: np.ndarray | None = None
+    coverage: np.ndarray | None = None
 
     @property
     def total_ms(self) -> float:
@@ -106,6 +110,7 @@ class Tracker:
 
         self.monitor = FitMonitor(self.config.recovery)
         self._grid = None
+        self._best_terms = None      # (observation, pose, FitnessTerms) of the last scored estimate
 
     def _build_optimiser(self) -> None:
         from ..swarm import SubSwarms, make_optimiser
@@ -233,6 +238,7 @@ class Tracker:
                                      np.random.default_rng([self.config.seed, self.frame]))
         best, best_fitness, evaluations, recovery = self._recover(
             obs, np.asarray(result.best, dtype=np.float64), float(result.best_fitness), int(result.evaluations))
+        terms = self._terms(obs, best)
         t2 = time.perf_counter()
         self._previous, self._last = self._last, best
         if recovery == "adopted":
@@ -240,9 +246,18 @@ class Tracker:
         est = FrameEstimate(frame=self.frame, pose=best.copy(),
                             joints=forward_kinematics(best, self.body).joints[0],
                             fitness=best_fitness, observation_ms=observation_ms,
-                            optimisation_ms=(t2 - t1) * 1e3, evaluations=evaluations, recovery=recovery)
+                            optimisation_ms=(t2 - t1) * 1e3, evaluations=evaluations, recovery=recovery,
+                            overlap=terms.overlap[0], coverage=terms.coverage[0])
         self.frame += 1
         return est
+
+    def _terms(self, obs, best: np.ndarray):
+        """The estimate's ``FitnessTerms`` (``_recover`` scored it already unless it adopted
+        a search's pose)."""
+        cached, self._best_terms = self._best_terms, None
+        if cached is not None and cached[0] is obs and np.array_equal(cached[1], best):
+            return cached[2]
+        return self.fitness.evaluate(obs, best[None], terms=True)[1]
 
     def _recover(self, obs, best: np.ndarray, best_fitness: float, evaluations: int):
         """After a degraded fit, a search for the person (``swarmcap.track.recovery``):
@@ -250,6 +265,7 @@ class Tracker:
         recovery = ""
         if self.monitor.config.enabled:
             _, terms = self.fitness.evaluate(obs, best[None], terms=True)
+            self._best_terms = (obs, best.copy(), terms)
             if self.monitor.should_search(best_fitness, terms.coverage[0]):
                 found = self.search(obs, around=best, body=self.body)
                 recovery = "kept"
@@ -270,15 +286,19 @@ class Tracker:
         out = self.coordinator.step(self.frame, self.center(), observation=observation, images=images, masks=masks)
         best, best_fitness, evaluations, recovery = LAYOUT.clip(np.asarray(out.pose, dtype=np.float64)), \
             float(out.fitness), int(out.evaluations), ""
+        terms = None
         if observation is not None:
             best, best_fitness, evaluations, recovery = self._recover(observation, best, best_fitness, evaluations)
+            terms = self._terms(observation, best)
         self._previous, self._last = self._last, best
         if recovery == "adopted":
             self._previous = None
         est = FrameEstimate(frame=self.frame, pose=best.copy(), joints=forward_kinematics(best, self.body).joints[0],
                             fitness=best_fitness, observation_ms=observation_ms,
                             optimisation_ms=(time.perf_counter() - t1) * 1e3, evaluations=evaluations,
-                            recovery=recovery, cluster=out.report)
+                            recovery=recovery, cluster=out.report,
+                            overlap=None if terms is None else terms.overlap[0],
+                            coverage=None if terms is None else terms.coverage[0])
         self.frame += 1
         return est
 

@@ -69,6 +69,11 @@ class TrackResult:
     recovery: np.ndarray | None = None
     #: how tracking started: plates, body, start pose (``swarmcap.track.bootstrap``)
     start: dict | None = None
+    #: (T, V) the estimate's overlap o_v and coverage c_v per view (NaN where not scored)
+    overlap: np.ndarray | None = None
+    coverage: np.ndarray | None = None
+    #: the run's quality warnings (``swarmcap.track.quality``), set by ``assess``
+    warnings: list | None = None
 
     def __post_init__(self) -> None:
         n = len(self.frames)
@@ -107,7 +112,18 @@ class TrackResult:
                                  "frames": [int(f) for f in self.frames[rec == "adopted"]]}
         if self.start is not None:
             out["start"] = self.start
+        if self.warnings is not None:
+            out["warnings"] = self.warnings
         return out
+
+    def assess(self, config=None, cameras=None) -> list:
+        """Set and return ``warnings``: poor fit, uncertain start, unexplained foreground
+        (``swarmcap.track.quality``; config: a ``WarningsConfig``, default ``[warnings]``;
+        cameras: the view names)."""
+        from .quality import assess_result
+
+        self.warnings = assess_result(self, config, cameras)
+        return self.warnings
 
 
 def ground_truth_errors(take: Take, frames: np.ndarray, joints: np.ndarray) -> np.ndarray | None:
@@ -128,6 +144,8 @@ def make_tracker(take: Take, config: TrackerConfig, device: str | None = None, *
 
 
 COLUMNS = ("poses", "joints", "fitness", "observation_ms", "optimisation_ms", "read_ms", "wall_ms")
+#: per-view columns ``(T, V)`` a checkpoint keeps when it has them
+TERM_COLUMNS = ("overlap", "coverage")
 
 
 def track_take(take: Take, config: TrackerConfig | None = None, frames: int | None = None, progress: bool = False,
@@ -160,6 +178,12 @@ def track_take(take: Take, config: TrackerConfig | None = None, frames: int | No
                              else [] for k in COLUMNS + ("recovery",)}
     done = len(cols["poses"])
     cols["recovery"] = cols["recovery"] or [""] * done
+    for k in TERM_COLUMNS:
+        cols[k] = [] if resume is None or getattr(resume, k) is None or len(getattr(resume, k)) != done \
+            else list(getattr(resume, k))
+    V = len(take.cameras)
+    if len(cols["overlap"]) != done:
+        cols["overlap"] = cols["coverage"] = [np.full(V, np.nan)] * done
     if done:
         tracker.start(pose=cols["poses"][-1], frame=done, previous=cols["poses"][-2] if done > 1 else None)
     elif start is not None:
@@ -176,7 +200,8 @@ def track_take(take: Take, config: TrackerConfig | None = None, frames: int | No
                         optimisation_ms=np.array(cols["optimisation_ms"], dtype=float),
                         read_ms=np.array(cols["read_ms"], dtype=float), wall_ms=np.array(cols["wall_ms"], dtype=float),
                         recovery=np.array(cols["recovery"], dtype="<U8"),
-                        start=start.report if start is not None else None)
+                        start=start.report if start is not None else None,
+                        **{k: np.array(cols[k], dtype=float).reshape(n, V) for k in TERM_COLUMNS})
         r.errors = ground_truth_errors(take, r.frames, r.joints)
         return r
 
@@ -199,6 +224,8 @@ def track_take(take: Take, config: TrackerConfig | None = None, frames: int | No
             cols["observation_ms"].append(est.observation_ms)
             cols["optimisation_ms"].append(est.optimisation_ms)
             cols["recovery"].append(est.recovery)
+            for k in TERM_COLUMNS:
+                cols[k].append(np.full(V, np.nan) if getattr(est, k) is None else np.asarray(getattr(est, k), float))
             cols["read_ms"].append(frame.read_ms)
             cols["wall_ms"].append(np.nan)
             if on_frame is not None:
@@ -241,7 +268,9 @@ class TrackRun:
         self.config = config
         self.frames = take.frame_count if frames is None else min(frames, take.frame_count)
         # the frame count is a setting: a start learned from the recording depends on it
-        settings = {"take": str(Path(take.path).resolve()), "config": config.to_dict(), "frames": self.frames,
+        # the warnings' thresholds do not change the tracking: they stay out of the checkpoint's key
+        tracking = {k: v for k, v in config.to_dict().items() if k != "warnings"}
+        settings = {"take": str(Path(take.path).resolve()), "config": tracking, "frames": self.frames,
                     **(extra_settings or {})}
         self.settings = settings
         self.key = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
@@ -263,6 +292,7 @@ class TrackRun:
                 arrays = {k: z[k] for k in COLUMNS if k in z.files or k not in ("read_ms", "wall_ms")}
                 if "recovery" in z.files:
                     arrays["recovery"] = z["recovery"]
+                arrays.update({k: z[k] for k in TERM_COLUMNS if k in z.files})
         except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
             raise ValueError(f"{self.checkpoint}: unreadable checkpoint ({exc}); delete it to start over") from None
         if key != self.key:
@@ -280,6 +310,7 @@ class TrackRun:
         self._last_save = time.monotonic()
         buf = io.BytesIO()
         extra = {} if result.recovery is None else {"recovery": np.asarray(result.recovery, dtype="<U8")}
+        extra.update({k: getattr(result, k) for k in TERM_COLUMNS if getattr(result, k) is not None})
         np.savez(buf, key=np.array(self.key), **{k: getattr(result, k) for k in COLUMNS}, **extra)
         write_bytes_atomic(self.checkpoint, buf.getvalue())
         joints = result.joints
@@ -355,6 +386,8 @@ class TrackRun:
         finally:
             if tracker is not None:
                 tracker.close()
+        if len(result.frames) == self.frames:
+            result.assess(self.config.warnings, self.take.cameras.names)
         self.save(result, final=True)
         return result
 
