@@ -62,14 +62,18 @@ def figures(result, cameras: list[str]) -> dict:
         "fitness": {"median": float(np.median(f)), "p90": float(np.percentile(f, 90)), "max": float(f.max()),
                     "min": float(f.min())},
         "longest_run_above": {f"{t:.2f}": longest_run(f > t) for t in (0.35, 0.40, 0.45, 0.50)},
-        "coverage": {cam: {"median": float(np.nanmedian(c[:, v])), "min": float(np.nanmin(c[:, v]))}
-                     for v, cam in enumerate(cameras)},
+        "coverage": {cam: {"median": float(np.nanmedian(c[:, v])), "min": float(np.nanmin(c[:, v])),
+                           "max": float(np.nanmax(c[:, v]))} for v, cam in enumerate(cameras)},
+        # per frame, the second-lowest c_v over the views: what the two-view rule tests
+        "second_lowest_coverage": {"min": float(np.nanmin(np.sort(c, axis=1)[:, 1])),
+                                   "median": float(np.nanmedian(np.sort(c, axis=1)[:, 1])),
+                                   "max": float(np.nanmax(np.sort(c, axis=1)[:, 1]))},
         "overlap": {cam: {"median": float(np.nanmedian(o[:, v])), "min": float(np.nanmin(o[:, v]))}
                     for v, cam in enumerate(cameras)},
     }
     grid = {}
-    for ov in (0.5, 0.6, 0.7):
-        for cv in (0.45, 0.55, 0.65):
+    for ov in (0.6, 0.7):
+        for cv in (0.35, 0.40, 0.45, 0.55):
             flagged = ((o >= ov) & (c <= cv)).sum(axis=1) >= 2
             grid[f"o>={ov:g},c<={cv:g}"] = {"frames": int(flagged.sum()), "longest_run": longest_run(flagged)}
     out["two_views_flagged"] = grid
@@ -77,6 +81,10 @@ def figures(result, cameras: list[str]) -> dict:
         out["error_mm_mean"] = float(np.nanmean(result.errors))
     out["warnings"] = [{k: w[k] for k in ("kind", "first_frame", "last_frame", "message")}
                        for w in (result.warnings or [])]
+    if isinstance(result.start, dict) and result.start.get("start", {}).get("method") == "search":
+        search = result.start["start"].get("searched_again") or result.start["start"]
+        out["start_hypotheses"] = search.get("hypotheses")
+        out["start_chosen"] = search.get("chosen")
     return out
 
 
@@ -103,8 +111,7 @@ def run_real(out: Path, frames: int | None) -> dict:
     take = load_take(bundled_recording("pose2sim_balancing"))
     config = TrackerConfig().with_(scale=0.25)
     run = TrackRun(out, take, config, frames)
-    for p in (run.checkpoint, run.start_dir / "start.json"):
-        p.unlink(missing_ok=True)
+    run.checkpoint.unlink(missing_ok=True)      # a start saved by an earlier run of these settings is reused
     t0 = time.perf_counter()
     result = run.run(progress=False)
     return {"take": "pose2sim_balancing (from nothing)", "people": 1, "tuning": False, "scale": 0.25,

@@ -13,7 +13,7 @@ from swarmcap.track.config import TrackerConfig
 from swarmcap.track.quality import (WarningsConfig, assess, poor_fit, runs, uncertain_start,
                                     unexplained_foreground)
 
-CFG = WarningsConfig(poor_fitness=0.45, poor_frames=10, foreground_overlap=0.6, foreground_coverage=0.55,
+CFG = WarningsConfig(poor_fitness=0.45, poor_frames=10, foreground_overlap=0.6, foreground_coverage=0.40,
                      foreground_views=2, foreground_frames=5, start_margin=0.01, start_yaw_deg=60.0)
 
 

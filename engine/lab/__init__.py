@@ -1,7 +1,8 @@
 """A synthetic four-camera lab: a rendered person walking real recorded motion.
 
 ``make_take(motion, out_dir, ...)`` writes a take folder (``swarmcap.world.take`` layout,
-plus ``truth_masks/``) and ``main(argv)`` is the ``swarmcap synth`` command.
+plus ``truth_masks/``; with ``people=2`` or 3, companions from ``swarmcap.lab.people`` and
+their ground truth in ``people/person<k>/``) and ``main(argv)`` is the ``swarmcap synth`` command.
 """
 from .layout import FULL_SIZE, PATHS, Room, lab_cameras, path_direction, place_walk
 from .scene import NOISE_PRESETS, NoiseConfig

@@ -44,7 +44,7 @@ class WarningsConfig:
     poor_fitness: float = 0.45
     poor_frames: int = 10
     foreground_overlap: float = 0.6
-    foreground_coverage: float = 0.55
+    foreground_coverage: float = 0.40
     foreground_views: int = 2
     foreground_frames: int = 5
     start_margin: float = 0.01
