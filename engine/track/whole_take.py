@@ -4,7 +4,9 @@
 output folder (``poses.csv``, ``summary.json``, ``checkpoint.npz``). Frames are read and
 observed ahead of the optimiser in threads (``swarmcap.track.stream.FrameFeed``) unless
 ``pipeline=False``; every frame's wall time end to end is kept beside the split into
-reading, observation and optimisation.
+reading, observation and optimisation. A finished run is assessed
+(``swarmcap.track.quality``): its warnings (poor fit, uncertain start, unexplained
+foreground, per frame range) are logged and written to ``summary.json``'s ``warnings``.
 """
 from __future__ import annotations
 
