@@ -73,7 +73,7 @@ def run(repeats: int = 9) -> dict:
     out["evaluate_20x300_host_cpu_ms"] = _median_cpu(frame, repeats, clock=time.thread_time)
 
     cfg = TrackerConfig().swarm_config()
-    periodic = np.array([n == "root_yaw" for n in LAYOUT.names])
+    periodic = LAYOUT.periodic
     opt = make_optimiser(cfg, dim=LAYOUT.size, lower=LAYOUT.lower, upper=LAYOUT.upper, periodic=periodic)
     centre = LAYOUT.clip(pose) if hasattr(LAYOUT, "clip") else pose
     sigma = TrackerConfig().sigma_array

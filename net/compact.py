@@ -19,11 +19,13 @@ from __future__ import annotations
 
 import math
 import zlib
-from dataclasses import asdict, fields
+from dataclasses import asdict
 from typing import Sequence
 
 import cv2
 import numpy as np
+
+from swarmcap.world.settings import check_keys, field_names
 
 from .protocol import ProtocolError, array_from, get_dict, get_float, get_int, get_list, get_str
 
@@ -186,10 +188,7 @@ def dataclass_from(cls, table, what: str):
     """``cls(**table)`` for a frozen settings dataclass, with unknown keys and bad values as ProtocolError."""
     if not isinstance(table, dict):
         raise ProtocolError(f"{what} must be an object")
-    known = {f.name for f in fields(cls)}
-    unknown = set(table) - known
-    if unknown:
-        raise ProtocolError(f"{what}: unknown keys {sorted(unknown)}")
+    check_keys(table, field_names(cls), f"{what} keys", error=ProtocolError)
     try:
         return cls(**table)
     except (TypeError, ValueError) as exc:

@@ -43,6 +43,8 @@ from pathlib import Path
 import numpy as np
 import zmq
 
+from swarmcap.world.settings import check_keys, field_names
+
 from . import compact
 from .exchange import ZmqExchange
 from .protocol import (MAX_ATTEMPTS, TO_WORKER, Message, ProtocolError, finite_array, get_float, get_int,
@@ -86,15 +88,10 @@ class WorkerConfig:
             data = tomllib.loads(Path(path).read_text())
         except (OSError, tomllib.TOMLDecodeError) as exc:
             raise ValueError(f"{path}: cannot read worker settings: {exc}") from None
-        unknown_tables = set(data) - {"worker"}
-        if unknown_tables:
-            raise ValueError(f"{path}: unknown tables {sorted(unknown_tables)}; known: worker")
         table = data.get("worker", {})
-        known = {f.name for f in fields(cls)}
-        unknown = set(table) - known
-        if unknown:
-            raise ValueError(f"{path}: unknown [worker] keys {sorted(unknown)}; known: {sorted(known)}")
         try:
+            check_keys(data, {"worker"}, "tables")
+            check_keys(table, field_names(cls), "[worker] keys")
             return replace(cls(), **table)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"{path}: {exc}") from None
@@ -222,7 +219,7 @@ class _Session:
                     raise ProtocolError(f"{len(msg.buffers)} backgrounds for {len(self.cameras)} cameras")
             self.preprocessor = Preprocessor(self.cameras, scale=self.scale, backgrounds=plates, config=pre)
         self.sizes = _split(self.swarm.particles, self.swarm.swarms)
-        self.periodic = np.array([n == "root_yaw" for n in LAYOUT.names])
+        self.periodic = LAYOUT.periodic
         self.optimisers: dict[tuple[int, ...], object] = {}
         self.frames = 0
 

@@ -338,7 +338,7 @@ def test_widths_are_fitted_to_silhouettes_of_a_known_body():
     config = TrackerConfig(particles=100, iterations=10)
     tracker_like = swarmcap.swarm.make_optimiser
     factory = lambda: tracker_like(config.swarm_config().with_(swarms=1), dim=LAYOUT.size, lower=LAYOUT.lower,
-                                   upper=LAYOUT.upper, periodic=np.array([n == "root_yaw" for n in LAYOUT.names]))
+                                   upper=LAYOUT.upper, periodic=LAYOUT.periodic)
     fit = fit_widths(fitness, factory, observations, poses, start, config.sigma_array * 0.3, np.random.default_rng(0))
     assert fit.fitness_after < fit.fitness_before
     for name, true in (("shoulder_half_width", 150.0), ("hip_half_width", 80.0)):

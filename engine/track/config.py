@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any, Mapping
 import numpy as np
 
 from ..world.pose import LAYOUT
+from ..world.settings import check_keys, field_names
 
 if TYPE_CHECKING:
     from ..fitness.host import FitnessConfig
@@ -61,10 +62,7 @@ def sigma_vector(table: Mapping[str, float]) -> np.ndarray:
 def _fitness_config(table: Mapping[str, Any]):
     from ..fitness.host import FitnessConfig
 
-    known = {f.name for f in fields(FitnessConfig)}
-    unknown = set(table) - known
-    if unknown:
-        raise ValueError(f"unknown [fitness] keys {sorted(unknown)}; known: {sorted(known)}")
+    check_keys(table, field_names(FitnessConfig), "[fitness] keys")
     return FitnessConfig(**table)
 
 
@@ -81,10 +79,7 @@ def _section_classes() -> dict[str, type]:
 
 def _section(name: str, table: Mapping[str, Any]):
     cls = _section_classes()[name]
-    known = {f.name for f in fields(cls)}
-    unknown = set(table) - known
-    if unknown:
-        raise ValueError(f"unknown [{name}] keys {sorted(unknown)}; known: {sorted(known)}")
+    check_keys(table, field_names(cls), f"[{name}] keys")
     values = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
     return cls(**values)
 
@@ -99,11 +94,8 @@ _TRACKER_OWNED = ("algorithm", "particles", "iterations", "swarms", "seed")
 def _swarm_items(table: Mapping[str, Any]) -> tuple[tuple[str, Any], ...]:
     from ..swarm import SwarmConfig
 
-    known = {f.name for f in fields(SwarmConfig)} - set(_TRACKER_OWNED)
-    unknown = set(table) - known
-    if unknown:
-        raise ValueError(f"unknown [swarm] keys {sorted(unknown)} (algorithm, particles, iterations, swarms and "
-                         f"seed belong in [tracker]); known: {sorted(known)}")
+    check_keys(table, field_names(SwarmConfig) - set(_TRACKER_OWNED), "[swarm] keys",
+               hint=" (algorithm, particles, iterations, swarms and seed belong in [tracker])")
     return tuple(sorted(table.items()))
 
 
@@ -226,15 +218,9 @@ class TrackerConfig:
     def from_tables(cls, data: Mapping, source: str = "config") -> "TrackerConfig":
         defaults = _defaults()
         tracker = {**defaults["tracker"], **data.get("tracker", {})}
-        known = {f.name for f in fields(cls)} - {"sigma", "fitness", "swarm", *SECTIONS}
-        unknown = set(tracker) - known
-        if unknown:
-            raise ValueError(f"{source}: unknown [tracker] keys {sorted(unknown)}; known: {sorted(known)}")
-        unknown_tables = set(data) - {"tracker", "sigma", "fitness", "swarm", *SECTIONS}
-        if unknown_tables:
-            raise ValueError(f"{source}: unknown tables {sorted(unknown_tables)}; known: tracker, sigma, fitness, "
-                             f"swarm, {', '.join(SECTIONS)}")
         try:
+            check_keys(tracker, field_names(cls) - {"sigma", "fitness", "swarm", *SECTIONS}, "[tracker] keys")
+            check_keys(data, {"tracker", "sigma", "fitness", "swarm", *SECTIONS}, "tables")
             sigma = sigma_vector({**defaults["sigma"], **data.get("sigma", {})})
             fitness = _fitness_config({**defaults["fitness"], **data.get("fitness", {})})
             swarm = _swarm_items({**defaults["swarm"], **data.get("swarm", {})})

@@ -110,7 +110,7 @@ class Tracker:
     def _build_optimiser(self) -> None:
         from ..swarm import SubSwarms, make_optimiser
 
-        periodic = np.array([n == "root_yaw" for n in LAYOUT.names])
+        periodic = LAYOUT.periodic
         cfg = self.config.swarm_config()
         if self._exchange is not None:
             # sub-swarms of this process that share bests with other processes or nodes
@@ -156,7 +156,7 @@ class Tracker:
         from ..swarm import make_optimiser
 
         swarm = self.config.swarm_config().with_(swarms=1)
-        periodic = np.array([n == "root_yaw" for n in LAYOUT.names])
+        periodic = LAYOUT.periodic
         return make_optimiser(swarm, dim=LAYOUT.size, lower=LAYOUT.lower, upper=LAYOUT.upper, periodic=periodic)
 
     def search_optimiser(self):
@@ -165,7 +165,7 @@ class Tracker:
 
         init = self.config.init
         swarm = self.config.swarm_config().with_(particles=init.particles, iterations=init.iterations, swarms=1)
-        periodic = np.array([n == "root_yaw" for n in LAYOUT.names])
+        periodic = LAYOUT.periodic
         return make_optimiser(swarm, dim=LAYOUT.size, lower=LAYOUT.lower, upper=LAYOUT.upper, periodic=periodic)
 
     def search(self, obs, around: np.ndarray | None = None, body: Body | None = None, seed: int = 0):

@@ -56,6 +56,11 @@ class PoseLayout:
         except ValueError:
             raise KeyError(f"no degree of freedom named {name!r}; known: {', '.join(self.names)}") from None
 
+    @property
+    def periodic(self) -> np.ndarray:
+        """``(D,)`` bool: the dimensions the swarm neither clips nor wraps (the root yaw)."""
+        return np.array([n == "root_yaw" for n in self.names])
+
     def clip(self, poses: np.ndarray) -> np.ndarray:
         """Poses ``(..., D)`` clipped to the joint limits (a new array)."""
         return np.clip(poses, self.lower, self.upper)
