@@ -42,8 +42,8 @@ import numpy as np
 
 from .common import metadata, print_table, write_json
 
-LIMBS = ("hip_l", "hip_r", "knee_l", "knee_r", "ankle_l", "ankle_r", "shoulder_l", "shoulder_r", "elbow_l",
-         "elbow_r", "wrist_l", "wrist_r")
+from swarmcap.track.metrics import LIMB_JOINTS as LIMBS
+from swarmcap.track.metrics import limb_errors
 
 
 def _swarmcap(*args: str) -> tuple[float, subprocess.CompletedProcess]:
@@ -65,11 +65,8 @@ def score(run: Path, reference: np.ndarray, fps: float) -> dict:
     from swarmcap.world.body import load_body
     from swarmcap.world.joints_csv import read_joints_csv
     from swarmcap.world.kinematics import forward_kinematics
-    from swarmcap.world.pose import JOINT_NAMES
 
-    idx = [JOINT_NAMES.index(n) for n in LIMBS]
     joints = read_joints_csv(run / "poses.csv").as_model_joints()
-    n = min(len(joints), len(reference))
     out = {}
     variants = {"raw": joints}
     with np.load(run / "checkpoint.npz") as z:
@@ -77,7 +74,7 @@ def score(run: Path, reference: np.ndarray, fps: float) -> dict:
     smoothed, _ = smooth_poses(poses, fps, Smoothing.parse("butterworth:6"))
     variants["butterworth 6 Hz"] = forward_kinematics(smoothed, load_body(run / "body.toml")).joints
     for name, J in variants.items():
-        e = np.linalg.norm(J[:n][:, idx] - reference[:n][:, idx], axis=-1)      # (T, 12)
+        e = limb_errors(J, reference)      # (T, 12)
         per_frame = e.mean(axis=1)
         out[name] = {"mean_mm": float(e.mean()), "std_mm": float(per_frame.std()), "worst_frame_mm": float(per_frame.max()),
                      "worst_frame": int(per_frame.argmax()), "per_joint_mm": dict(zip(LIMBS, e.mean(axis=0).round(1).tolist())),
@@ -110,13 +107,12 @@ def frame0_offsets(take, reference: np.ndarray, run: Path) -> dict:
     from swarmcap.world.kinematics import forward_kinematics
     from swarmcap.world.pose import JOINT_NAMES
 
-    idx = [JOINT_NAMES.index(n) for n in LIMBS]
     named = {n: reference[0, i] for i, n in enumerate(JOINT_NAMES) if np.all(np.isfinite(reference[0, i]))}
     body = fit_body(named)
     fitted = forward_kinematics(inverse_kinematics(reference[0], body), body).joints[0]
     tracked = read_joints_csv(run / "poses.csv").as_model_joints()[0]
-    a = np.linalg.norm(fitted[idx] - reference[0, idx], axis=1)
-    b = np.linalg.norm(tracked[idx] - reference[0, idx], axis=1)
+    a = limb_errors(fitted[None], reference[:1])[0]
+    b = limb_errors(tracked[None], reference[:1])[0]
     return {"fit_residual_mm": dict(zip(LIMBS, a.round(1).tolist())), "fit_residual_mean_mm": float(a.mean()),
             "tracked_frame0_mm": dict(zip(LIMBS, b.round(1).tolist())), "tracked_frame0_mean_mm": float(b.mean())}
 
@@ -132,15 +128,13 @@ def fitness_gap(take, reference: np.ndarray, run: Path, config, every: int = 4) 
     from swarmcap.track.whole_take import read_start
     from swarmcap.world.ik import inverse_kinematics
     from swarmcap.world.kinematics import forward_kinematics
-    from swarmcap.world.pose import JOINT_NAMES
 
-    idx = [JOINT_NAMES.index(n) for n in LIMBS]
     start = read_start(run / "start", take.cameras)
     with np.load(run / "checkpoint.npz") as z:
         poses = z["poses"]
     n = min(len(poses), len(reference))
     fitted = np.stack([inverse_kinematics(reference[f], start.body, init=poses[f]) for f in range(n)])
-    floor = np.linalg.norm(forward_kinematics(fitted, start.body).joints[:, idx] - reference[:n, idx], axis=-1)
+    floor = limb_errors(forward_kinematics(fitted, start.body).joints, reference)
     tracker = start.tracker(take, config)
     try:
         frames, tracked_f, fitted_f = list(range(0, n, every)), [], []

@@ -271,3 +271,19 @@ def test_voxel_carving_of_parsec_gives_a_standing_person():
     assert abs(hull.lower[2]) < 100          # standing on z = 0
     extent = hull.upper[:2] - hull.lower[:2]
     assert np.all(extent < 1200)             # one person, not the room
+
+
+def test_limb_errors_score_the_twelve_limb_joints_over_the_common_frames():
+    from swarmcap.track.metrics import LIMB_JOINTS, limb_errors
+    from swarmcap.world.pose import JOINT_NAMES
+
+    rng = np.random.default_rng(3)
+    est = rng.normal(size=(5, 15, 3)) * 100
+    ref = est[:4].copy()
+    for k, name in enumerate(JOINT_NAMES):
+        ref[:, k, 0] += 10.0 * k            # each joint off by its own distance along x
+    e = limb_errors(est, ref)
+    assert e.shape == (4, 12)
+    np.testing.assert_allclose(e[0], [10.0 * JOINT_NAMES.index(n) for n in LIMB_JOINTS])
+    with pytest.raises(ValueError, match=r"\(T, 15, 3\)"):
+        limb_errors(est[:, :12], ref)

@@ -11,8 +11,8 @@ import numpy as np
 
 from ..mocap.keypoints import read_keypoints
 from ..track.config import TrackerConfig
+from ..track.metrics import limb_errors
 from ..track.whole_take import TrackRun
-from ..world.pose import JOINT_NAMES
 from ..world.recordings import bundled_recording
 from ..world.take import load_take
 from .draw import mosaic, overlay
@@ -20,8 +20,6 @@ from .parsec_pictures import _caption
 
 #: Working scale: 1/4 of the 1088x1920 portrait views, 272x480.
 REAL_SCALE = 0.25
-LIMBS = [JOINT_NAMES.index(n) for n in JOINT_NAMES if n.split("_")[0] in ("hip", "knee", "ankle", "shoulder",
-                                                                             "elbow", "wrist")]
 
 
 def real_pictures(out: Path, pictures: Path, write_png: Callable[[Path, np.ndarray], None], seed: int = 0,
@@ -35,8 +33,8 @@ def real_pictures(out: Path, pictures: Path, write_png: Callable[[Path, np.ndarr
     run = TrackRun(out, take, config, frames=frames)
     result = run.run(progress=True)
     reference = read_keypoints(folder / "reference_frames_0-49.trc", take.cameras).as_model_joints()
-    n = min(len(result.joints), len(reference))
-    per_frame = np.linalg.norm(result.joints[:n][:, LIMBS] - reference[:n][:, LIMBS], axis=-1).mean(axis=1)
+    per_frame = limb_errors(result.joints, reference).mean(axis=1)
+    n = len(per_frame)
     s = result.summary()
     small = take.cameras.scaled(0.5)
     for i in (p for p in picks if p < len(result.frames)):

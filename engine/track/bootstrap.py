@@ -140,10 +140,13 @@ def start_body(take: Take) -> tuple[Body | None, str]:
     return None, ""
 
 
-def _start_joints(take: Take) -> np.ndarray:
+def start_joints(take: Take) -> np.ndarray:
+    """Joints ``(15, 3)`` mm of the take's first ``init.csv`` frame, NaN where not given."""
+    if take.init is None:
+        raise TakeError(f"{take.path}: needs init.csv (named 3D joints of frame 0) to start tracking")
     joints = take.init.as_model_joints()[0]
     if np.sum(np.all(np.isfinite(joints), axis=1)) < 6:
-        raise TakeError(f"{take.path}: the start joints name fewer than 6 of the model's joints "
+        raise TakeError(f"{take.path / 'init.csv'}: the start joints name fewer than 6 of the model's joints "
                         f"({', '.join(JOINT_NAMES)})")
     return joints
 
@@ -270,7 +273,7 @@ def prepare(take: Take, config: TrackerConfig, device: str | None = None, progre
     if take.init is not None:
         from ..world.ik import inverse_kinematics
 
-        pose = inverse_kinematics(_start_joints(take), body)
+        pose = inverse_kinematics(start_joints(take), body)
         report["start"] = {"method": "start joints", "source": take.meta.get("init_source", "init.csv")}
     else:
         pose, body, body_source, report["start"] = _search(tracker, take, config, body, body_source, progress)

@@ -23,6 +23,26 @@ def frame_errors(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
         return np.where(counts > 0, np.nansum(e, axis=1) / np.maximum(counts, 1), np.nan)
 
 
+#: The 12 limb joints a recording's reference is scored on (its landmarks sit on these;
+#: the pelvis, neck and head top are placed differently by each keypoint layout).
+LIMB_JOINTS: tuple[str, ...] = ("hip_l", "hip_r", "knee_l", "knee_r", "ankle_l", "ankle_r", "shoulder_l",
+                                "shoulder_r", "elbow_l", "elbow_r", "wrist_l", "wrist_r")
+
+
+def limb_errors(estimate: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Per-limb-joint errors ``(T, 12)`` mm, in ``LIMB_JOINTS`` order, over the first
+    ``T = min`` frames of both. estimate, reference: ``(T, 15, 3)`` mm in ``JOINT_NAMES`` order."""
+    from ..world.pose import JOINT_INDEX
+
+    est, ref = np.asarray(estimate, float), np.asarray(reference, float)
+    if est.ndim != 3 or ref.ndim != 3 or est.shape[1:] != (len(JOINT_INDEX), 3) or ref.shape[1:] != est.shape[1:]:
+        raise ValueError(f"estimate and reference must both be (T, {len(JOINT_INDEX)}, 3), got {est.shape} "
+                         f"and {ref.shape}")
+    n = min(len(est), len(ref))
+    idx = [JOINT_INDEX[name] for name in LIMB_JOINTS]
+    return np.linalg.norm(est[:n][:, idx] - ref[:n][:, idx], axis=-1)
+
+
 def summarize(errors: np.ndarray) -> dict:
     """Mean, std, max of per-frame errors (mm), ignoring NaN frames."""
     e = np.asarray(errors, float)

@@ -21,13 +21,13 @@ from pathlib import Path
 import numpy as np
 
 from ..world.atomic import write_bytes_atomic, write_text_atomic
-from ..world.body import Body, fit_body
+from ..world.body import Body
 from .config import TrackerConfig
 from ..world.joints_csv import joints_csv_text
 from .metrics import frame_errors, summarize
 from ..world.pose import JOINT_NAMES, LAYOUT
 from ..world.take import Take, TakeError
-from .bootstrap import Start, prepare
+from .bootstrap import Start, prepare, start_body, start_joints
 from .tracker import FrameEstimate, Tracker
 
 log = logging.getLogger(__name__)
@@ -35,21 +35,10 @@ log = logging.getLogger(__name__)
 
 def take_body(take: Take) -> Body:
     """The take's ``body.toml``, or segment lengths fitted to its ``init.csv``."""
-    if take.body is not None:
-        return take.body
-    if take.init is None:
+    body, _ = start_body(take)
+    if body is None:
         raise TakeError(f"{take.path}: needs init.csv (or body.toml and a start pose) to start tracking")
-    return fit_body(take.init.frame(int(take.init.frames[0])))
-
-
-def start_joints(take: Take) -> np.ndarray:
-    """Joints ``(15, 3)`` of the take's first ``init.csv`` frame, NaN where not given."""
-    if take.init is None:
-        raise TakeError(f"{take.path}: needs init.csv (named 3D joints of frame 0) to start tracking")
-    joints = take.init.as_model_joints()[0]
-    if np.sum(np.all(np.isfinite(joints), axis=1)) < 6:
-        raise TakeError(f"{take.path / 'init.csv'}: names fewer than 6 of the model's joints ({', '.join(JOINT_NAMES)})")
-    return joints
+    return body
 
 
 @dataclass
@@ -245,8 +234,6 @@ class TrackRun:
                     **(extra_settings or {})}
         self.settings = settings
         self.key = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
-        from .bootstrap import start_body
-
         self.body = start_body(take)[0]      # the body tracked; a searched start sets it in run()
 
     @property
