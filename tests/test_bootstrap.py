@@ -19,6 +19,7 @@ from swarmcap.mocap import bundled
 from swarmcap.mocap.keypoints import read_keypoints
 from swarmcap.track.auto_init import InitConfig, mirrored
 from swarmcap.track.bootstrap import prepare
+from swarmcap.track.metrics import limb_errors
 from swarmcap.track.recovery import FitMonitor, RecoveryConfig
 from swarmcap.vision.background import BackgroundConfig, RecordingBackground
 from swarmcap.vision.carving import VoxelGrid
@@ -258,20 +259,23 @@ def test_real_trial_from_the_reference_start(tmp_path):
     cfg.write_text("[tracker]\nparticles = 120\niterations = 8\n[background]\nsamples = 16\nhull_passes = 1\n"
                    "model_passes = 0\n")
     out = tmp_path / "run"
-    rc = cli_main(["track", str(REC), "--scale", "4", "--frames", "6", "--init",
+    rc = cli_main(["track", str(REC), "--scale", "4", "--frames", "12", "--init",
                    str(REC / "reference_frames_0-49.trc"), "--config", str(cfg), "--out", str(out), "--quiet"])
     assert rc == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["frames"] == 6 and summary["start"]["start"]["method"] == "start joints"
+    assert summary["frames"] == 12 and summary["start"]["start"]["method"] == "start joints"
     assert [p["source"] for p in summary["start"]["background"]["passes"]] == ["median", "hull pass 1"]
     assert (out / "start" / "plates" / "cam01.png").exists() and (out / "body.toml").exists()
     take = load_take(REC)
     ref = read_keypoints(REC / "reference_frames_0-49.trc", take.cameras).as_model_joints()
     got = swarmcap.read_joints_csv(out / "poses.csv").as_model_joints()
-    limbs = [JOINT_NAMES.index(n) for n in JOINT_NAMES if n.split("_")[0] in ("hip", "knee", "ankle", "shoulder",
-                                                                                 "elbow", "wrist")]
-    err = np.linalg.norm(got[:, limbs] - ref[:6, limbs], axis=-1).mean(axis=1)
-    assert np.all(err < 80), err
+    err = limb_errors(got, ref).mean(axis=1)                             # (12,) mm
+    # The person sways about 12 mm a frame: a tracker stuck on its frame 0 is 140 mm off by
+    # frame 11, and one that follows stays near its frame-0 offset from the landmarks.
+    frozen = limb_errors(np.repeat(got[:1], len(got), axis=0), ref).mean(axis=1)
+    assert frozen[-1] > 120, frozen
+    assert np.all(err < 65), np.round(err, 1)
+    assert np.all(err[6:] < 0.5 * frozen[6:]), (np.round(err, 1), np.round(frozen, 1))
 
 
 def test_real_trial_resumes_with_its_saved_start(tmp_path, monkeypatch):
