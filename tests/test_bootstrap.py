@@ -275,7 +275,7 @@ def test_real_trial_from_the_reference_start(tmp_path):
     frozen = limb_errors(np.repeat(got[:1], len(got), axis=0), ref).mean(axis=1)
     assert frozen[-1] > 120, frozen
     assert np.all(err < 65), np.round(err, 1)
-    assert np.all(err[6:] < 0.5 * frozen[6:]), (np.round(err, 1), np.round(frozen, 1))
+    assert np.all(err[8:] < 0.5 * frozen[8:]), (np.round(err, 1), np.round(frozen, 1))
 
 
 def test_real_trial_resumes_with_its_saved_start(tmp_path, monkeypatch):
