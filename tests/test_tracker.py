@@ -7,6 +7,7 @@ import pytest
 import swarmcap
 from swarmcap import JOINT_NAMES, TrackerConfig, load_take, read_joints_csv
 from swarmcap.app.cli import main as cli_main
+from swarmcap.track.metrics import frame_errors
 from swarmcap.track.whole_take import TrackRun, make_tracker, start_joints, take_body, track_take
 
 FAST = dict(particles=80, iterations=6, scale=1.0)
@@ -151,9 +152,18 @@ def test_track_command_writes_results_and_resumes(take_dir, tmp_path):
     assert summary["config"]["algorithm"] == "rapso" and summary["config"]["particles"] == 80
     assert set(summary["ms_per_frame"]) >= {"wall", "read", "observation", "optimisation"}
     assert summary["ms_per_frame"]["wall"] > 0 and summary["ms_per_frame"]["read"] > 0
-    assert 0 < summary["error"]["mean_mm"] < 100 and summary["error"]["std_mm"] >= 0
     poses = read_joints_csv(full / "poses.csv")
     assert len(poses.frames) == 7 and poses.names == JOINT_NAMES
+    # the summary's error is that of poses.csv against the ground truth, and it is well
+    # below that of a tracker frozen on its frame 0 (the person walks on)
+    truth = read_joints_csv(take_dir / "ground_truth.csv").as_model_joints()[:7]
+    got = poses.as_model_joints()
+    per_frame = frame_errors(got, truth)
+    frozen = frame_errors(np.repeat(got[:1], 7, axis=0), truth)
+    assert summary["error"]["mean_mm"] == pytest.approx(np.mean(per_frame), abs=0.1)
+    assert summary["error"]["std_mm"] == pytest.approx(np.std(per_frame), abs=0.1)
+    assert summary["error"]["mean_mm"] < 45.0, summary["error"]
+    assert np.mean(per_frame[3:]) < 0.5 * np.mean(frozen[3:]), (per_frame, frozen)
 
     # an interrupted run: three frames, then the same command again goes on from there
     part = tmp_path / "part"
