@@ -111,11 +111,39 @@ def test_subswarms_follow_the_loop():
     assert calls == [30] * 6 and res.evaluations == 180 == cfg.evaluations
 
 
+def _weight_inversions_and_calls(cfg):
+    """Run a ``make_optimiser(cfg)`` on the bowl; (weight inversions summed over iterations,
+    number of fitness calls)."""
+    opt = make_optimiser(cfg, 3, np.full(3, -6.0), np.full(3, 6.0))
+    calls = [0]
+
+    def fitness(x):
+        calls[0] += 1
+        return bowl(x)
+
+    bad = 0
+    rng = np.random.default_rng(3)
+    x = opt.begin(np.zeros(3), np.full(3, 1.5), rng)
+    opt.init(fitness(x))
+    for k in range(1, cfg.steps + 1):
+        x = opt.propose(k, rng)
+        bad += inversions(opt.u, opt.last_weights)
+        opt.update(k, fitness(x))
+    return bad, calls[0]
+
+
 def test_options_come_from_the_swarm_table(tmp_path):
+    """Non-default values in ``[swarm]`` reach the optimiser and change what it does."""
+    default = TrackerConfig().with_(algorithm="rapso", particles=80, iterations=12).swarm_config()
+    assert (default.smoothing, default.loop) == ("every", "1..K")
+    assert _weight_inversions_and_calls(default) == (0, 13)       # re-smoothed: weights monotone in u
     path = tmp_path / "t.toml"
-    path.write_text('[swarm]\nsmoothing = "every"\nloop = "0..K"\n')
+    path.write_text('[tracker]\nalgorithm = "rapso"\nparticles = 80\niterations = 12\n'
+                    '[swarm]\nsmoothing = "improved"\nloop = "0..K"\n')
     cfg = TrackerConfig.load(path).swarm_config()
-    assert (cfg.smoothing, cfg.loop) == ("every", "0..K")
+    assert (cfg.smoothing, cfg.loop) == ("improved", "0..K")
+    bad, calls = _weight_inversions_and_calls(cfg)
+    assert bad > 0 and calls == 14                                 # u~ as written; one more iteration
     for bad in ('smoothing = "always"', 'loop = "0..K+1"'):
         path.write_text(f"[swarm]\n{bad}\n")
         with pytest.raises(ValueError, match=str(path)):
