@@ -231,9 +231,51 @@ def test_tracker_config_toml_merges_and_rejects(tmp_path):
         TrackerConfig.load(p)
 
 
+def check_demo_figures(out_dir, printed):
+    """The demo's printed figures are those of the runs it wrote, and they are in range."""
+    import re
+
+    from swarmcap.mocap.keypoints import read_keypoints
+    from swarmcap.track.metrics import limb_errors
+    from swarmcap.world.recordings import bundled_recording
+
+    def number(pattern):
+        m = re.search(pattern, printed)
+        assert m, f"{pattern!r} not in the demo's output:\n{printed}"
+        return [float(g) for g in m.groups()]
+
+    # the lab take: the printed error is that of track/poses.csv against the ground truth, and
+    # well below a tracker frozen on frame 0 (the subject walks about 40 mm a frame)
+    take_dir = next((out_dir / "takes").iterdir())
+    got = read_joints_csv(out_dir / "track" / "poses.csv").as_model_joints()
+    truth = read_joints_csv(take_dir / "ground_truth.csv").as_model_joints()[: len(got)]
+    per_frame = frame_errors(got, truth)
+    frozen = frame_errors(np.repeat(got[:1], len(got), axis=0), truth)
+    mean, std, worst = number(r"mean joint error ([\d.]+) ± ([\d.]+) mm \(max frame ([\d.]+) mm\)")
+    assert (mean, std, worst) == pytest.approx((per_frame.mean(), per_frame.std(), per_frame.max()), abs=0.06)
+    assert mean < 40.0 and mean < 0.5 * frozen.mean(), (per_frame, frozen)
+    wall, read, observation, optimisation = number(r"([\d.]+) ms per frame end to end \(read ([\d.]+), "
+                                                   r"observation ([\d.]+), optimisation ([\d.]+)\)")
+    ms = json.loads((out_dir / "track" / "summary.json").read_text())["ms_per_frame"]
+    assert (wall, read) == pytest.approx((ms["wall"], ms["read"]), abs=0.06) and 0 < optimisation < 60_000
+    # PARSEC: tracking lowers f(x) from the start pose, and the limbs lie on the real masks
+    frames = re.findall(r"frame \d+: f\(x\) ([\d.]+) at the start pose, ([\d.]+) tracked; ([\d.]+)% of limb", printed)
+    assert len(frames) == 2
+    for start, tracked, inside in ((float(a), float(b), float(c)) for a, b, c in frames):
+        assert 0 < tracked <= start < 1 and inside > 90.0
+    # the real trial from nothing: the printed error is that of real/poses.csv against the reference
+    rec = bundled_recording("pose2sim_balancing")
+    reference = read_keypoints(rec / "reference_frames_0-49.trc", load_take(rec).cameras).as_model_joints()
+    real = limb_errors(read_joints_csv(out_dir / "real" / "poses.csv").as_model_joints(), reference).mean(axis=1)
+    mean, worst = number(r"\(frames 0-1\): ([\d.]+) mm mean, worst frame ([\d.]+) mm")
+    assert (mean, worst) == pytest.approx((real.mean(), real.max()), abs=0.06)
+    assert len(real) == 2 and worst < 250.0, real
+
+
 def test_demo_prints_accuracy_and_speed_and_draws(tmp_path, capsys):
     assert _cli("demo", "--out", tmp_path, "--take-frames", 4, "--real-frames", 2) == 0
     out = capsys.readouterr().out
+    check_demo_figures(tmp_path, out)
     assert "rendering lab take" in out
     assert "RAPSO 300x20" in out and "mean joint error" in out and "ms per frame" in out
     pictures = sorted(p.name for p in (tmp_path / "pictures").iterdir())
