@@ -217,8 +217,6 @@ def run_opensim(run: Run, out: str | os.PathLike, mass_kg: float = 70.0, static_
     the end, so an interrupted or failed run leaves no half-written output.
     ``progress(step: str)`` is called before each stage.
     """
-    from .trc import trc_text
-
     osim = import_opensim()
     out = Path(out).resolve()
     if not (np.isfinite(mass_kg) and mass_kg > 0):
@@ -232,85 +230,15 @@ def run_opensim(run: Run, out: str | os.PathLike, mass_kg: float = 70.0, static_
     work = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
         say("TRC")
-        trc = work / "markers.trc"
-        trc.write_text(trc_text(run, trc.name))
-        # the static trial: the static frame alone, twice (OpenSim averages the rows of a time range)
-        k = int(np.flatnonzero(frames == static)[0])
-        still = replace(run, frames=np.array([static, static + 1]), joints=run.joints[[k, k]],
-                        poses=None, filled=None)
-        static_trc = work / "static.trc"
-        static_trc.write_text(trc_text(still, static_trc.name))
-        static_range = (float(still.times[0]), float(still.times[1]))
-        t0, t1 = float(run.times[0]), float(run.times[-1])
-
+        trc, static_trc, static_range = _write_trials(run, work, static)
         say("marker set")
         generic = model_dir() / "Model_Pose2Sim_simple.osim"
         markers_xml = work / "markers_swarmcap.xml"
         markers_xml.write_text(marker_set_xml(generic))
-
         say("ScaleTool")
-        scaled = work / "model_scaled.osim"
-        tool = osim.ScaleTool()
-        tool.setName("swarmcap")
-        tool.setSubjectMass(float(mass_kg))
-        gmm = tool.getGenericModelMaker()
-        gmm.setModelFileName(str(generic))
-        # paths in a setup file are relative to its folder: the work folder holds them all
-        gmm.setMarkerSetFileName(markers_xml.name)
-        scaler = tool.getModelScaler()
-        scaler.setApply(True)
-        scaler.setScalingOrder(_arr_str(osim, ["measurements"]))
-        scaler.setMarkerFileName(static_trc.name)
-        scaler.setTimeRange(_time_range(osim, *static_range))
-        scaler.setPreserveMassDist(True)
-        scaler.setOutputModelFileName("model_scaled_only.osim")
-        mset = scaler.getMeasurementSet()
-        for mname, (pairs, bodies) in MEASUREMENTS.items():
-            meas = osim.Measurement()
-            meas.setName(mname)
-            meas.setApply(True)
-            for a, b in pairs:
-                meas.getMarkerPairSet().cloneAndAppend(osim.MarkerPair(a, b))
-            for body in bodies:
-                bs = osim.BodyScale()
-                bs.setName(body)
-                bs.setAxisNames(_arr_str(osim, ["X", "Y", "Z"]))
-                meas.getBodyScaleSet().cloneAndAppend(bs)
-            mset.cloneAndAppend(meas)
-        placer = tool.getMarkerPlacer()
-        placer.setApply(True)
-        placer.setStaticPoseFileName(static_trc.name)
-        placer.setTimeRange(_time_range(osim, *static_range))
-        placer.setOutputModelFileName(scaled.name)
-        placer.setMaxMarkerMovement(-1.0)
-        _ik_tasks(osim, placer.getIKTaskSet())
-        tool.printToXML(str(work / "scale_setup.xml"))
-        with _captured(work / "opensim.log", osim):
-            ok = osim.ScaleTool(str(work / "scale_setup.xml")).run()
-        if not ok or not scaled.exists():
-            raise RuntimeError(f"OpenSim's ScaleTool failed on {static_trc}; its log: {_tail(work / 'opensim.log')}")
-        (work / "model_scaled_only.osim").unlink(missing_ok=True)
-
+        scaled = _scale(osim, work, generic, markers_xml, static_trc, static_range, mass_kg)
         say("InverseKinematicsTool")
-        ik = osim.InverseKinematicsTool()
-        ik.setName("ik")
-        # unlike ScaleTool's, these paths are taken as they are: give them whole
-        ik.set_model_file(str(scaled))
-        ik.setMarkerDataFileName(str(trc))
-        ik.setStartTime(t0)
-        ik.setEndTime(t1)
-        ik.setOutputMotionFileName(str(work / "ik.mot"))
-        ik.setResultsDir(str(work))
-        ik.set_report_errors(True)
-        ik.set_report_marker_locations(True)
-        ik.set_accuracy(1e-6)
-        _ik_tasks(osim, ik.getIKTaskSet())
-        ik.printToXML(str(work / "ik_setup.xml"))
-        with _captured(work / "opensim.log", osim):
-            ok = osim.InverseKinematicsTool(str(work / "ik_setup.xml")).run()
-        if not ok:
-            raise RuntimeError(f"OpenSim's InverseKinematicsTool failed on {trc}; its log: {_tail(work / 'opensim.log')}")
-
+        _inverse_kinematics(osim, work, scaled, trc, float(run.times[0]), float(run.times[-1]))
         say("marker errors")
         result = _marker_errors(work, run)
         write_text_atomic(work / "marker_errors.csv", _errors_csv(result, run))
@@ -318,20 +246,110 @@ def run_opensim(run: Run, out: str | os.PathLike, mass_kg: float = 70.0, static_
             {"run": str(run.path), "mass_kg": mass_kg, "static_frame": static, "fps": run.fps,
              "smoothing": run.smoothing.describe(run.fps), "gaps": run.gaps_text() or "none",
              "model": "Pose2Sim Model_Pose2Sim_simple.osim (BSD-3)", **result.summary()}, indent=2) + "\n")
-        for extra in ("ik_model_marker_locations.sto",):
-            if (work / extra).exists():
-                (work / extra).unlink()
-        if out.exists():
-            shutil.rmtree(out) if out.is_dir() else out.unlink()
-        mask = os.umask(0)
-        os.umask(mask)
-        os.chmod(work, 0o777 & ~mask)      # mkdtemp made it private
-        os.replace(work, out)
+        (work / "ik_model_marker_locations.sto").unlink(missing_ok=True)
+        _move_into_place(work, out)
         result.out = out
         return result
     except BaseException:
         shutil.rmtree(work, ignore_errors=True)
         raise
+
+
+def _write_trials(run: Run, work: Path, static: int) -> tuple[Path, Path, tuple[float, float]]:
+    """``markers.trc`` (the run) and ``static.trc`` (the static frame alone, twice: OpenSim
+    averages the rows of a time range) in ``work``; (trc, static trc, static time range s)."""
+    from .trc import trc_text
+
+    trc = work / "markers.trc"
+    trc.write_text(trc_text(run, trc.name))
+    k = int(np.flatnonzero(run.frames == static)[0])
+    still = replace(run, frames=np.array([static, static + 1]), joints=run.joints[[k, k]], poses=None, filled=None)
+    static_trc = work / "static.trc"
+    static_trc.write_text(trc_text(still, static_trc.name))
+    return trc, static_trc, (float(still.times[0]), float(still.times[1]))
+
+
+def _scale(osim, work: Path, generic: Path, markers_xml: Path, static_trc: Path, static_range: tuple[float, float],
+           mass_kg: float) -> Path:
+    """OpenSim's ScaleTool on the static trial: the scaled model with its markers placed."""
+    scaled = work / "model_scaled.osim"
+    tool = osim.ScaleTool()
+    tool.setName("swarmcap")
+    tool.setSubjectMass(float(mass_kg))
+    gmm = tool.getGenericModelMaker()
+    gmm.setModelFileName(str(generic))
+    # paths in a setup file are relative to its folder: the work folder holds them all
+    gmm.setMarkerSetFileName(markers_xml.name)
+    scaler = tool.getModelScaler()
+    scaler.setApply(True)
+    scaler.setScalingOrder(_arr_str(osim, ["measurements"]))
+    scaler.setMarkerFileName(static_trc.name)
+    scaler.setTimeRange(_time_range(osim, *static_range))
+    scaler.setPreserveMassDist(True)
+    scaler.setOutputModelFileName("model_scaled_only.osim")
+    _measurements(osim, scaler.getMeasurementSet())
+    placer = tool.getMarkerPlacer()
+    placer.setApply(True)
+    placer.setStaticPoseFileName(static_trc.name)
+    placer.setTimeRange(_time_range(osim, *static_range))
+    placer.setOutputModelFileName(scaled.name)
+    placer.setMaxMarkerMovement(-1.0)
+    _ik_tasks(osim, placer.getIKTaskSet())
+    tool.printToXML(str(work / "scale_setup.xml"))
+    with _captured(work / "opensim.log", osim):
+        ok = osim.ScaleTool(str(work / "scale_setup.xml")).run()
+    if not ok or not scaled.exists():
+        raise RuntimeError(f"OpenSim's ScaleTool failed on {static_trc}; its log: {_tail(work / 'opensim.log')}")
+    (work / "model_scaled_only.osim").unlink(missing_ok=True)
+    return scaled
+
+
+def _measurements(osim, mset) -> None:
+    """``MEASUREMENTS`` (marker pairs -> bodies scaled on X, Y, Z) into a ScaleTool's set."""
+    for mname, (pairs, bodies) in MEASUREMENTS.items():
+        meas = osim.Measurement()
+        meas.setName(mname)
+        meas.setApply(True)
+        for a, b in pairs:
+            meas.getMarkerPairSet().cloneAndAppend(osim.MarkerPair(a, b))
+        for body in bodies:
+            bs = osim.BodyScale()
+            bs.setName(body)
+            bs.setAxisNames(_arr_str(osim, ["X", "Y", "Z"]))
+            meas.getBodyScaleSet().cloneAndAppend(bs)
+        mset.cloneAndAppend(meas)
+
+
+def _inverse_kinematics(osim, work: Path, scaled: Path, trc: Path, t0: float, t1: float) -> None:
+    """OpenSim's InverseKinematicsTool from t0 to t1 (s): ``ik.mot`` and the marker errors in ``work``."""
+    ik = osim.InverseKinematicsTool()
+    ik.setName("ik")
+    # unlike ScaleTool's, these paths are taken as they are: give them whole
+    ik.set_model_file(str(scaled))
+    ik.setMarkerDataFileName(str(trc))
+    ik.setStartTime(t0)
+    ik.setEndTime(t1)
+    ik.setOutputMotionFileName(str(work / "ik.mot"))
+    ik.setResultsDir(str(work))
+    ik.set_report_errors(True)
+    ik.set_report_marker_locations(True)
+    ik.set_accuracy(1e-6)
+    _ik_tasks(osim, ik.getIKTaskSet())
+    ik.printToXML(str(work / "ik_setup.xml"))
+    with _captured(work / "opensim.log", osim):
+        ok = osim.InverseKinematicsTool(str(work / "ik_setup.xml")).run()
+    if not ok:
+        raise RuntimeError(f"OpenSim's InverseKinematicsTool failed on {trc}; its log: {_tail(work / 'opensim.log')}")
+
+
+def _move_into_place(work: Path, out: Path) -> None:
+    """Replace ``out`` by the finished work folder, with the permissions of a plain new folder."""
+    if out.exists():
+        shutil.rmtree(out) if out.is_dir() else out.unlink()
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(work, 0o777 & ~mask)      # mkdtemp made it private
+    os.replace(work, out)
 
 
 @contextlib.contextmanager

@@ -145,158 +145,185 @@ def _order(token: str, where: str) -> str:
     return t
 
 
+_ASF_SECTIONS = ("version", "name", "units", "documentation", "root", "bonedata", "hierarchy", "skin")
+_ROOT_ORDER = ("tx", "ty", "tz", "rx", "ry", "rz")
+
+
+class _AsfReader:
+    """One ASF file being read, line by line: a method per section, errors naming file and line."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.units = {"length": 1.0, "angle": "deg", "mass": 1.0}
+        self.root = {"order": _ROOT_ORDER, "axis": "XYZ", "position": np.zeros(3), "orientation": np.zeros(3)}
+        self.bones: dict[str, Bone] = {}
+        self.children: dict[str, list[str]] = {}
+        self.section: str | None = None
+        self.bone: Bone | None = None
+        self.in_limits = False
+        self.hierarchy_open = False
+        self.seen_hierarchy = False
+
+    def line(self, no: int, s: str) -> None:
+        where = f"{self.path}:{no}"
+        tok = s.split()
+        if s.startswith(":"):
+            self._section(tok, where)
+            return
+        if self.section is None:
+            raise ValueError(f"{where}: expected an ASF section keyword (':version', ':units', ...), got {s!r}")
+        read = {"units": self._units, "root": self._root, "bonedata": self._bonedata,
+                "hierarchy": self._hierarchy}.get(self.section)
+        if read is not None:                 # documentation, version, name, skin: skipped
+            read(no, s, tok, where)
+
+    def _section(self, tok: list[str], where: str) -> None:
+        key = tok[0][1:].lower()
+        if self.bone is not None:
+            raise ValueError(f"{where}: section {tok[0]} inside bone {self.bone.name!r} (missing 'end')")
+        self.section = key
+        if key not in _ASF_SECTIONS:
+            raise ValueError(f"{where}: unknown ASF section {tok[0]!r}")
+        if key == "hierarchy":
+            self.seen_hierarchy = True
+
+    def _units(self, no: int, s: str, tok: list[str], where: str) -> None:
+        if len(tok) != 2:
+            raise ValueError(f"{where}: expected 'key value' in :units, got {s!r}")
+        if tok[0] == "angle":
+            if tok[1].lower() not in ("deg", "rad"):
+                raise ValueError(f"{where}: angle unit must be deg or rad, got {tok[1]!r}")
+            self.units["angle"] = tok[1].lower()
+            return
+        try:
+            self.units[tok[0]] = float(tok[1])
+        except ValueError:
+            raise ValueError(f"{where}: non-numeric unit {s!r}") from None
+
+    def _root(self, no: int, s: str, tok: list[str], where: str) -> None:
+        key = tok[0].lower()
+        if key == "order":
+            order = tuple(t.lower() for t in tok[1:])
+            bad = [t for t in order if t not in _ROOT_ORDER]
+            if bad or len(set(order)) != len(order):
+                raise ValueError(f"{where}: bad root order {s!r}")
+            self.root["order"] = order
+        elif key == "axis":
+            if len(tok) != 2:
+                raise ValueError(f"{where}: expected 'axis XYZ', got {s!r}")
+            self.root["axis"] = _order(tok[1], where)
+        elif key in ("position", "orientation"):
+            self.root[key] = _floats(tok[1:], 3, where)
+        else:
+            raise ValueError(f"{where}: unknown root field {tok[0]!r}")
+
+    def _bonedata(self, no: int, s: str, tok: list[str], where: str) -> None:
+        key = tok[0].lower()
+        if self.bone is None:
+            if key != "begin":
+                raise ValueError(f"{where}: expected 'begin' of a bone, got {s!r}")
+            self.bone = Bone(name="", line=no)
+            self.in_limits = False
+            return
+        if key == "end":
+            self._end_bone()
+            return
+        if key == "limits" or (self.in_limits and s.startswith("(")):
+            self.in_limits = True
+            return
+        self.in_limits = False
+        self._bone_field(self.bone, key, s, tok, where)
+
+    def _end_bone(self) -> None:
+        bone, path = self.bone, self.path
+        if not bone.name:
+            raise ValueError(f"{path}:{bone.line}: bone without a name")
+        if bone.name in self.bones or bone.name == "root":
+            raise ValueError(f"{path}:{bone.line}: duplicate bone {bone.name!r}")
+        n = np.linalg.norm(bone.direction)
+        if not n > 0:
+            raise ValueError(f"{path}:{bone.line}: bone {bone.name!r} has a zero direction")
+        bone.direction = bone.direction / n
+        self.bones[bone.name] = bone
+        self.bone = None
+
+    @staticmethod
+    def _bone_field(bone: Bone, key: str, s: str, tok: list[str], where: str) -> None:
+        if key in ("id", "bodymass", "cofmass"):
+            return
+        if key == "name":
+            if len(tok) != 2:
+                raise ValueError(f"{where}: expected 'name NAME', got {s!r}")
+            bone.name = tok[1]
+        elif key == "direction":
+            bone.direction = _floats(tok[1:], 3, where)
+        elif key == "length":
+            bone.length = float(_floats(tok[1:], 1, where)[0])
+            if bone.length < 0:
+                raise ValueError(f"{where}: negative bone length")
+        elif key == "axis":
+            if len(tok) != 5:
+                raise ValueError(f"{where}: expected 'axis a b c ORDER', got {s!r}")
+            bone.axis = _floats(tok[1:4], 3, where)
+            bone.axis_order = _order(tok[4], where)
+        elif key == "dof":
+            dofs = tuple(t.lower() for t in tok[1:])
+            bad = [d for d in dofs if d not in _ALL_DOFS]
+            if bad:
+                raise ValueError(f"{where}: unknown dof {bad[0]!r}")
+            if any(d not in _ROT_DOFS for d in dofs):
+                raise ValueError(f"{where}: translation/length dofs are not supported ({s!r})")
+            bone.dofs = dofs
+        else:
+            raise ValueError(f"{where}: unknown bone field {tok[0]!r}")
+
+    def _hierarchy(self, no: int, s: str, tok: list[str], where: str) -> None:
+        key = tok[0].lower()
+        if key in ("begin", "end"):
+            self.hierarchy_open = key == "begin"
+            return
+        if not self.hierarchy_open:
+            raise ValueError(f"{where}: hierarchy line outside begin/end: {s!r}")
+        parent = tok[0]
+        if parent != "root" and parent not in self.bones:
+            raise ValueError(f"{where}: hierarchy names unknown bone {parent!r}")
+        for child in tok[1:]:
+            if child not in self.bones:
+                raise ValueError(f"{where}: hierarchy names unknown bone {child!r}")
+            self.children.setdefault(parent, []).append(child)
+
+    def skeleton(self) -> Skeleton:
+        """The skeleton read, once every line is in."""
+        path = self.path
+        if self.bone is not None:
+            raise ValueError(f"{path}:{self.bone.line}: bone {self.bone.name or '?'} has no 'end'")
+        if not self.seen_hierarchy or not self.children:
+            raise ValueError(f"{path}: no :hierarchy section")
+        if not self.bones:
+            raise ValueError(f"{path}: no :bonedata bones")
+        length_unit = float(self.units["length"])
+        if not length_unit > 0:
+            raise ValueError(f"{path}: :units length must be positive, got {length_unit}")
+        return Skeleton(
+            source=str(path),
+            mm_per_unit=MM_PER_INCH / length_unit,
+            angle_unit=str(self.units["angle"]),
+            root_order=tuple(self.root["order"]),
+            root_axis_order=str(self.root["axis"]),
+            root_position=np.asarray(self.root["position"]),
+            root_orientation=np.asarray(self.root["orientation"]),
+            bones=self.bones,
+            children=self.children,
+        )
+
+
 def parse_asf(path) -> Skeleton:
     """Parse an ASF skeleton file; ``ValueError`` naming the file and line on bad input."""
     path = Path(path)
-    lines = _lines(path)
-    units = {"length": 1.0, "angle": "deg", "mass": 1.0}
-    root = {"order": ("tx", "ty", "tz", "rx", "ry", "rz"), "axis": "XYZ",
-            "position": np.zeros(3), "orientation": np.zeros(3)}
-    bones: dict[str, Bone] = {}
-    children: dict[str, list[str]] = {}
-    section = None
-    bone: Bone | None = None
-    in_limits = False
-    hierarchy_open = False
-    seen_hierarchy = False
-    for no, s in lines:
-        where = f"{path}:{no}"
-        tok = s.split()
-        if s.startswith(":"):
-            key = tok[0][1:].lower()
-            if bone is not None:
-                raise ValueError(f"{where}: section {tok[0]} inside bone {bone.name!r} (missing 'end')")
-            section = key
-            if key not in ("version", "name", "units", "documentation", "root", "bonedata", "hierarchy", "skin"):
-                raise ValueError(f"{where}: unknown ASF section {tok[0]!r}")
-            if key == "hierarchy":
-                seen_hierarchy = True
-            continue
-        if section is None:
-            raise ValueError(f"{where}: expected an ASF section keyword (':version', ':units', ...), got {s!r}")
-        if section in ("documentation", "version", "name", "skin"):
-            continue
-        if section == "units":
-            if len(tok) != 2:
-                raise ValueError(f"{where}: expected 'key value' in :units, got {s!r}")
-            if tok[0] == "angle":
-                if tok[1].lower() not in ("deg", "rad"):
-                    raise ValueError(f"{where}: angle unit must be deg or rad, got {tok[1]!r}")
-                units["angle"] = tok[1].lower()
-            else:
-                try:
-                    units[tok[0]] = float(tok[1])
-                except ValueError:
-                    raise ValueError(f"{where}: non-numeric unit {s!r}") from None
-            continue
-        if section == "root":
-            key = tok[0].lower()
-            if key == "order":
-                order = tuple(t.lower() for t in tok[1:])
-                bad = [t for t in order if t not in ("tx", "ty", "tz", "rx", "ry", "rz")]
-                if bad or len(set(order)) != len(order):
-                    raise ValueError(f"{where}: bad root order {s!r}")
-                root["order"] = order
-            elif key == "axis":
-                if len(tok) != 2:
-                    raise ValueError(f"{where}: expected 'axis XYZ', got {s!r}")
-                root["axis"] = _order(tok[1], where)
-            elif key in ("position", "orientation"):
-                root[key] = _floats(tok[1:], 3, where)
-            else:
-                raise ValueError(f"{where}: unknown root field {tok[0]!r}")
-            continue
-        if section == "bonedata":
-            key = tok[0].lower()
-            if bone is None:
-                if key != "begin":
-                    raise ValueError(f"{where}: expected 'begin' of a bone, got {s!r}")
-                bone = Bone(name="", line=no)
-                in_limits = False
-                continue
-            if key == "end":
-                if not bone.name:
-                    raise ValueError(f"{path}:{bone.line}: bone without a name")
-                if bone.name in bones or bone.name == "root":
-                    raise ValueError(f"{path}:{bone.line}: duplicate bone {bone.name!r}")
-                n = np.linalg.norm(bone.direction)
-                if not n > 0:
-                    raise ValueError(f"{path}:{bone.line}: bone {bone.name!r} has a zero direction")
-                bone.direction = bone.direction / n
-                bones[bone.name] = bone
-                bone = None
-                continue
-            if key == "limits" or (in_limits and s.startswith("(")):
-                in_limits = True
-                continue
-            in_limits = False
-            if key == "id":
-                continue
-            if key == "name":
-                if len(tok) != 2:
-                    raise ValueError(f"{where}: expected 'name NAME', got {s!r}")
-                bone.name = tok[1]
-            elif key == "direction":
-                bone.direction = _floats(tok[1:], 3, where)
-            elif key == "length":
-                bone.length = float(_floats(tok[1:], 1, where)[0])
-                if bone.length < 0:
-                    raise ValueError(f"{where}: negative bone length")
-            elif key == "axis":
-                if len(tok) != 5:
-                    raise ValueError(f"{where}: expected 'axis a b c ORDER', got {s!r}")
-                bone.axis = _floats(tok[1:4], 3, where)
-                bone.axis_order = _order(tok[4], where)
-            elif key == "dof":
-                dofs = tuple(t.lower() for t in tok[1:])
-                bad = [d for d in dofs if d not in _ALL_DOFS]
-                if bad:
-                    raise ValueError(f"{where}: unknown dof {bad[0]!r}")
-                if any(d not in _ROT_DOFS for d in dofs):
-                    raise ValueError(f"{where}: translation/length dofs are not supported ({s!r})")
-                bone.dofs = dofs
-            elif key in ("bodymass", "cofmass"):
-                continue
-            else:
-                raise ValueError(f"{where}: unknown bone field {tok[0]!r}")
-            continue
-        if section == "hierarchy":
-            key = tok[0].lower()
-            if key == "begin":
-                hierarchy_open = True
-                continue
-            if key == "end":
-                hierarchy_open = False
-                continue
-            if not hierarchy_open:
-                raise ValueError(f"{where}: hierarchy line outside begin/end: {s!r}")
-            parent = tok[0]
-            if parent != "root" and parent not in bones:
-                raise ValueError(f"{where}: hierarchy names unknown bone {parent!r}")
-            for child in tok[1:]:
-                if child not in bones:
-                    raise ValueError(f"{where}: hierarchy names unknown bone {child!r}")
-                children.setdefault(parent, []).append(child)
-    if bone is not None:
-        raise ValueError(f"{path}:{bone.line}: bone {bone.name or '?'} has no 'end'")
-    if not seen_hierarchy or not children:
-        raise ValueError(f"{path}: no :hierarchy section")
-    if not bones:
-        raise ValueError(f"{path}: no :bonedata bones")
-    length_unit = float(units["length"])
-    if not length_unit > 0:
-        raise ValueError(f"{path}: :units length must be positive, got {length_unit}")
-    return Skeleton(
-        source=str(path),
-        mm_per_unit=MM_PER_INCH / length_unit,
-        angle_unit=str(units["angle"]),
-        root_order=tuple(root["order"]),
-        root_axis_order=str(root["axis"]),
-        root_position=np.asarray(root["position"]),
-        root_orientation=np.asarray(root["orientation"]),
-        bones=bones,
-        children=children,
-    )
+    reader = _AsfReader(path)
+    for no, s in _lines(path):
+        reader.line(no, s)
+    return reader.skeleton()
 
 
 def parse_amc(path, skeleton: Skeleton) -> tuple[dict[str, np.ndarray], bool]:
