@@ -126,8 +126,7 @@ def _bench(args: argparse.Namespace, rest: list[str]) -> int:
     return int(importlib.import_module(f"swarmcap.bench.{module}").main(rest) or 0)
 
 
-def main(argv: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="swarmcap", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="log more")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -140,7 +139,29 @@ def main(argv: list[str] | None = None) -> int:
     k.add_argument("--name", required=True, help="whose keys: e.g. worker, coordinator, node1")
     k.add_argument("--force", action="store_true", help="replace existing files")
 
-    t = sub.add_parser("track", help="track a take, write poses.csv and summary.json")
+    _track_arguments(sub.add_parser("track", help="track a take, write poses.csv and summary.json"))
+    i = sub.add_parser("inspect", help="print what a recording folder holds: cameras, sizes, frames, fps, units, warnings")
+    i.add_argument("take", help="a swarmcap take, a Pose2Sim/Anipose/EasyMocap trial or a PARSEC sequence folder")
+    i.add_argument("--calibration", help="calibration file to use instead of the folder's")
+
+    d = sub.add_parser("demo", help="make a small lab take, track it with RAPSO 300x20, print accuracy and speed")
+    d.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
+    d.add_argument("--frames", type=int, default=None, help="frames to track (default: the whole take)")
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--take-frames", type=int, default=None, help="render only the first N frames of the demo take")
+    d.add_argument("--real-frames", type=int, default=None,
+                   help="track only the first N frames of the real Pose2Sim trial (default: all 100)")
+
+    for name, (_, text) in OUTPUT_COMMANDS.items():
+        sub.add_parser(name, help=text, add_help=False)
+
+    b = sub.add_parser("bench", help="run a benchmark (extra arguments go to it)", add_help=False)
+    b.add_argument("which", choices=BENCHMARKS)
+
+    return parser
+
+
+def _track_arguments(t: argparse.ArgumentParser) -> None:
     t.add_argument("take", help="take folder (or a PARSEC sequence folder)")
     t.add_argument("--out", required=True, help="output folder; an interrupted run there is resumed")
     t.add_argument("--algorithm", choices=("pso", "apso", "rapso", "apf"))
@@ -173,58 +194,50 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--max-gap", type=int, help="in poses.csv, fill gaps of untracked frames up to this many frames "
                                                "by interpolation (default 10)")
 
-    i = sub.add_parser("inspect", help="print what a recording folder holds: cameras, sizes, frames, fps, units, warnings")
-    i.add_argument("take", help="a swarmcap take, a Pose2Sim/Anipose/EasyMocap trial or a PARSEC sequence folder")
-    i.add_argument("--calibration", help="calibration file to use instead of the folder's")
 
-    d = sub.add_parser("demo", help="make a small lab take, track it with RAPSO 300x20, print accuracy and speed")
-    d.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
-    d.add_argument("--frames", type=int, default=None, help="frames to track (default: the whole take)")
-    d.add_argument("--seed", type=int, default=0)
-    d.add_argument("--take-frames", type=int, default=None, help="render only the first N frames of the demo take")
-    d.add_argument("--real-frames", type=int, default=None,
-                   help="track only the first N frames of the real Pose2Sim trial (default: all 100)")
+def _run(parser: argparse.ArgumentParser, args: argparse.Namespace, rest: list[str]) -> int:
+    """The chosen command; errors are left to ``main``."""
+    if args.command == "synth":
+        from ..lab.synth import main as synth_main
 
-    for name, (_, text) in OUTPUT_COMMANDS.items():
-        sub.add_parser(name, help=text, add_help=False)
+        return int(synth_main(rest) or 0)
+    if args.command == "worker":
+        from ..net.worker import main as worker_main
 
-    b = sub.add_parser("bench", help="run a benchmark (extra arguments go to it)", add_help=False)
-    b.add_argument("which", choices=BENCHMARKS)
+        return int(worker_main(rest) or 0)
+    if args.command == "bench":
+        return _bench(args, rest)
+    if args.command in OUTPUT_COMMANDS:
+        import importlib
 
+        return int(importlib.import_module(OUTPUT_COMMANDS[args.command][0]).main(rest) or 0)
+    if rest:
+        parser.error(f"unrecognized arguments: {' '.join(rest)}")
+    if args.command == "track":
+        return _track(args)
+    if args.command == "keys":
+        return _keys(args)
+    if args.command == "inspect":
+        from ..world.take import load_take
+        from .inspect import describe
+
+        print(describe(load_take(args.take, calibration=args.calibration)))
+        return 0
+    if args.command == "demo":
+        from .demo import run_demo
+
+        return run_demo(Path(args.out), frames=args.frames, seed=args.seed, take_frames=args.take_frames,
+                        real_frames=args.real_frames)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = _parser()
     args, rest = parser.parse_known_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
-        if args.command == "synth":
-            from ..lab.synth import main as synth_main
-
-            return int(synth_main(rest) or 0)
-        if args.command == "worker":
-            from ..net.worker import main as worker_main
-
-            return int(worker_main(rest) or 0)
-        if args.command == "bench":
-            return _bench(args, rest)
-        if args.command in OUTPUT_COMMANDS:
-            import importlib
-
-            return int(importlib.import_module(OUTPUT_COMMANDS[args.command][0]).main(rest) or 0)
-        if rest:
-            parser.error(f"unrecognized arguments: {' '.join(rest)}")
-        if args.command == "track":
-            return _track(args)
-        if args.command == "keys":
-            return _keys(args)
-        if args.command == "inspect":
-            from ..world.take import load_take
-            from .inspect import describe
-
-            print(describe(load_take(args.take, calibration=args.calibration)))
-            return 0
-        if args.command == "demo":
-            from .demo import run_demo
-
-            return run_demo(Path(args.out), frames=args.frames, seed=args.seed, take_frames=args.take_frames,
-                            real_frames=args.real_frames)
+        return _run(parser, args, rest)
     except (ValueError, OSError) as exc:
         print(f"swarmcap {args.command}: error: {exc}", file=sys.stderr)
         return 2
@@ -235,7 +248,6 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"swarmcap {args.command}: error: {exc}", file=sys.stderr)
         return 3
-    return 0
 
 
 if __name__ == "__main__":

@@ -251,6 +251,55 @@ def travel_yaw(start: np.ndarray, end: np.ndarray) -> float:
     return float(np.arctan2(-d[0], d[1]))
 
 
+def _person_hull(observation: Observation, config: InitConfig, grid: VoxelGrid | None):
+    """The person's visual hull: carved coarsely over the room, then finely in the coarse
+    blob's box; None when no person-sized blob is found."""
+    grid = grid or VoxelGrid.around_cameras(observation.cameras, voxel=max(config.voxel, 60.0))
+    coarse = find_hull(grid, observation, config.min_volume)
+    if coarse is None:
+        return None
+    pad = 2 * grid.voxel
+    fine = VoxelGrid(observation.cameras, coarse.points.min(axis=0) - pad, coarse.points.max(axis=0) + pad,
+                     voxel=config.voxel)
+    return find_hull(fine, observation, config.min_volume) or coarse
+
+
+def _hypothesis_seeds(scores: np.ndarray, yaws: np.ndarray, config: InitConfig) -> list[int]:
+    """Indices of the seeds to refine: the best seed of each heading sector, for the
+    ``hypotheses`` best sectors, and the best one facing the other way from the best."""
+    sector = np.round(np.remainder(yaws, 2 * np.pi) / (2 * np.pi) * config.headings).astype(int) % config.headings
+    best_of: dict[int, int] = {}
+    for i in np.argsort(scores):
+        best_of.setdefault(int(sector[i]), int(i))
+    ranked = sorted(best_of.values(), key=lambda i: scores[i])
+    kept = ranked[:config.hypotheses]
+    opposite = [i for i in ranked if _angle_gap(yaws[i], yaws[ranked[0]] + np.pi) < np.pi / 4]
+    if opposite and opposite[0] not in kept:
+        kept.append(opposite[0])
+    return kept
+
+
+def _distinct_rivals(refined: list[Hypothesis], body: Body, config: InitConfig) -> list[Hypothesis]:
+    """Up to ``rivals`` hypotheses after the best (``refined`` sorted by fitness) within
+    ``rival_margin`` of its fitness whose joints lie over ``rival_distance`` mm from every one chosen."""
+    best = refined[0]
+    joints = forward_kinematics(np.array([h.pose for h in refined]), body).joints
+    rivals: list[Hypothesis] = []
+    chosen = [0]
+    for k, h in enumerate(refined[1:], start=1):
+        if len(rivals) >= config.rivals or h.fitness > best.fitness + config.rival_margin:
+            break
+        apart = min(np.linalg.norm(joints[k] - joints[j], axis=1).mean() for j in chosen)
+        if apart > config.rival_distance:
+            rivals.append(h)
+            chosen.append(k)
+    return rivals
+
+
+def _yaw_deg(h: Hypothesis) -> str:
+    return f"{np.degrees(np.remainder(h.pose[3], 2 * np.pi)):.0f} deg"
+
+
 def search_start(fitness, optimiser_factory, observation: Observation, config: InitConfig,
                  rng: np.random.Generator, body: Body | None = None, grid: VoxelGrid | None = None,
                  around: np.ndarray | None = None) -> StartSearch | None:
@@ -261,15 +310,9 @@ def search_start(fitness, optimiser_factory, observation: Observation, config: I
     subject's body, else scaled to the hull; around: an extra candidate pose (the last
     estimate when recovering). Returns None when no person-sized hull is found.
     """
-    grid = grid or VoxelGrid.around_cameras(observation.cameras, voxel=max(config.voxel, 60.0))
-    coarse = find_hull(grid, observation, config.min_volume)
-    if coarse is None:
+    hull = _person_hull(observation, config, grid)
+    if hull is None:
         return None
-    # carve again finely in the coarse blob's box
-    pad = 2 * grid.voxel
-    fine = VoxelGrid(observation.cameras, coarse.points.min(axis=0) - pad, coarse.points.max(axis=0) + pad,
-                     voxel=config.voxel)
-    hull = find_hull(fine, observation, config.min_volume) or coarse
     notes = [f"hull: {len(hull.points)} voxels of {hull.voxel:g} mm ({hull.volume_litres:.0f} l, each on the "
              f"silhouette in every view that sees it{' but one' if hull.misses else ''}), {hull.height:.0f} mm tall, centre "
              f"({hull.centre[0]:.0f}, {hull.centre[1]:.0f}) mm"]
@@ -283,16 +326,8 @@ def search_start(fitness, optimiser_factory, observation: Observation, config: I
         yaws = np.append(yaws, float(around[3]))
     scores = np.asarray(fitness.evaluate(observation, seeds))
     evaluations = len(seeds)
-    # the best seed of each heading sector, the sectors ordered by their best score
-    sector = np.round(np.remainder(yaws, 2 * np.pi) / (2 * np.pi) * config.headings).astype(int) % config.headings
-    best_of = {}
-    for i in np.argsort(scores):
-        best_of.setdefault(int(sector[i]), int(i))
-    ranked = sorted(best_of.values(), key=lambda i: scores[i])
-    kept = ranked[:config.hypotheses]
-    opposite = [i for i in ranked if _angle_gap(yaws[i], yaws[ranked[0]] + np.pi) < np.pi / 4]
-    if opposite and opposite[0] not in kept:
-        kept.append(opposite[0])
+    kept = _hypothesis_seeds(scores, yaws, config)
+
     def refine(centre: np.ndarray, best_f: float, rounds: int, first: int = 0) -> Hypothesis:
         nonlocal evaluations
         h, spent = refine_pose(fitness, optimiser_factory, observation, centre, best_f, config, rng, rounds, first)
@@ -307,19 +342,8 @@ def search_start(fitness, optimiser_factory, observation: Observation, config: I
     refined += [refine(p, float(f), max(1, config.rounds - 1), first=1) for p, f in zip(swapped, swapped_f)]
     refined.sort(key=lambda h: h.fitness)
     best = refined[0]
-    joints = forward_kinematics(np.array([h.pose for h in refined]), body).joints
-    rivals: list[Hypothesis] = []
-    chosen = [0]
-    for k, h in enumerate(refined[1:], start=1):
-        if len(rivals) >= config.rivals or h.fitness > best.fitness + config.rival_margin:
-            break
-        apart = min(np.linalg.norm(joints[k] - joints[j], axis=1).mean() for j in chosen)
-        if apart > config.rival_distance:
-            rivals.append(h)
-            chosen.append(k)
+    rivals = _distinct_rivals(refined, body, config)
     notes.append(f"search: {len(seeds)} seeds, {len(kept)} hypotheses refined and their mirror images, best f = "
-                 f"{best.fitness:.4f} at yaw {np.degrees(np.remainder(best.pose[3], 2 * np.pi)):.0f} deg; "
-                 f"{len(rivals)} distinct rival(s) within {config.rival_margin:g}: "
-                 + ", ".join(f"f = {h.fitness:.4f} at yaw {np.degrees(np.remainder(h.pose[3], 2 * np.pi)):.0f} deg"
-                             for h in rivals))
+                 f"{best.fitness:.4f} at yaw {_yaw_deg(best)}; {len(rivals)} distinct rival(s) within "
+                 f"{config.rival_margin:g}: " + ", ".join(f"f = {h.fitness:.4f} at yaw {_yaw_deg(h)}" for h in rivals))
     return StartSearch(hull=hull, body=body, best=best, rivals=tuple(rivals), evaluations=evaluations, notes=notes)
