@@ -77,7 +77,7 @@ def run_speed(take, endpoints, args) -> list[dict]:
     images = [take.images(i % take.frame_count) for i in range(frames)]
     start = start_joints(take)
     K = args.iterations
-    steps = _config(args.particles, K, 1).swarm_config().steps     # iterations after the first evaluation
+    steps = _config(args.particles, K, 1).swarm_config().iterations_run     # iterations after the first evaluation
     # P = 0: in-process, one swarm of N (the baselines, and the cost per particle of the model)
     configs = [(0, 1, n) for n in sorted({args.particles // 4, args.particles // 2, args.particles})] \
         + [(P, S, args.particles) for P in args.procs for S in args.swarms if S >= P]
@@ -356,7 +356,7 @@ def fit_model(speed: list[dict], ping: dict | None, sizes: dict | None, particle
     a, b: per iteration, fixed and per particle, from the in-process rows (one swarm of N on
     one thread); w0, c: a worker's extra per frame and per extra sub-swarm and iteration, from
     the one-worker rows; mu: per best handled, from the workers' exchange counters."""
-    K1 = _config(particles, iterations, 1).swarm_config().steps + 1     # fitness calls per frame
+    K1 = _config(particles, iterations, 1).swarm_config().iterations_run + 1     # fitness calls per frame
     base = [r for r in speed if r["mode"] == "in-process" and r["optimisation_ms"]["median"] is not None]
     one = [r for r in speed if r["mode"] == "workers" and r["processes"] == 1
            and r["busiest_worker_ms"]["median"] is not None]

@@ -92,10 +92,10 @@ class ZmqExchange:
 
     def __init__(self, bind: str, peers: Iterable = (), dim: int = 27, window: int = 2,
                  context: zmq.Context | None = None, hwm: int = 1000, session: str = "",
-                 layout: str | None = None, keys=None, keep_frames: int | None = None,
+                 layout: str | None = None, keys=None,
                  lockstep: bool = False, wait_s: float = 1.0):
         self.dim = int(dim)
-        self.window = int(window if keep_frames is None else keep_frames)
+        self.window = int(window)
         self.session = session
         self.layout = layout if layout is not None else pose_layout_id()
         self.keys = keys

@@ -35,7 +35,7 @@ def test_weights_monotone_in_u_only_when_resmoothed(smoothing):
     cfg = SwarmConfig(algorithm="rapso", particles=80, iterations=12, smoothing=smoothing)
     opt = RAPSO(cfg, 3, np.full(3, -6.0), np.full(3, 6.0))
     bad = 0
-    for k in drive(opt, np.random.default_rng(3), cfg.steps):
+    for k in drive(opt, np.random.default_rng(3), cfg.iterations_run):
         bad += inversions(opt.u, opt.last_weights)
         if smoothing == "every":
             assert np.allclose(opt.u_smooth, ops.smooth(opt.u, opt.alpha[k]))
@@ -53,7 +53,7 @@ def test_literal_smoothing_keeps_the_exponent_of_the_last_improvement():
     last = np.zeros(cfg.particles, dtype=int)
     x = opt.begin(np.zeros(2), np.ones(2), rng)
     opt.init(bowl(x))
-    for k in range(1, cfg.steps + 1):
+    for k in range(1, cfg.iterations_run + 1):
         x = opt.propose(k, rng)
         f = bowl(x)
         last[f < opt.u] = k
@@ -76,7 +76,7 @@ def test_loop_sets_the_number_of_iterations(algorithm, loop, extra):
 
     res = make_optimiser(cfg, D, np.full(D, -5.0), np.full(D, 5.0)).step(
         fitness, np.zeros(D), np.ones(D), np.random.default_rng(0))
-    assert cfg.steps == K + extra
+    assert cfg.iterations_run == K + extra
     assert len(calls) == K + 1 + extra
     assert res.evaluations == cfg.evaluations == N * (K + 1 + extra)
     assert res.history.shape == (K + 1 + extra,)
@@ -125,7 +125,7 @@ def _weight_inversions_and_calls(cfg):
     rng = np.random.default_rng(3)
     x = opt.begin(np.zeros(3), np.full(3, 1.5), rng)
     opt.init(fitness(x))
-    for k in range(1, cfg.steps + 1):
+    for k in range(1, cfg.iterations_run + 1):
         x = opt.propose(k, rng)
         bad += inversions(opt.u, opt.last_weights)
         opt.update(k, fitness(x))
@@ -148,3 +148,13 @@ def test_options_come_from_the_swarm_table(tmp_path):
         path.write_text(f"[swarm]\n{bad}\n")
         with pytest.raises(ValueError, match=str(path)):
             TrackerConfig.load(path)
+
+
+def test_the_iterations_run_are_stated_where_loop_adds_one():
+    from swarmcap.track.whole_take import _optimisation_counts
+
+    config = TrackerConfig().with_(particles=50, iterations=5)
+    assert _optimisation_counts(config) == {"iterations_run": 5, "evaluations_per_frame": 300}
+    literal = config.with_(swarm=tuple(sorted({**config.swarm_options, "loop": "0..K"}.items())))
+    assert literal.swarm_config().iterations == 5
+    assert _optimisation_counts(literal) == {"iterations_run": 6, "evaluations_per_frame": 350}

@@ -150,6 +150,7 @@ def test_track_command_writes_results_and_resumes(take_dir, tmp_path):
     summary = json.loads((full / "summary.json").read_text())
     assert summary["complete"] and summary["frames"] == 7
     assert summary["config"]["algorithm"] == "rapso" and summary["config"]["particles"] == 80
+    assert summary["iterations_run"] == 6 and summary["evaluations_per_frame"] == 80 * 7
     assert set(summary["ms_per_frame"]) >= {"wall", "read", "observation", "optimisation"}
     assert summary["ms_per_frame"]["wall"] > 0 and summary["ms_per_frame"]["read"] > 0
     poses = read_joints_csv(full / "poses.csv")

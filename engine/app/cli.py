@@ -166,7 +166,9 @@ def _track_arguments(t: argparse.ArgumentParser) -> None:
     t.add_argument("--out", required=True, help="output folder; an interrupted run there is resumed")
     t.add_argument("--algorithm", choices=("pso", "apso", "rapso", "apf"))
     t.add_argument("--particles", type=int)
-    t.add_argument("--iterations", type=int)
+    t.add_argument("--iterations", type=int, help="K of the annealing schedule: K iterations per frame after the "
+                                                    "first evaluation (K+1 with [swarm] loop = \"0..K\"; summary.json "
+                                                    "gives iterations_run)")
     t.add_argument("--swarms", type=int)
     t.add_argument("--scale", type=scale_argument, metavar="N", help="work on 1/N of the image size: 1, 2, 4 or 8")
     t.add_argument("--seed", type=int)

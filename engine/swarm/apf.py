@@ -1,6 +1,6 @@
 """Annealed particle filter (Deutscher, Blake & Reid 2000) with the PSOs' evaluation budget.
 
-One frame = L = J + 1 layers of N particles (J = ``cfg.steps``, so ``cfg.evaluations``
+One frame = L = J + 1 layers of N particles (J = ``cfg.iterations_run``, so ``cfg.evaluations``
 evaluations, like the PSOs):
 layer 0 draws x ~ N(center, diag(sigma^2)) and evaluates it; each later layer
   1. picks beta_l so that the weights w = exp(-beta_l f) have effective sample size
@@ -31,7 +31,7 @@ class APF(SwarmOptimiser):
         super().__init__(cfg, dim, lower, upper, periodic)
         self.w = np.full(self.n, 1.0 / self.n)
         self.noise = np.zeros((self.n, self.dim))
-        self.betas = np.zeros(cfg.steps + 1)
+        self.betas = np.zeros(cfg.iterations_run + 1)
 
     def init(self, f: np.ndarray) -> None:
         self.f[:] = f

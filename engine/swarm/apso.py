@@ -4,7 +4,7 @@ alpha_k = 0.1 + k / (K + 1), omega_k = -0.8 alpha_k + 1.4. The initial evaluatio
 alpha_0 (line 5); the iterations use omega_k for the velocity and alpha_k for the smoothed
 personal-best fitness u~ = u^alpha_k of line 18, k = 1..K or, with ``loop = "0..K"``,
 k = 0..K (:func:`operators.iteration_schedule`). With ``smoothing = "improved"`` u~ is set
-only where the personal best improves, as written; with "every" :meth:`APSO.smoothed`
+only where the personal best improves, as written; with "every" :meth:`APSO.smooth_bests`
 recomputes all of it with the current alpha_k (line 9). Since u -> u^alpha is monotone,
 u~ does not change any APSO decision (p, g and y are chosen on u); it is kept because
 RAPSO's weights are built from it.
@@ -44,9 +44,9 @@ class APSO(PSO):
         """Line 8: omega of step k (eq. 2)."""
         return float(self.omega[k])
 
-    def smoothed(self, k: int) -> np.ndarray:
-        """u~ ``(N,)`` as line 9 of step k scales it: as kept by line 18 ("improved"), or
-        every u^alpha of step k ("every", written into ``u_smooth``)."""
+    def smooth_bests(self, k: int) -> np.ndarray:
+        """Line 9 of step k: with "every", recompute ``u_smooth`` as u^alpha_k (in place);
+        with "improved", keep it as line 18 left it. Returns u~ ``(N,)``."""
         if self.cfg.smoothing == "every":
             ops.smooth(self.u, self.alpha[k], out=self.u_smooth)
         return self.u_smooth

@@ -23,14 +23,15 @@ class SwarmConfig:
 
     algorithm: "pso" | "apso" | "rapso" | "apf".
     particles: N, particles per frame (all sub-swarms together).
-    iterations: K of the paper's schedule alpha_k = 0.1 + k / (K + 1); how many
-        iterations follow the initial evaluation is set by ``loop``.
+    iterations: K of the paper's schedule alpha_k = 0.1 + k / (K + 1). It is the number
+        of iterations run only with ``loop = "1..K"`` (the default); with "0..K" K + 1 run.
+        :attr:`iterations_run` is the number run.
     loop: "1..K": K iterations after the initial evaluation, iteration k using
         alpha_k, omega_k (the initialisation has alpha_0): ``particles * (K + 1)``
         evaluations per frame. "0..K": the paper's line 7 read literally, K + 1
         iterations k = 0..K (the first one with alpha_0 like the initialisation):
         ``particles * (K + 2)`` evaluations. Applies to every algorithm (APF: one
-        layer per iteration). See :attr:`steps` and :attr:`evaluations`.
+        layer per iteration). See :attr:`iterations_run` and :attr:`evaluations`.
     smoothing: how RAPSO's smoothed personal-best fitness u~ is kept.
         "improved": as written at line 18, u~ = u^alpha_k is set only where the
         personal best improves, so u~ mixes the exponents of the iterations in which
@@ -124,14 +125,15 @@ class SwarmConfig:
             raise ValueError("beta, apf_noise, apf_min_noise and velocity_scale must be >= 0")
 
     @property
-    def steps(self) -> int:
-        """Iterations after the initial evaluation: K ("1..K") or K + 1 ("0..K")."""
+    def iterations_run(self) -> int:
+        """Iterations run per frame after the initial evaluation: K = ``iterations`` with
+        ``loop = "1..K"``, K + 1 with "0..K" (``iterations`` is K of the annealing schedule)."""
         return self.iterations + (1 if self.loop == "0..K" else 0)
 
     @property
     def evaluations(self) -> int:
-        """Fitness evaluations per frame: particles * (steps + 1)."""
-        return self.particles * (self.steps + 1)
+        """Fitness evaluations per frame: particles * (iterations_run + 1)."""
+        return self.particles * (self.iterations_run + 1)
 
     def with_(self, **changes) -> "SwarmConfig":
         """A copy with some fields changed."""

@@ -4,7 +4,7 @@ All optimisers follow one ask/tell protocol so that :class:`~swarmcap.swarm.subs
 can batch several swarms into one fitness call:
 
 ``begin(center, sigma, rng) -> x`` (positions to evaluate, ``(N, D)``), ``init(f)``,
-then for each step j = 1..J of the frame loop (J = ``cfg.steps``: K, or K + 1 with
+then for each step j = 1..J of the frame loop (J = ``cfg.iterations_run``: K, or K + 1 with
 ``loop = "0..K"``): ``propose(j, rng) -> x``, ``update(j, f)``; ``best()`` gives ``(g, y)``
 and ``adopt(pose, fitness)`` takes a best found elsewhere. :meth:`SwarmOptimiser.step` runs
 that loop for one frame against a batched fitness ``(N, D) -> (N,)`` (minimised).
@@ -137,8 +137,8 @@ class SwarmOptimiser:
     # -- one frame ----------------------------------------------------------------
     def step(self, fitness: Fitness, center: np.ndarray, sigma: np.ndarray, rng: np.random.Generator) -> StepResult:
         """Optimise one frame: re-diversify around ``center (D,)`` with std ``sigma (D,)``,
-        then ``cfg.steps`` iterations; ``cfg.evaluations`` evaluations in batches of N."""
-        J = self.cfg.steps
+        then ``cfg.iterations_run`` iterations; ``cfg.evaluations`` evaluations in batches of N."""
+        J = self.cfg.iterations_run
         history = np.empty(J + 1)
         x = self.begin(center, sigma, rng)
         self.init(evaluate(fitness, x))

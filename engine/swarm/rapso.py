@@ -41,7 +41,7 @@ class RAPSO(APSO):
     def attractor(self, k: int, rng: np.random.Generator) -> np.ndarray:
         """Lines 9-14: per-particle attractors ``(N, D)`` drawn from G u {g}."""
         cfg = self.cfg
-        scaled = ops.linear_scale(self.smoothed(k))
+        scaled = ops.linear_scale(self.smooth_bests(k))
         self.last_weights = ops.fitness_weights(scaled, cfg.weight, cfg.beta)
         G = ops.resample(self.last_weights, self.record, rng, cfg.resampler)
         self.last_record = G

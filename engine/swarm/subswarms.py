@@ -104,7 +104,7 @@ class SubSwarms:
 
     def step(self, fitness: Fitness, center: np.ndarray, sigma: np.ndarray, rng: np.random.Generator) -> StepResult:
         """One frame for all swarms: ``cfg.evaluations`` evaluations, one call per iteration."""
-        K = self.cfg.steps
+        K = self.cfg.iterations_run
         every = self.cfg.exchange_every
         history = np.empty(K + 1)
         rngs = self.swarm_streams(rng)

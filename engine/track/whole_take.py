@@ -145,29 +145,18 @@ def track_take(take: Take, config: TrackerConfig | None = None, frames: int | No
         start = start or prepare(take, config, device=device, progress=progress, frames=frames)
         tracker = start.tracker(take, config, device=device)
     count = take.frame_count if frames is None else min(frames, take.frame_count)
-    cols: dict[str, list] = {k: list(getattr(resume, k)) if resume is not None and getattr(resume, k) is not None
-                             else [] for k in COLUMNS + ("recovery",)}
-    done = len(cols["poses"])
-    cols["recovery"] = cols["recovery"] or [""] * done
+    cols = _Columns(resume)
+    done = cols.done
     if done:
-        tracker.start(pose=cols["poses"][-1], frame=done, previous=cols["poses"][-2] if done > 1 else None)
+        poses = cols["poses"]
+        tracker.start(pose=poses[-1], frame=done, previous=poses[-2] if done > 1 else None)
     elif start is not None:
         tracker.start(pose=start.pose, frame=0)
     else:
         tracker.start(joints=start_joints(take), frame=0)
 
     def result() -> TrackResult:
-        n = len(cols["poses"])
-        r = TrackResult(frames=np.arange(n), poses=np.array(cols["poses"]).reshape(n, LAYOUT.size),
-                        joints=np.array(cols["joints"]).reshape(n, len(JOINT_NAMES), 3),
-                        fitness=np.array(cols["fitness"], dtype=float),
-                        observation_ms=np.array(cols["observation_ms"], dtype=float),
-                        optimisation_ms=np.array(cols["optimisation_ms"], dtype=float),
-                        read_ms=np.array(cols["read_ms"], dtype=float), wall_ms=np.array(cols["wall_ms"], dtype=float),
-                        recovery=np.array(cols["recovery"], dtype="<U8"),
-                        start=start.report if start is not None else None)
-        r.errors = ground_truth_errors(take, r.frames, r.joints)
-        return r
+        return cols.result(take, start)
 
     if pipeline:
         fed = FrameFeed(take, tracker.preprocessor, done, count, depth=depth)
@@ -182,20 +171,13 @@ def track_take(take: Take, config: TrackerConfig | None = None, frames: int | No
         last = time.perf_counter()
         for frame in fed:
             est = tracker.step_observation(frame.observation, observation_ms=frame.observation_ms)
-            cols["poses"].append(est.pose)
-            cols["joints"].append(est.joints)
-            cols["fitness"].append(est.fitness)
-            cols["observation_ms"].append(est.observation_ms)
-            cols["optimisation_ms"].append(est.optimisation_ms)
-            cols["recovery"].append(est.recovery)
-            cols["read_ms"].append(frame.read_ms)
-            cols["wall_ms"].append(np.nan)
+            cols.add(est, frame.read_ms)
             if on_frame is not None:
                 on_frame(est, result)
             if bar is not None:
                 bar.update(1)
             now = time.perf_counter()
-            cols["wall_ms"][-1] = (now - last) * 1e3
+            cols["wall_ms"][-1] = (now - last) * 1e3      # the frame's wall time includes on_frame
             last = now
     finally:
         if pipeline:
@@ -203,6 +185,50 @@ def track_take(take: Take, config: TrackerConfig | None = None, frames: int | No
         if bar is not None:
             bar.close()
     return result()
+
+
+def _optimisation_counts(config: TrackerConfig) -> dict:
+    """What a frame runs, as ``summary.json`` states it: ``iterations`` (K of the schedule)
+    is the number run only with ``loop = "1..K"``."""
+    swarm = config.swarm_config()
+    return {"iterations_run": swarm.iterations_run, "evaluations_per_frame": swarm.evaluations}
+
+
+class _Columns:
+    """The per-frame columns of a run being tracked (``COLUMNS`` and ``recovery``), going on
+    from those of a resumed ``TrackResult``."""
+
+    def __init__(self, resume: TrackResult | None) -> None:
+        self._cols: dict[str, list] = {
+            k: list(getattr(resume, k)) if resume is not None and getattr(resume, k) is not None else []
+            for k in COLUMNS + ("recovery",)}
+        self.done = len(self._cols["poses"])
+        self._cols["recovery"] = self._cols["recovery"] or [""] * self.done
+
+    def __getitem__(self, name: str) -> list:
+        return self._cols[name]
+
+    def add(self, est: FrameEstimate, read_ms: float) -> None:
+        """One frame's estimate; its wall time is set afterwards (NaN until then)."""
+        c = self._cols
+        for name in ("pose", "joints", "fitness", "observation_ms", "optimisation_ms", "recovery"):
+            c["poses" if name == "pose" else name].append(getattr(est, name))
+        c["read_ms"].append(read_ms)
+        c["wall_ms"].append(np.nan)
+
+    def result(self, take: Take, start: Start | None) -> TrackResult:
+        c = self._cols
+        n = len(c["poses"])
+        r = TrackResult(frames=np.arange(n), poses=np.array(c["poses"]).reshape(n, LAYOUT.size),
+                        joints=np.array(c["joints"]).reshape(n, len(JOINT_NAMES), 3),
+                        fitness=np.array(c["fitness"], dtype=float),
+                        observation_ms=np.array(c["observation_ms"], dtype=float),
+                        optimisation_ms=np.array(c["optimisation_ms"], dtype=float),
+                        read_ms=np.array(c["read_ms"], dtype=float), wall_ms=np.array(c["wall_ms"], dtype=float),
+                        recovery=np.array(c["recovery"], dtype="<U8"),
+                        start=start.report if start is not None else None)
+        r.errors = ground_truth_errors(take, r.frames, r.joints)
+        return r
 
 
 # ---------------------------------------------------------------- resumable output folder
@@ -284,7 +310,7 @@ class TrackRun:
             self.body.save(self.out / "body.toml")
         summary = {**self.settings, **result.summary(), "complete": bool(final and len(result.frames) == self.frames),
                    "frames_total": self.frames, "fps": self.take.fps, "smoothing": self.smoothing.spec(),
-                   "max_gap": self.max_gap}
+                   "max_gap": self.max_gap, **_optimisation_counts(self.config)}
         write_text_atomic(self.out / "summary.json", json.dumps(summary, indent=2) + "\n")
 
     # ---------------------------------------------------------------- the start, kept for resuming
