@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import swarmcap
+from calibration_files import write_easymocap_yaml
 from swarmcap import TakeError, load_calibration, load_take
 from swarmcap.mocap.keypoints import read_keypoints, visible_fraction
 from swarmcap.world.calibration import CalibrationError, calibration_toml
@@ -204,20 +205,9 @@ def test_downscaled_videos_scale_the_cameras(tmp_path):
 
 def test_easymocap_folder(tmp_path):
     cams = _cameras(2)
-    fi = cv2.FileStorage(str(tmp_path / "intri.yml"), cv2.FILE_STORAGE_WRITE)
-    fe = cv2.FileStorage(str(tmp_path / "extri.yml"), cv2.FILE_STORAGE_WRITE)
-    fi.write("names", [c.name for c in cams])
-    fe.write("names", [c.name for c in cams])
+    write_easymocap_yaml(tmp_path, cams)
     for c in cams:
-        fi.write(f"K_{c.name}", c.matrix)
-        fi.write(f"dist_{c.name}", c.dist.reshape(1, 5))
-        fi.write(f"W_{c.name}", c.size[0])
-        fi.write(f"H_{c.name}", c.size[1])
-        fe.write(f"R_{c.name}", c.rvec.reshape(3, 1))
-        fe.write(f"T_{c.name}", (c.tvec / 1000.0).reshape(3, 1))
         _video(tmp_path / "videos" / f"{c.name}.mp4", 4)
-    fi.release()
-    fe.release()
     take = load_take(tmp_path)
     assert take.meta["layout"] == "easymocap" and take.frame_count == 4
     np.testing.assert_allclose(take.cameras[1].center, cams[1].center, atol=1e-6)

@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
+from calibration_files import write_easymocap_yaml
 from swarmcap import (JOINT_NAMES, LAYOUT, CalibrationError, CameraGroup, TakeError, default_body, fit_body,
                       forward_kinematics, load_body, load_calibration, load_take, read_joints_csv, rest_pose,
                       save_calibration, write_joints_csv)
@@ -158,20 +159,7 @@ def test_malformed_calibration_names_file_camera_and_field(tmp_path, four_camera
 
 
 def test_easymocap_yaml_pair(tmp_path, four_cameras):
-    fi = cv2.FileStorage(str(tmp_path / "intri.yml"), cv2.FILE_STORAGE_WRITE)
-    fe = cv2.FileStorage(str(tmp_path / "extri.yml"), cv2.FILE_STORAGE_WRITE)
-    fi.write("names", four_cameras.names)
-    fe.write("names", four_cameras.names)
-    for cam in four_cameras:
-        fi.write(f"K_{cam.name}", cam.matrix)
-        fi.write(f"dist_{cam.name}", cam.dist.reshape(1, 5))
-        fi.write(f"W_{cam.name}", cam.size[0])
-        fi.write(f"H_{cam.name}", cam.size[1])
-        fe.write(f"R_{cam.name}", cam.rvec.reshape(3, 1))
-        fe.write(f"Rot_{cam.name}", cam.rotation)
-        fe.write(f"T_{cam.name}", (cam.tvec / 1000.0).reshape(3, 1))
-    fi.release()
-    fe.release()
+    write_easymocap_yaml(tmp_path, four_cameras, rotation=True)
     group = load_calibration(tmp_path / "intri.yml")
     pts = RNG.uniform(-500, 1500, size=(20, 3))
     np.testing.assert_allclose(group.project(pts), four_cameras.project(pts), atol=1e-6)
