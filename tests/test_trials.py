@@ -49,6 +49,17 @@ def test_padded_frames_keep_the_decoded_pixels(trial):
     assert images[2].shape == (1920, 1088, 3)
 
 
+def test_padded_frames_decode_at_the_working_scale(trial):
+    """The 1080-wide videos are decoded at 1/4 (not whole, then resized) and padded by 2 px,
+    as the full-size frames are by 8; their content matches the full frame resized."""
+    small = trial.images(3, scale=0.25)
+    assert [im.shape for im in small] == [(480, 272, 3)] * 4
+    full = trial.images(3)[0][:, :1080]
+    resized = cv2.resize(full, (270, 480), interpolation=cv2.INTER_AREA)
+    assert np.mean(np.abs(small[0][:, :270].astype(int) - resized.astype(int))) < 4.0
+    np.testing.assert_array_equal(small[0][:, 270:], np.repeat(small[0][:, 269:270], 2, axis=1))
+
+
 def test_qualisys_reader_matches_pose2sims_conversion():
     qca, p2s = load_calibration(QCA), load_calibration(P2S_TOML)
     assert any("metres" in n for n in p2s.notes)

@@ -210,7 +210,21 @@ class _PaddedSource:
     def __len__(self) -> int:
         return len(self.source)
 
-    def read(self, i: int) -> np.ndarray:
+    def reduces(self, scale: float | None) -> bool:
+        """Whether ``read(i, scale)`` decodes at ``scale`` (as the wrapped source does)."""
+        inner = getattr(self.source, "reduces", None)
+        return inner is not None and bool(inner(scale))
+
+    def read(self, i: int, scale: float | None = None) -> np.ndarray:
+        """Frame ``i`` padded back to the calibration's size, or to its size at ``scale``
+        when the source decodes at that scale."""
+        if scale is not None and self.reduces(scale):
+            img = self.source.read(i, scale)
+            w, h = max(1, round(self.size[0] * scale)), max(1, round(self.size[1] * scale))
+            dw, dh = w - img.shape[1], h - img.shape[0]
+            if dw < 0 or dh < 0:
+                return cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+            return cv2.copyMakeBorder(img, 0, dh, 0, dw, cv2.BORDER_REPLICATE)
         img = self.source.read(i)
         return cv2.copyMakeBorder(img, 0, self._dh, 0, self._dw, cv2.BORDER_REPLICATE)
 
