@@ -21,7 +21,9 @@ The reference's keypoints are image landmarks, not joint centres: the offset bet
 them and the model is measured on frame 0, where the first run starts, as (a) the
 residual of the body and pose fitted to the reference (what the model's geometry cannot
 follow) and (b) the distance per joint after tracking frame 0 (where the silhouettes put
-each joint against its landmark). Nothing is tuned on frames past 0 of the reference.
+each joint against its landmark). The reference-start run fits the body to frame 0 only.
+This trial is not held out: settings were chosen by scoring runs against the reference's
+frames 0-49 (:data:`TUNED_ON`, printed with every run), so its figures are tuning figures.
 Where the rest of the error lies is measured by ``fitness_gap``: the floor of the run's
 body fitted to the reference on every frame, and whether f(x) prefers the tracked pose
 to that fit (then the optimiser found the fitness minimum, and the gap is in the
@@ -42,8 +44,13 @@ import numpy as np
 
 from .common import metadata, print_table, write_json
 
-LIMBS = ("hip_l", "hip_r", "knee_l", "knee_r", "ankle_l", "ankle_r", "shoulder_l", "shoulder_r", "elbow_l",
-         "elbow_r", "wrist_l", "wrist_r")
+#: What was chosen on this recording by scoring against the reference (frames 0-49).
+TUNED_ON = ("[init] headings, hypotheses and rounds (raised after scoring against the reference)",
+            "the width-fit grid (swarmcap.track.shape.GRID)")
+TUNED_LINE = "tuned on this trial (frames 0-49 of the reference): " + "; ".join(TUNED_ON)
+
+from swarmcap.track.metrics import LIMB_JOINTS as LIMBS  # noqa: E402
+from swarmcap.track.metrics import limb_errors  # noqa: E402
 
 
 def _swarmcap(*args: str) -> tuple[float, subprocess.CompletedProcess]:
@@ -65,11 +72,8 @@ def score(run: Path, reference: np.ndarray, fps: float) -> dict:
     from swarmcap.world.body import load_body
     from swarmcap.world.joints_csv import read_joints_csv
     from swarmcap.world.kinematics import forward_kinematics
-    from swarmcap.world.pose import JOINT_NAMES
 
-    idx = [JOINT_NAMES.index(n) for n in LIMBS]
     joints = read_joints_csv(run / "poses.csv").as_model_joints()
-    n = min(len(joints), len(reference))
     out = {}
     variants = {"raw": joints}
     with np.load(run / "checkpoint.npz") as z:
@@ -77,7 +81,7 @@ def score(run: Path, reference: np.ndarray, fps: float) -> dict:
     smoothed, _ = smooth_poses(poses, fps, Smoothing.parse("butterworth:6"))
     variants["butterworth 6 Hz"] = forward_kinematics(smoothed, load_body(run / "body.toml")).joints
     for name, J in variants.items():
-        e = np.linalg.norm(J[:n][:, idx] - reference[:n][:, idx], axis=-1)      # (T, 12)
+        e = limb_errors(J, reference)      # (T, 12)
         per_frame = e.mean(axis=1)
         out[name] = {"mean_mm": float(e.mean()), "std_mm": float(per_frame.std()), "worst_frame_mm": float(per_frame.max()),
                      "worst_frame": int(per_frame.argmax()), "per_joint_mm": dict(zip(LIMBS, e.mean(axis=0).round(1).tolist())),
@@ -110,13 +114,12 @@ def frame0_offsets(take, reference: np.ndarray, run: Path) -> dict:
     from swarmcap.world.kinematics import forward_kinematics
     from swarmcap.world.pose import JOINT_NAMES
 
-    idx = [JOINT_NAMES.index(n) for n in LIMBS]
     named = {n: reference[0, i] for i, n in enumerate(JOINT_NAMES) if np.all(np.isfinite(reference[0, i]))}
     body = fit_body(named)
     fitted = forward_kinematics(inverse_kinematics(reference[0], body), body).joints[0]
     tracked = read_joints_csv(run / "poses.csv").as_model_joints()[0]
-    a = np.linalg.norm(fitted[idx] - reference[0, idx], axis=1)
-    b = np.linalg.norm(tracked[idx] - reference[0, idx], axis=1)
+    a = limb_errors(fitted[None], reference[:1])[0]
+    b = limb_errors(tracked[None], reference[:1])[0]
     return {"fit_residual_mm": dict(zip(LIMBS, a.round(1).tolist())), "fit_residual_mean_mm": float(a.mean()),
             "tracked_frame0_mm": dict(zip(LIMBS, b.round(1).tolist())), "tracked_frame0_mean_mm": float(b.mean())}
 
@@ -132,15 +135,13 @@ def fitness_gap(take, reference: np.ndarray, run: Path, config, every: int = 4) 
     from swarmcap.track.whole_take import read_start
     from swarmcap.world.ik import inverse_kinematics
     from swarmcap.world.kinematics import forward_kinematics
-    from swarmcap.world.pose import JOINT_NAMES
 
-    idx = [JOINT_NAMES.index(n) for n in LIMBS]
     start = read_start(run / "start", take.cameras)
     with np.load(run / "checkpoint.npz") as z:
         poses = z["poses"]
     n = min(len(poses), len(reference))
     fitted = np.stack([inverse_kinematics(reference[f], start.body, init=poses[f]) for f in range(n)])
-    floor = np.linalg.norm(forward_kinematics(fitted, start.body).joints[:, idx] - reference[:n, idx], axis=-1)
+    floor = limb_errors(forward_kinematics(fitted, start.body).joints, reference)
     tracker = start.tracker(take, config)
     try:
         frames, tracked_f, fitted_f = list(range(0, n, every)), [], []
@@ -245,6 +246,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"{len(gap['frames'])} frames (mean {np.mean(gap['tracked_fitness']):.4f} against "
                 f"{np.mean(gap['reference_fit_fitness']):.4f})")
     print(gap_line)
+    print(TUNED_LINE)
     if args.markdown:
         import io
 
@@ -253,6 +255,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("", file=buf)
         print_table(joint_rows, jcols, file=buf)
         print(gap_line, file=buf)
+        print(TUNED_LINE, file=buf)
         Path(args.markdown).parent.mkdir(parents=True, exist_ok=True)
         Path(args.markdown).write_text(buf.getvalue())
     if args.json:

@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
+from calibration_files import write_easymocap_yaml
 from swarmcap import (JOINT_NAMES, LAYOUT, CalibrationError, CameraGroup, TakeError, default_body, fit_body,
                       forward_kinematics, load_body, load_calibration, load_take, read_joints_csv, rest_pose,
                       save_calibration, write_joints_csv)
@@ -158,20 +159,7 @@ def test_malformed_calibration_names_file_camera_and_field(tmp_path, four_camera
 
 
 def test_easymocap_yaml_pair(tmp_path, four_cameras):
-    fi = cv2.FileStorage(str(tmp_path / "intri.yml"), cv2.FILE_STORAGE_WRITE)
-    fe = cv2.FileStorage(str(tmp_path / "extri.yml"), cv2.FILE_STORAGE_WRITE)
-    fi.write("names", four_cameras.names)
-    fe.write("names", four_cameras.names)
-    for cam in four_cameras:
-        fi.write(f"K_{cam.name}", cam.matrix)
-        fi.write(f"dist_{cam.name}", cam.dist.reshape(1, 5))
-        fi.write(f"W_{cam.name}", cam.size[0])
-        fi.write(f"H_{cam.name}", cam.size[1])
-        fe.write(f"R_{cam.name}", cam.rvec.reshape(3, 1))
-        fe.write(f"Rot_{cam.name}", cam.rotation)
-        fe.write(f"T_{cam.name}", (cam.tvec / 1000.0).reshape(3, 1))
-    fi.release()
-    fe.release()
+    write_easymocap_yaml(tmp_path, four_cameras, rotation=True)
     group = load_calibration(tmp_path / "intri.yml")
     pts = RNG.uniform(-500, 1500, size=(20, 3))
     np.testing.assert_allclose(group.project(pts), four_cameras.project(pts), atol=1e-6)
@@ -271,3 +259,19 @@ def test_voxel_carving_of_parsec_gives_a_standing_person():
     assert abs(hull.lower[2]) < 100          # standing on z = 0
     extent = hull.upper[:2] - hull.lower[:2]
     assert np.all(extent < 1200)             # one person, not the room
+
+
+def test_limb_errors_score_the_twelve_limb_joints_over_the_common_frames():
+    from swarmcap.track.metrics import LIMB_JOINTS, limb_errors
+    from swarmcap.world.pose import JOINT_NAMES
+
+    rng = np.random.default_rng(3)
+    est = rng.normal(size=(5, 15, 3)) * 100
+    ref = est[:4].copy()
+    for k, name in enumerate(JOINT_NAMES):
+        ref[:, k, 0] += 10.0 * k            # each joint off by its own distance along x
+    e = limb_errors(est, ref)
+    assert e.shape == (4, 12)
+    np.testing.assert_allclose(e[0], [10.0 * JOINT_NAMES.index(n) for n in LIMB_JOINTS])
+    with pytest.raises(ValueError, match=r"\(T, 15, 3\)"):
+        limb_errors(est[:, :12], ref)

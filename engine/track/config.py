@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any, Mapping
 import numpy as np
 
 from ..world.pose import LAYOUT
+from ..world.settings import check_keys, field_names
 
 if TYPE_CHECKING:
     from ..fitness.host import FitnessConfig
@@ -61,10 +62,7 @@ def sigma_vector(table: Mapping[str, float]) -> np.ndarray:
 def _fitness_config(table: Mapping[str, Any]):
     from ..fitness.host import FitnessConfig
 
-    known = {f.name for f in fields(FitnessConfig)}
-    unknown = set(table) - known
-    if unknown:
-        raise ValueError(f"unknown [fitness] keys {sorted(unknown)}; known: {sorted(known)}")
+    check_keys(table, field_names(FitnessConfig), "[fitness] keys")
     return FitnessConfig(**table)
 
 
@@ -74,23 +72,22 @@ def _section_classes() -> dict[str, type]:
     from ..vision.evidence import EvidenceConfig
     from ..vision.preprocess import PreprocessConfig
     from .auto_init import InitConfig
+    from .quality import WarningsConfig
     from .recovery import RecoveryConfig
 
     return {"preprocess": PreprocessConfig, "background": BackgroundConfig, "init": InitConfig,
-            "recovery": RecoveryConfig, "cluster": ClusterConfig, "evidence": EvidenceConfig}
+            "recovery": RecoveryConfig, "cluster": ClusterConfig, "warnings": WarningsConfig,
+            "evidence": EvidenceConfig}
 
 
 def _section(name: str, table: Mapping[str, Any]):
     cls = _section_classes()[name]
-    known = {f.name for f in fields(cls)}
-    unknown = set(table) - known
-    if unknown:
-        raise ValueError(f"unknown [{name}] keys {sorted(unknown)}; known: {sorted(known)}")
+    check_keys(table, field_names(cls), f"[{name}] keys")
     values = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
     return cls(**values)
 
 
-SECTIONS = ("preprocess", "background", "init", "recovery", "cluster", "evidence")
+SECTIONS = ("preprocess", "background", "init", "recovery", "cluster", "warnings", "evidence")
 
 
 #: SwarmConfig fields that the [tracker] table owns.
@@ -100,11 +97,8 @@ _TRACKER_OWNED = ("algorithm", "particles", "iterations", "swarms", "seed")
 def _swarm_items(table: Mapping[str, Any]) -> tuple[tuple[str, Any], ...]:
     from ..swarm import SwarmConfig
 
-    known = {f.name for f in fields(SwarmConfig)} - set(_TRACKER_OWNED)
-    unknown = set(table) - known
-    if unknown:
-        raise ValueError(f"unknown [swarm] keys {sorted(unknown)} (algorithm, particles, iterations, swarms and "
-                         f"seed belong in [tracker]); known: {sorted(known)}")
+    check_keys(table, field_names(SwarmConfig) - set(_TRACKER_OWNED), "[swarm] keys",
+               hint=" (algorithm, particles, iterations, swarms and seed belong in [tracker])")
     return tuple(sorted(table.items()))
 
 
@@ -183,6 +177,7 @@ class TrackerConfig:
     init: Any = field(default_factory=lambda: _section("init", _defaults().get("init", {})))
     recovery: Any = field(default_factory=lambda: _section("recovery", _defaults().get("recovery", {})))
     cluster: Any = field(default_factory=lambda: _section("cluster", _defaults().get("cluster", {})))
+    warnings: Any = field(default_factory=lambda: _section("warnings", _defaults().get("warnings", {})))
     evidence: Any = field(default_factory=lambda: _section("evidence", _defaults().get("evidence", {})))
 
     def __post_init__(self) -> None:
@@ -238,18 +233,12 @@ class TrackerConfig:
     def from_tables(cls, data: Mapping, source: str = "config") -> "TrackerConfig":
         defaults = _defaults()
         tracker = {**defaults["tracker"], **data.get("tracker", {})}
-        known = {f.name for f in fields(cls)} - {"sigma", "fitness", "swarm", *SECTIONS}
-        unknown = set(tracker) - known
-        if unknown:
-            raise ValueError(f"{source}: unknown [tracker] keys {sorted(unknown)}; known: {sorted(known)}")
-        unknown_tables = set(data) - {"tracker", "sigma", "fitness", "swarm", *SECTIONS}
-        if unknown_tables:
-            raise ValueError(f"{source}: unknown tables {sorted(unknown_tables)}; known: tracker, sigma, fitness, "
-                             f"swarm, {', '.join(SECTIONS)}")
         if "w3" in data.get("fitness", {}):
             raise ValueError(f"{source}: [fitness] w3 is set by [evidence] w3 (used where kind is \"keypoints\" "
                              f"or \"all\")")
         try:
+            check_keys(tracker, field_names(cls) - {"sigma", "fitness", "swarm", *SECTIONS}, "[tracker] keys")
+            check_keys(data, {"tracker", "sigma", "fitness", "swarm", *SECTIONS}, "tables")
             sigma = sigma_vector({**defaults["sigma"], **data.get("sigma", {})})
             fitness = _fitness_config({**defaults["fitness"], **data.get("fitness", {})})
             swarm = _swarm_items({**defaults["swarm"], **data.get("swarm", {})})

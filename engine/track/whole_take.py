@@ -4,7 +4,9 @@
 output folder (``poses.csv``, ``summary.json``, ``checkpoint.npz``). Frames are read and
 observed ahead of the optimiser in threads (``swarmcap.track.stream.FrameFeed``) unless
 ``pipeline=False``; every frame's wall time end to end is kept beside the split into
-reading, observation and optimisation.
+reading, observation and optimisation. A finished run is assessed
+(``swarmcap.track.quality``): its warnings (poor fit, uncertain start, unexplained
+foreground, per frame range) are logged and written to ``summary.json``'s ``warnings``.
 """
 from __future__ import annotations
 
@@ -21,13 +23,13 @@ from pathlib import Path
 import numpy as np
 
 from ..world.atomic import write_bytes_atomic, write_text_atomic
-from ..world.body import Body, fit_body
+from ..world.body import Body
 from .config import TrackerConfig
 from ..world.joints_csv import joints_csv_text
 from .metrics import frame_errors, summarize
 from ..world.pose import JOINT_NAMES, LAYOUT
 from ..world.take import Take, TakeError
-from .bootstrap import Start, prepare
+from .bootstrap import Start, prepare, start_body, start_joints
 from .tracker import FrameEstimate, Tracker
 
 log = logging.getLogger(__name__)
@@ -43,21 +45,10 @@ def for_take(config: TrackerConfig, take: Take) -> TrackerConfig:
 
 def take_body(take: Take) -> Body:
     """The take's ``body.toml``, or segment lengths fitted to its ``init.csv``."""
-    if take.body is not None:
-        return take.body
-    if take.init is None:
+    body, _ = start_body(take)
+    if body is None:
         raise TakeError(f"{take.path}: needs init.csv (or body.toml and a start pose) to start tracking")
-    return fit_body(take.init.frame(int(take.init.frames[0])))
-
-
-def start_joints(take: Take) -> np.ndarray:
-    """Joints ``(15, 3)`` of the take's first ``init.csv`` frame, NaN where not given."""
-    if take.init is None:
-        raise TakeError(f"{take.path}: needs init.csv (named 3D joints of frame 0) to start tracking")
-    joints = take.init.as_model_joints()[0]
-    if np.sum(np.all(np.isfinite(joints), axis=1)) < 6:
-        raise TakeError(f"{take.path / 'init.csv'}: names fewer than 6 of the model's joints ({', '.join(JOINT_NAMES)})")
-    return joints
+    return body
 
 
 @dataclass
@@ -77,6 +68,11 @@ class TrackResult:
     recovery: np.ndarray | None = None
     #: how tracking started: plates, body, start pose (``swarmcap.track.bootstrap``)
     start: dict | None = None
+    #: (T, V) the estimate's overlap o_v and coverage c_v per view (NaN where not scored)
+    overlap: np.ndarray | None = None
+    coverage: np.ndarray | None = None
+    #: the run's quality warnings (``swarmcap.track.quality``), set by ``assess``
+    warnings: list | None = None
 
     def __post_init__(self) -> None:
         n = len(self.frames)
@@ -115,7 +111,18 @@ class TrackResult:
                                  "frames": [int(f) for f in self.frames[rec == "adopted"]]}
         if self.start is not None:
             out["start"] = self.start
+        if self.warnings is not None:
+            out["warnings"] = self.warnings
         return out
+
+    def assess(self, config=None, cameras=None) -> list:
+        """Set and return ``warnings``: poor fit, uncertain start, unexplained foreground
+        (``swarmcap.track.quality``; config: a ``WarningsConfig``, default ``[warnings]``;
+        cameras: the view names)."""
+        from .quality import assess_result
+
+        self.warnings = assess_result(self, config, cameras)
+        return self.warnings
 
 
 def ground_truth_errors(take: Take, frames: np.ndarray, joints: np.ndarray) -> np.ndarray | None:
@@ -136,6 +143,8 @@ def make_tracker(take: Take, config: TrackerConfig, device: str | None = None, *
 
 
 COLUMNS = ("poses", "joints", "fitness", "observation_ms", "optimisation_ms", "read_ms", "wall_ms")
+#: per-view columns ``(T, V)`` a checkpoint keeps when it has them
+TERM_COLUMNS = ("overlap", "coverage")
 
 
 def track_take(take: Take, config: TrackerConfig | None = None, frames: int | None = None, progress: bool = False,
@@ -164,29 +173,18 @@ def track_take(take: Take, config: TrackerConfig | None = None, frames: int | No
         start = start or prepare(take, config, device=device, progress=progress, frames=frames)
         tracker = start.tracker(take, config, device=device)
     count = take.frame_count if frames is None else min(frames, take.frame_count)
-    cols: dict[str, list] = {k: list(getattr(resume, k)) if resume is not None and getattr(resume, k) is not None
-                             else [] for k in COLUMNS + ("recovery",)}
-    done = len(cols["poses"])
-    cols["recovery"] = cols["recovery"] or [""] * done
+    cols = _Columns(resume, len(take.cameras))
+    done = cols.done
     if done:
-        tracker.start(pose=cols["poses"][-1], frame=done, previous=cols["poses"][-2] if done > 1 else None)
+        poses = cols["poses"]
+        tracker.start(pose=poses[-1], frame=done, previous=poses[-2] if done > 1 else None)
     elif start is not None:
         tracker.start(pose=start.pose, frame=0)
     else:
         tracker.start(joints=start_joints(take), frame=0)
 
     def result() -> TrackResult:
-        n = len(cols["poses"])
-        r = TrackResult(frames=np.arange(n), poses=np.array(cols["poses"]).reshape(n, LAYOUT.size),
-                        joints=np.array(cols["joints"]).reshape(n, len(JOINT_NAMES), 3),
-                        fitness=np.array(cols["fitness"], dtype=float),
-                        observation_ms=np.array(cols["observation_ms"], dtype=float),
-                        optimisation_ms=np.array(cols["optimisation_ms"], dtype=float),
-                        read_ms=np.array(cols["read_ms"], dtype=float), wall_ms=np.array(cols["wall_ms"], dtype=float),
-                        recovery=np.array(cols["recovery"], dtype="<U8"),
-                        start=start.report if start is not None else None)
-        r.errors = ground_truth_errors(take, r.frames, r.joints)
-        return r
+        return cols.result(take, start)
 
     if pipeline:
         fed = FrameFeed(take, tracker.preprocessor, done, count, depth=depth, observe=tracker.observe)
@@ -201,20 +199,13 @@ def track_take(take: Take, config: TrackerConfig | None = None, frames: int | No
         last = time.perf_counter()
         for frame in fed:
             est = tracker.step_observation(frame.observation, observation_ms=frame.observation_ms)
-            cols["poses"].append(est.pose)
-            cols["joints"].append(est.joints)
-            cols["fitness"].append(est.fitness)
-            cols["observation_ms"].append(est.observation_ms)
-            cols["optimisation_ms"].append(est.optimisation_ms)
-            cols["recovery"].append(est.recovery)
-            cols["read_ms"].append(frame.read_ms)
-            cols["wall_ms"].append(np.nan)
+            cols.add(est, frame.read_ms)
             if on_frame is not None:
                 on_frame(est, result)
             if bar is not None:
                 bar.update(1)
             now = time.perf_counter()
-            cols["wall_ms"][-1] = (now - last) * 1e3
+            cols["wall_ms"][-1] = (now - last) * 1e3      # the frame's wall time includes on_frame
             last = now
     finally:
         if pipeline:
@@ -222,6 +213,59 @@ def track_take(take: Take, config: TrackerConfig | None = None, frames: int | No
         if bar is not None:
             bar.close()
     return result()
+
+
+def _optimisation_counts(config: TrackerConfig) -> dict:
+    """What a frame runs, as ``summary.json`` states it: ``iterations`` (K of the schedule)
+    is the number run only with ``loop = "1..K"``."""
+    swarm = config.swarm_config()
+    return {"iterations_run": swarm.iterations_run, "evaluations_per_frame": swarm.evaluations}
+
+
+class _Columns:
+    """The per-frame columns of a run being tracked (``COLUMNS`` and ``recovery``), going on
+    from those of a resumed ``TrackResult``."""
+
+    def __init__(self, resume: TrackResult | None, views: int) -> None:
+        self._cols: dict[str, list] = {
+            k: list(getattr(resume, k)) if resume is not None and getattr(resume, k) is not None else []
+            for k in COLUMNS + ("recovery",)}
+        self.done = done = len(self._cols["poses"])
+        self.views = views
+        self._cols["recovery"] = self._cols["recovery"] or [""] * done
+        # per-view overlap and coverage (older checkpoints lack them: NaN)
+        for k in TERM_COLUMNS:
+            kept = None if resume is None else getattr(resume, k)
+            self._cols[k] = list(kept) if kept is not None and len(kept) == done else [np.full(views, np.nan)] * done
+
+    def __getitem__(self, name: str) -> list:
+        return self._cols[name]
+
+    def add(self, est: FrameEstimate, read_ms: float) -> None:
+        """One frame's estimate; its wall time is set afterwards (NaN until then)."""
+        c = self._cols
+        for name in ("pose", "joints", "fitness", "observation_ms", "optimisation_ms", "recovery"):
+            c["poses" if name == "pose" else name].append(getattr(est, name))
+        for k in TERM_COLUMNS:
+            v = getattr(est, k)
+            c[k].append(np.full(self.views, np.nan) if v is None else np.asarray(v, float))
+        c["read_ms"].append(read_ms)
+        c["wall_ms"].append(np.nan)
+
+    def result(self, take: Take, start: Start | None) -> TrackResult:
+        c = self._cols
+        n = len(c["poses"])
+        r = TrackResult(frames=np.arange(n), poses=np.array(c["poses"]).reshape(n, LAYOUT.size),
+                        joints=np.array(c["joints"]).reshape(n, len(JOINT_NAMES), 3),
+                        fitness=np.array(c["fitness"], dtype=float),
+                        observation_ms=np.array(c["observation_ms"], dtype=float),
+                        optimisation_ms=np.array(c["optimisation_ms"], dtype=float),
+                        read_ms=np.array(c["read_ms"], dtype=float), wall_ms=np.array(c["wall_ms"], dtype=float),
+                        recovery=np.array(c["recovery"], dtype="<U8"),
+                        start=start.report if start is not None else None,
+                        **{k: np.array(c[k], dtype=float).reshape(n, self.views) for k in TERM_COLUMNS})
+        r.errors = ground_truth_errors(take, r.frames, r.joints)
+        return r
 
 
 # ---------------------------------------------------------------- resumable output folder
@@ -249,12 +293,12 @@ class TrackRun:
         self.config = config = for_take(config, take)
         self.frames = take.frame_count if frames is None else min(frames, take.frame_count)
         # the frame count is a setting: a start learned from the recording depends on it
-        settings = {"take": str(Path(take.path).resolve()), "config": config.to_dict(), "frames": self.frames,
+        # the warnings' thresholds do not change the tracking: they stay out of the checkpoint's key
+        tracking = {k: v for k, v in config.to_dict().items() if k != "warnings"}
+        settings = {"take": str(Path(take.path).resolve()), "config": tracking, "frames": self.frames,
                     **(extra_settings or {})}
         self.settings = settings
         self.key = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
-        from .bootstrap import start_body
-
         self.body = start_body(take)[0]      # the body tracked; a searched start sets it in run()
 
     @property
@@ -271,6 +315,7 @@ class TrackRun:
                 arrays = {k: z[k] for k in COLUMNS if k in z.files or k not in ("read_ms", "wall_ms")}
                 if "recovery" in z.files:
                     arrays["recovery"] = z["recovery"]
+                arrays.update({k: z[k] for k in TERM_COLUMNS if k in z.files})
         except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
             raise ValueError(f"{self.checkpoint}: unreadable checkpoint ({exc}); delete it to start over") from None
         if key != self.key:
@@ -288,6 +333,7 @@ class TrackRun:
         self._last_save = time.monotonic()
         buf = io.BytesIO()
         extra = {} if result.recovery is None else {"recovery": np.asarray(result.recovery, dtype="<U8")}
+        extra.update({k: getattr(result, k) for k in TERM_COLUMNS if getattr(result, k) is not None})
         np.savez(buf, key=np.array(self.key), **{k: getattr(result, k) for k in COLUMNS}, **extra)
         write_bytes_atomic(self.checkpoint, buf.getvalue())
         joints = result.joints
@@ -305,7 +351,7 @@ class TrackRun:
             self.body.save(self.out / "body.toml")
         summary = {**self.settings, **result.summary(), "complete": bool(final and len(result.frames) == self.frames),
                    "frames_total": self.frames, "fps": self.take.fps, "smoothing": self.smoothing.spec(),
-                   "max_gap": self.max_gap}
+                   "max_gap": self.max_gap, **_optimisation_counts(self.config)}
         write_text_atomic(self.out / "summary.json", json.dumps(summary, indent=2) + "\n")
 
     # ---------------------------------------------------------------- the start, kept for resuming
@@ -363,6 +409,8 @@ class TrackRun:
         finally:
             if tracker is not None:
                 tracker.close()
+        if len(result.frames) == self.frames:
+            result.assess(self.config.warnings, self.take.cameras.names)
         self.save(result, final=True)
         return result
 
