@@ -169,3 +169,17 @@ def test_start_from_the_landmarks_of_the_real_trial(real):
     sl, sr = JOINT_NAMES.index("shoulder_l"), JOINT_NAMES.index("shoulder_r")
     assert np.linalg.norm(joints[sl] - ref[0][sl]) < np.linalg.norm(joints[sl] - ref[0][sr])
     assert 1500 < found.body.height < 1950
+
+
+def test_poor_fit_reads_the_silhouette_part_of_f():
+    from swarmcap.track.quality import silhouette_fitness, uncertain_start
+
+    f1f2 = np.array([0.70, 0.60, 0.50])                        # 1 - f(x) without landmarks
+    agreement = np.array([[0.5, 0.5, np.nan, 0.5], [0.8, 0.6, 0.7, np.nan], [np.nan] * 4])
+    f3 = np.array([0.5, 0.7, 1.0])
+    f = 1 - f1f2 * f3                                          # what a keypoint run records
+    np.testing.assert_allclose(silhouette_fitness(f, agreement, 1.0), 1 - f1f2)
+    np.testing.assert_allclose(silhouette_fitness(f, agreement, 0.0), f)        # no f3 in f(x)
+    assert uncertain_start({"method": "landmarks", "joints_found": 12, "views_found": [True] * 4}) == []
+    w = uncertain_start({"method": "landmarks", "joints_found": 7, "views_found": [True, True, False, False]})
+    assert w and w[0]["kind"] == "uncertain_start" and w[0]["figures"]["views_found"] == 2

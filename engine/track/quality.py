@@ -2,7 +2,8 @@
 
 Three kinds, each a pure function of per-frame arrays (``assess`` runs them all):
 
-- **poor_fit**: f(x) of the estimate above ``poor_fitness`` for at least ``poor_frames``
+- **poor_fit**: f(x) of the estimate (its silhouette part ``1 - f1^w1 f2^w2`` when the
+  landmarks' f3 is in it: ``silhouette_fitness``) above ``poor_fitness`` for at least ``poor_frames``
   frames in a row: the model never matched the silhouettes there.
 - **unexplained_foreground**: in at least ``foreground_views`` views, the model lies on
   the silhouette (overlap o_v at least ``foreground_overlap``) but covers at most
@@ -156,6 +157,8 @@ def uncertain_start(start: dict | None, config: WarningsConfig = WarningsConfig(
     if not start:
         return []
     search = start.get("start", start)
+    if search.get("method") == "landmarks":
+        return _uncertain_landmark_start(search)
     if search.get("method") != "search":
         return []
     search = search.get("searched_again") or search
@@ -182,6 +185,25 @@ def uncertain_start(start: dict | None, config: WarningsConfig = WarningsConfig(
                       "yaw_gap_deg": gap, "margin": config.start_margin, "yaw_at_least_deg": config.start_yaw_deg})]
 
 
+#: A start from the landmarks is uncertain with fewer joints or views than these.
+LANDMARK_START_JOINTS = 10
+LANDMARK_START_VIEWS = 3
+
+
+def _uncertain_landmark_start(report: dict) -> list[dict]:
+    """A warning when a start from the landmarks saw the person in few views or
+    triangulated few of the limb joints."""
+    joints = int(report.get("joints_found", 0))
+    views = int(sum(bool(v) for v in report.get("views_found", [])))
+    if joints >= LANDMARK_START_JOINTS and views >= LANDMARK_START_VIEWS:
+        return []
+    return [_warning("uncertain_start", np.arange(1), 0, 0,
+                     f"uncertain start: the person's landmarks were found in {views} views and {joints} limb joints "
+                     f"triangulated (at least {LANDMARK_START_VIEWS} and {LANDMARK_START_JOINTS} expected); check the "
+                     "first frames, or give a start pose (--init)",
+                     {"joints_found": joints, "views_found": views})]
+
+
 def assess(frames: np.ndarray, fitness: np.ndarray, overlap: np.ndarray | None = None,
            coverage: np.ndarray | None = None, start: dict | None = None,
            config: WarningsConfig = WarningsConfig(), cameras: Sequence[str] | None = None,
@@ -199,10 +221,29 @@ def assess(frames: np.ndarray, fitness: np.ndarray, overlap: np.ndarray | None =
     return out
 
 
-def assess_result(result, config: WarningsConfig | None = None, cameras: Sequence[str] | None = None) -> list[dict]:
-    """``assess`` over a ``TrackResult``."""
+def silhouette_fitness(fitness: np.ndarray, agreement: np.ndarray | None, w3: float) -> np.ndarray:
+    """``1 - f1^w1 f2^w2`` per frame ``(T,)`` from f(x) ``(T,)`` and the per-view landmark
+    agreement ``(T, V)`` of a run whose fitness included ``f3^w3`` (f3: the mean agreement
+    over the views that had landmarks): the poor-fit threshold means the same whatever
+    the evidence. Frames without landmarks keep f(x)."""
+    f = np.asarray(fitness, dtype=float)
+    if agreement is None or w3 <= 0:
+        return f
+    a = np.asarray(agreement, dtype=float)
+    has = np.isfinite(a)
+    f3 = np.where(has.any(axis=1), np.nansum(np.where(has, a, 0.0), axis=1) / np.maximum(has.sum(axis=1), 1), 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sil = 1.0 - (1.0 - f) / np.maximum(f3, 1e-6) ** w3
+    return np.clip(np.where(np.isfinite(sil), sil, f), 0.0, 1.0)
+
+
+def assess_result(result, config: WarningsConfig | None = None, cameras: Sequence[str] | None = None,
+                  w3: float = 0.0) -> list[dict]:
+    """``assess`` over a ``TrackResult`` (w3: the exponent of f3 in its fitness; the poor-fit
+    check reads the silhouette part of f(x), ``silhouette_fitness``)."""
     if config is None:
         from .config import TrackerConfig
 
         config = TrackerConfig().warnings
-    return assess(result.frames, result.fitness, result.overlap, result.coverage, result.start, config, cameras)
+    fitness = silhouette_fitness(result.fitness, getattr(result, "agreement", None), w3)
+    return assess(result.frames, fitness, result.overlap, result.coverage, result.start, config, cameras)

@@ -58,6 +58,8 @@ class FrameEstimate:
     #: and coverage c_v (share of the silhouette under the model); None when not scored here
     overlap: np.ndarray | None = None
     coverage: np.ndarray | None = None
+    #: per view ``(V,)``: the estimate's agreement with the landmarks (f3's term; NaN without)
+    agreement: np.ndarray | None = None
 
     @property
     def total_ms(self) -> float:
@@ -284,7 +286,8 @@ class Tracker:
                             joints=forward_kinematics(best, self.body).joints[0],
                             fitness=best_fitness, observation_ms=observation_ms,
                             optimisation_ms=(t2 - t1) * 1e3, evaluations=evaluations, recovery=recovery,
-                            overlap=terms.overlap[0], coverage=terms.coverage[0])
+                            overlap=terms.overlap[0], coverage=terms.coverage[0],
+                            agreement=None if terms.keypoint is None else terms.keypoint[0])
         self.frame += 1
         return est
 
@@ -365,7 +368,8 @@ class Tracker:
                             optimisation_ms=(time.perf_counter() - t1) * 1e3, evaluations=evaluations,
                             recovery=recovery, cluster=out.report,
                             overlap=None if terms is None else terms.overlap[0],
-                            coverage=None if terms is None else terms.coverage[0])
+                            coverage=None if terms is None else terms.coverage[0],
+                            agreement=None if terms is None or terms.keypoint is None else terms.keypoint[0])
         self.frame += 1
         return est
 

@@ -71,6 +71,8 @@ class TrackResult:
     #: (T, V) the estimate's overlap o_v and coverage c_v per view (NaN where not scored)
     overlap: np.ndarray | None = None
     coverage: np.ndarray | None = None
+    #: (T, V) its agreement with the landmarks (f3's per-view term; NaN without landmarks)
+    agreement: np.ndarray | None = None
     #: the run's quality warnings (``swarmcap.track.quality``), set by ``assess``
     warnings: list | None = None
 
@@ -115,13 +117,13 @@ class TrackResult:
             out["warnings"] = self.warnings
         return out
 
-    def assess(self, config=None, cameras=None) -> list:
+    def assess(self, config=None, cameras=None, w3: float = 0.0) -> list:
         """Set and return ``warnings``: poor fit, uncertain start, unexplained foreground
         (``swarmcap.track.quality``; config: a ``WarningsConfig``, default ``[warnings]``;
-        cameras: the view names)."""
+        cameras: the view names; w3: f3's exponent in the run's fitness)."""
         from .quality import assess_result
 
-        self.warnings = assess_result(self, config, cameras)
+        self.warnings = assess_result(self, config, cameras, w3=w3)
         return self.warnings
 
 
@@ -144,7 +146,7 @@ def make_tracker(take: Take, config: TrackerConfig, device: str | None = None, *
 
 COLUMNS = ("poses", "joints", "fitness", "observation_ms", "optimisation_ms", "read_ms", "wall_ms")
 #: per-view columns ``(T, V)`` a checkpoint keeps when it has them
-TERM_COLUMNS = ("overlap", "coverage")
+TERM_COLUMNS = ("overlap", "coverage", "agreement")
 
 
 def track_take(take: Take, config: TrackerConfig | None = None, frames: int | None = None, progress: bool = False,
@@ -410,7 +412,7 @@ class TrackRun:
             if tracker is not None:
                 tracker.close()
         if len(result.frames) == self.frames:
-            result.assess(self.config.warnings, self.take.cameras.names)
+            result.assess(self.config.warnings, self.take.cameras.names, w3=self.config.fitness.w3)
         self.save(result, final=True)
         return result
 

@@ -102,7 +102,7 @@ class PersonEvidence:
         self._held: list[PersonView | None] = [None] * len(cameras)
         self._held_frame: int | None = None
         self._own_models = models is None
-        self.models = models if models is not None else PersonModels(workers=2)
+        self.models = models if models is not None else PersonModels(threads=2)
 
     def set_body(self, body: Body) -> None:
         self.body = body
