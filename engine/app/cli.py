@@ -23,6 +23,7 @@ OUTPUT_COMMANDS = {
     "calibrate": ("swarmcap.app.calibrate_cmd", "camera calibration: intrinsics from board images, convert, check"),
     "render": ("swarmcap.app.render", "a video of the model over all views, every frame"),
     "report": ("swarmcap.app.report", "one offline HTML page of a run: settings, plots, overlays, summary"),
+    "batch": ("swarmcap.app.batch", "every trial of a session folder, as dask tasks: session.csv and a session page"),
 }
 
 
