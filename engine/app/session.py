@@ -71,7 +71,7 @@ def _skipped(folder: Path, out: Path | None) -> bool:
     if out is not None:
         try:
             resolved = folder.resolve()
-            return resolved == out or out in resolved.parents or resolved in out.parents
+            return resolved == out or out in resolved.parents
         except OSError:
             return True
     return False
