@@ -103,6 +103,8 @@ def main(argv: list[str] | None = None) -> int:
                 walls = [row["wall_s"] for row in outcome.rows]
                 (per_trial if mode == "cluster" else serial_trial).extend(walls)
                 rows.append({"round": r, "mode": mode, "trials": len(outcome.rows), "wall_s": wall, "cpu_s": cpu,
+                             "cluster_start_s": outcome.timings.get("cluster_start_s"),
+                             "tasks_s": outcome.timings.get("tasks_s"),
                              "cpu_use": cpu / (wall * ncores),
                              "workers": 1 if mode == "serial" else ncores,
                              "pocl_threads_per_process": ncores if mode == "serial" else 1,
@@ -115,7 +117,9 @@ def main(argv: list[str] | None = None) -> int:
     serial = statistics.median(r["wall_s"] for r in rows if r["mode"] == "serial")
     cluster = statistics.median(r["wall_s"] for r in rows if r["mode"] == "cluster")
     trial_s = statistics.median(per_trial)
+    tasks_only = statistics.median(r["tasks_s"] for r in rows if r["mode"] == "cluster")
     summary = {"serial_wall_s": serial, "cluster_wall_s": cluster, "speedup": serial / cluster,
+               "cluster_tasks_s": tasks_only, "speedup_after_start": serial / tasks_only,
                "speedup_bound": float(min(ncores, args.trials)), "efficiency": serial / cluster / min(ncores, args.trials),
                "trial_s_on_one_core": trial_s, "trial_s_serial_all_cores": statistics.median(serial_trial), **sched}
     predictions = []
@@ -128,10 +132,11 @@ def main(argv: list[str] | None = None) -> int:
         pr["predicted_speedup_vs_one_node"] = predictions[0]["predicted_wall_s"] / pr["predicted_wall_s"]
     print_table(rows, [("round", "round", "d"), ("mode", "mode", "s"), ("workers", "workers", "d"),
                        ("pocl_threads_per_process", "PoCL threads", "d"), ("wall_s", "wall s", ".1f"),
-                       ("cpu_use", "CPU use", ".2f"), ("trial_wall_s_median", "s/trial", ".1f"),
+                       ("cluster_start_s", "start s", ".1f"), ("cpu_use", "CPU use", ".2f"), ("trial_wall_s_median", "s/trial", ".1f"),
                        ("ms_per_frame_median", "ms/frame", ".1f")])
     print(f"speed-up {summary['speedup']:.2f} of at most {summary['speedup_bound']:g} "
-          f"({100 * summary['efficiency']:.0f}%); LocalCluster start {sched['cluster_start_s']:.1f} s, "
+          f"({100 * summary['efficiency']:.0f}%), {summary['speedup_after_start']:.2f} after the cluster's start; "
+          f"LocalCluster start {sched['cluster_start_s']:.1f} s, "
           f"{sched['task_overhead_ms']:.2f} ms per task")
     print_table(predictions, [("nodes", "nodes", "d"), ("trials", "trials", "d"), ("predicted_wall_s", "predicted s", ".0f"),
                               ("predicted_speedup_vs_one_node", "speed-up", ".1f")])

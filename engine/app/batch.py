@@ -68,8 +68,12 @@ class BatchOptions:
 
 @dataclass
 class BatchOutcome:
+    """The rows of ``session.csv``; ``lost``: why the scheduler went away; ``timings``: seconds to
+    start or reach the cluster (``cluster_start_s``) and from then to the last trial (``tasks_s``)."""
+
     rows: list[dict]
     lost: str | None = None
+    timings: dict = field(default_factory=dict)
 
     @property
     def failed(self) -> list[dict]:
@@ -144,13 +148,14 @@ def _local_cluster(n_tasks: int, options: BatchOptions):
     return cluster, threads
 
 
-def _on_cluster(tasks: list[TrialTask], options: BatchOptions) -> tuple[list[dict], str | None]:
+def _on_cluster(tasks: list[TrialTask], options: BatchOptions, timings: dict) -> tuple[list[dict], str | None]:
     """Run ``tasks`` on dask; returns the records and, when the scheduler went away, why."""
     from contextlib import ExitStack
 
     from distributed import Client, as_completed
 
     records: list[dict] = []
+    t0 = time.perf_counter()
     with ExitStack() as stack:
         if options.scheduler:
             try:
@@ -165,6 +170,7 @@ def _on_cluster(tasks: list[TrialTask], options: BatchOptions) -> tuple[list[dic
             client = stack.enter_context(Client(cluster))
             where = f"a LocalCluster of {len(cluster.workers)} workers x 1 trial, {threads} PoCL thread(s) each"
         info = client.scheduler_info()
+        timings["cluster_start_s"] = time.perf_counter() - t0
         print(f"swarmcap batch: {len(tasks)} trials on {where} ({len(info.get('workers', {}))} workers)",
               file=sys.stderr)
         if "dashboard" in info.get("services", {}):
@@ -190,6 +196,7 @@ def _on_cluster(tasks: list[TrialTask], options: BatchOptions) -> tuple[list[dic
                 return records, str(exc)
             except (OSError, TimeoutError) as exc:
                 return records, f"lost the scheduler ({type(exc).__name__}: {exc})"
+        timings["tasks_s"] = time.perf_counter() - t0 - timings["cluster_start_s"]
     return records, None
 
 
@@ -257,12 +264,12 @@ def run_batch(options: BatchOptions) -> BatchOutcome:
 
     tasks, rows = plan(options)
     options.out.mkdir(parents=True, exist_ok=True)
-    lost = None
+    lost, timings = None, {}
     if tasks:
         if options.serial:
             records = [{**r, "run": "ran"} for r in _serial(tasks, options.progress)]
         else:
-            records, lost = _on_cluster(tasks, options)
+            records, lost = _on_cluster(tasks, options, timings)
         rows += records
         seen = {r["trial"] for r in rows}
         rows += [{"trial": t.name, "path": t.path, "digest": t.digest, "status": "not run", "run": "",
@@ -272,7 +279,7 @@ def run_batch(options: BatchOptions) -> BatchOutcome:
     write_text_atomic(options.out / "session.csv", session_csv(rows))
     write_text_atomic(options.out / "report.html", session_html(rows, options.out, options.session))
     clean_partials(options.out, rows)
-    return BatchOutcome(rows, lost)
+    return BatchOutcome(rows, lost, timings)
 
 
 # ---------------------------------------------------------------- command line
