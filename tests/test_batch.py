@@ -104,6 +104,34 @@ def test_pose2sim_session_layout_and_layered_settings(tmp_path, short_take):
     assert again[0].digest == tasks[0].digest and again[1].digest != tasks[1].digest
 
 
+def test_anipose_project_nested_sessions(tmp_path, short_take):
+    """An Anipose project: config.toml at the top, session folders below a subject folder, each
+    with videos-raw/ and calibration/; the subject folder (no recording) is searched further."""
+    from swarmcap.calibrate.writers import anipose_text
+    from swarmcap.world.calibration import load_calibration
+    from swarmcap.world.take import load_take
+
+    project = tmp_path / "project"
+    (project / "config.toml").parent.mkdir(parents=True)
+    (project / "config.toml").write_text('model_folder = "dlc"\n\n[swarmcap.tracker]\nseed = 2\n')
+    for name in ("session1", "session2"):
+        trial = project / "subject_a" / name
+        shutil.copytree(short_take / "views", trial / "videos-raw")
+        (trial / "calibration").mkdir()
+        (trial / "calibration" / "calibration.toml").write_text(
+            anipose_text(load_calibration(short_take / "calibration.toml")))
+        shutil.copy(short_take / "init.csv", trial)
+    (project / "_scratch").mkdir()                 # names starting with _ or . are not trials
+    trials = find_trials(project)
+    assert [t.name for t in trials] == ["subject_a/session1", "subject_a/session2"]
+    assert all(t.error is None and t.settings == (project / "config.toml",) for t in trials)
+    assert layered_tables(trials[0].settings) == {"tracker": {"seed": 2}}
+    assert load_take(trials[1].path).frame_count == 4
+    tasks, rows = plan(BatchOptions(session=project, out=tmp_path / "out"))
+    assert not rows and [t.final for t in tasks] == [(tmp_path / "out").resolve() / "subject_a" / n
+                                                     for n in ("session1", "session2")]
+
+
 def test_local_cluster_two_workers_broken_trials_and_rerun(tmp_path, short_take):
     session = make_session(tmp_path / "session", short_take)
     out = tmp_path / "out"
