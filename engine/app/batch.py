@@ -161,7 +161,8 @@ def _on_cluster(tasks: list[TrialTask], options: BatchOptions, timings: dict) ->
             try:
                 client = stack.enter_context(Client(options.scheduler, timeout=options.timeout_s))
             except (OSError, TimeoutError) as exc:
-                raise SchedulerLost(f"cannot reach the scheduler {options.scheduler}: {exc}") from None
+                raise SchedulerLost(f"cannot reach the scheduler {options.scheduler}: {exc} (is `dask scheduler` "
+                                    f"running there? without --scheduler, a LocalCluster runs here)") from None
             where = f"scheduler {options.scheduler}"
         else:
             cluster, threads = _local_cluster(len(tasks), options)
@@ -354,7 +355,7 @@ def main(argv: list[str]) -> int:
         t0 = time.perf_counter()
         outcome = run_batch(options)
     except SchedulerLost as exc:
-        print(f"swarmcap batch: error: {exc}; rerun the same command to resume", file=sys.stderr)
+        print(f"swarmcap batch: error: {exc}", file=sys.stderr)
         return 3
     except (SessionError, ValueError, OSError) as exc:
         print(f"swarmcap batch: error: {exc}", file=sys.stderr)
