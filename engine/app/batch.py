@@ -144,7 +144,7 @@ def _local_cluster(n_tasks: int, options: BatchOptions):
     threads = options.threads or max(1, cores() // n)
     env = {"POCL_MAX_PTHREAD_COUNT": str(threads), "OMP_NUM_THREADS": "1"}
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=":0", env=env, silence_logs=logging.ERROR)
+                           dashboard_address=":0", env=env, silence_logs=logging.CRITICAL)
     return cluster, threads
 
 
