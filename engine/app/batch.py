@@ -31,7 +31,7 @@ from pathlib import Path
 
 from ..world.atomic import write_text_atomic
 from .batch_trial import PARTIAL, TrialTask, read_record, run_trial
-from .session import SessionError, Trial, digest, find_trials, input_files, layered_tables
+from .session import SessionError, digest, find_trials, input_files, layered_tables
 
 log = logging.getLogger(__name__)
 

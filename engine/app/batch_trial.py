@@ -19,7 +19,7 @@ import socket
 import time
 import traceback
 import uuid
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..world.atomic import write_text_atomic
@@ -182,7 +182,3 @@ def run_trial(task: TrialTask) -> dict:
         record["traceback"] = traceback.format_exc(limit=-3)
     record["wall_s"] = time.perf_counter() - t0
     return record
-
-
-def task_dict(task: TrialTask) -> dict:
-    return asdict(task)
