@@ -19,7 +19,7 @@ import socket
 import time
 import traceback
 import uuid
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from ..world.atomic import write_text_atomic
@@ -56,7 +56,6 @@ class TrialTask:
     mass_kg: float = 70.0
     report: int | None = 2
     threads: int | None = None
-    warnings: tuple[str, ...] = field(default=())
 
     @property
     def final(self) -> Path:
@@ -151,7 +150,7 @@ def run_trial(task: TrialTask) -> dict:
     t0 = time.perf_counter()
     worker = _worker_name()
     record = {"trial": task.name, "path": task.path, "digest": task.digest, "worker": worker, "status": "failed",
-              "frames": None, "fitness_mean": None, "ms_per_frame": None, "warnings": list(task.warnings),
+              "frames": None, "fitness_mean": None, "ms_per_frame": None, "warnings": [],
               "error": "", "outputs": str(task.final)}
     partial = task.partial
     try:
