@@ -289,3 +289,17 @@ def test_scheduler_and_workers_as_processes_worker_killed_then_scheduler_lost(tm
         _stop(batch)
         for p in procs:
             _stop(p)
+
+
+def test_serial_batch_with_opensim_and_exports(tmp_path, short_take):
+    pytest.importorskip("opensim")
+    session = make_session(tmp_path / "session", short_take, good=("walk_a",), broken=False)
+    out = tmp_path / "out"
+    outcome = run_batch(BatchOptions(session=session, out=out, exports=("trc", "bvh"), opensim=True, report=0,
+                                     serial=True, progress=False))
+    assert not outcome.failed, outcome.failed
+    trial = out / "walk_a"
+    assert (trial / "walk_a.trc").exists() and (trial / "walk_a.bvh").exists()
+    assert (trial / "opensim" / "ik.mot").exists() and (trial / "opensim" / "model_scaled.osim").exists()
+    assert json.loads((trial / "trial.json").read_text())["opensim_rms_cm"] > 0
+    assert "<h2>OpenSim</h2>" in (trial / "report.html").read_text()
