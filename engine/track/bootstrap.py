@@ -324,7 +324,15 @@ def prepare(take: Take, config: TrackerConfig, device: str | None = None, progre
                                                    "always_foreground": [float(a.mean()) for a in always]})
             tracker.preprocessor.close()
             tracker = Tracker(take.cameras, body, config, backgrounds=plates, device=device, always_foreground=always)
-        if take.init is None and report["start"]["method"] != "landmarks":
+        landmarks = report["start"]["method"] == "landmarks"
+        if take.init is None and landmarks and not start_body(take)[0]:
+            if progress:
+                print("fitting the shoulder and hip widths to the silhouettes", flush=True)
+            body = _fit_widths(tracker, take, config, poses, body, report)
+            body_source += "; shoulder and hip widths fitted to the silhouettes"
+            report["body"] = {"source": body_source, "height_mm": float(body.height),
+                              **{k: float(body.lengths[k]) for k in ("shoulder_half_width", "hip_half_width")}}
+        if take.init is None and not landmarks:
             if body_source.startswith("default body scaled"):
                 if progress:
                     print("fitting the shoulder and hip widths to the silhouettes", flush=True)

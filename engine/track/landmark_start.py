@@ -11,9 +11,9 @@ person's front from their back and their left from their right in every view.
    (``swarmcap.world.triangulate``: the largest subset of views that agree), with the
    views whose left and right BlazePose swapped found and swapped back.
 4. **Body and pose**: the default body scaled by the median ratio of the triangulated
-   limbs (thigh, shin, upper arm, forearm) to its own, those limbs and the shoulder and
-   hip widths fitted to the triangulated joints (unless a body is given), then inverse
-   kinematics to them.
+   limbs (thigh, shin, upper arm, forearm) to its own, those limbs and the trunk fitted to
+   the triangulated joints (the shoulder and hip widths are left to the silhouettes:
+   BlazePose marks them on the body's outline), then inverse kinematics to them.
 
 ``None`` (with the reason) when the hull or too few joints are found: the caller falls
 back to the search of ``swarmcap.track.auto_init``.
@@ -37,6 +37,8 @@ from .auto_init import find_hull, scaled_body
 
 log = logging.getLogger(__name__)
 
+#: Body lengths not taken from the landmarks.
+WIDTHS = ("hip_half_width", "shoulder_half_width")
 #: Fewest of the 12 limb joints triangulated for a start.
 MIN_JOINTS = 9
 #: Reprojection error (px at the working scale) above which a view's landmark is left out.
@@ -196,9 +198,12 @@ def landmark_start(tracker, images, observation, body: Body | None = None) -> La
         neck = _neck(named, base)
         if neck is not None:       # the trunk's length from the hips and shoulders
             named["neck"] = neck
-        body = fit_body(named, base=base).rounded()
-        source = (f"limbs and widths fitted to the triangulated landmarks, the trunk of the default body scaled "
-                  f"by their median ratio to its limbs ({scale:.3f})")
+        fitted = fit_body(named, base=base)
+        # BlazePose's hips and shoulders lie outside the joints: the widths stay the scaled
+        # default's (the silhouettes fit them later, swarmcap.track.shape)
+        body = fitted.with_lengths(**{k: base.lengths[k] for k in WIDTHS}).rounded()
+        source = (f"limbs and trunk fitted to the triangulated landmarks, the default body scaled by their median "
+                  f"ratio to its limbs ({scale:.3f})")
     pose = inverse_kinematics(joints, body)
     report = {"method": "landmarks", "hull_height_mm": float(hull.height), "joints_found": found,
               "views_found": [bool(v) for v in frame.found],
