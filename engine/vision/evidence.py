@@ -28,7 +28,7 @@ import numpy as np
 KINDS = ("auto", "background", "masks", "keypoints", "all")
 #: What ``kind = "auto"`` becomes for a recording without plates or masks of its own (real
 #: video, whose plates are learned from it); with plates or masks it is "background".
-AUTO_LEARNED = "keypoints"
+AUTO_LEARNED = "all"
 FUSIONS = ("restrict", "mask", "union")
 
 
