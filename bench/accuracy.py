@@ -8,7 +8,10 @@ averages over ten runs). Runs are appended to a JSON-lines file as they finish, 
 interrupted benchmark resumes where it stopped. A stored run is reused only if it was made
 by the same code and data: each row carries the digest of the engine, kernels, this file
 and the library versions (:func:`~swarmcap.bench.common.code_digest`) and of the rendered
-take, beside the digest of the settings and the commit it was run at.
+take, beside the digest of the settings and the commit it was run at. Each run keeps its
+per-frame errors (``frame_mm``), fitness and recovery events; each cell its seed spread
+(per-seed means, their min, max and std, and the worst frame with its seed); each take
+its entry with what was chosen on it (``swarmcap.lab.standard_takes``; empty: held out).
 
     python -m swarmcap.bench.accuracy --json accuracy.json --markdown accuracy.md
     python -m swarmcap.bench.accuracy --seeds 2 --frames 30 --budgets 300x20 --algorithms rapso,pso
@@ -135,11 +138,13 @@ def run_take(name: str, args, base, done: dict, results: Path, code: str, commit
                             seed=row["seed"])
         tracker.configure(config)
         tracker.start(joints=start)
-        joints, opt_ms = [], []
+        joints, opt_ms, fitness, recovery = [], [], [], []
         for obs in observations:
             est = tracker.step_observation(obs)
             joints.append(est.joints)
             opt_ms.append(est.optimisation_ms)
+            fitness.append(est.fitness)
+            recovery.append(est.recovery)
         errors = ground_truth_errors(take, np.arange(frames), np.array(joints))
         stats = summarize(errors)
         per_joint = joint_errors(np.array(joints), truth)
@@ -147,7 +152,9 @@ def run_take(name: str, args, base, done: dict, results: Path, code: str, commit
                    joint_mm={n: float(np.nanmean(per_joint[:, j])) for j, n in enumerate(JOINT_NAMES)
                              if np.isfinite(per_joint[:, j]).any()},
                    optimisation_ms=float(np.median(opt_ms)), evaluations=config.swarm_config().evaluations,
-                   commit=commit)
+                   commit=commit, frame_mm=[round(float(e), 1) for e in errors],
+                   fitness=[round(float(f), 4) for f in fitness],
+                   recovery={str(i): r for i, r in enumerate(recovery) if r})
         append_row(results, row)
         done[_key(row)] = row
         wanted.append(row)
@@ -165,8 +172,19 @@ def _part_mean(rows: list[dict], part: str) -> float | None:
     return float(np.mean(vals)) if vals else None
 
 
+def seed_spread(rows: list[dict]) -> dict:
+    """The spread over seeds of a cell's runs: per-seed means (mm, in seed order), their
+    min, max and std, and the worst single frame with the seed it came from."""
+    rs = sorted(rows, key=lambda r: r["seed"])
+    means = np.array([r["mean_mm"] for r in rs])
+    worst = max(rs, key=lambda r: r["max_mm"])
+    return {"seed_means_mm": [round(float(m), 2) for m in means], "seed_min_mm": float(means.min()),
+            "seed_max_mm": float(means.max()), "seed_std_mm": float(means.std()),
+            "max_frame_mm": float(worst["max_mm"]), "worst_seed": int(worst["seed"])}
+
+
 def aggregate(rows: list[dict]) -> list[dict]:
-    """One row per (take, algorithm, particles, iterations): averages over seeds."""
+    """One row per (take, algorithm, particles, iterations): averages over seeds, and their spread."""
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
         groups.setdefault((r["take"], r["algorithm"], r["particles"], r["iterations"]), []).append(r)
@@ -175,11 +193,22 @@ def aggregate(rows: list[dict]) -> list[dict]:
         out.append({"take": take, "algorithm": alg, "particles": n, "iterations": k, "seeds": len(rs),
                     "mean_mm": float(np.mean([r["mean_mm"] for r in rs])),
                     "std_mm": float(np.mean([r["std_mm"] for r in rs])),
-                    "seed_spread_mm": float(np.std([r["mean_mm"] for r in rs])),
-                    "max_frame_mm": float(np.max([r["max_mm"] for r in rs])),
+                    **seed_spread(rs),
                     **{f"{part}s_mm": _part_mean(rs, part) for part in ("wrist", "elbow")},
                     "optimisation_ms": float(np.median([r["optimisation_ms"] for r in rs])),
                     "evaluations": int(rs[0]["evaluations"])})
+    return out
+
+
+def take_labels(takes: list[str]) -> dict[str, dict]:
+    """Each take's entry: its recording, path, subject and what was chosen on it (empty: held out)."""
+    from swarmcap.lab.standard_takes import STANDARD_TAKES
+
+    out = {}
+    for t in takes:
+        spec = STANDARD_TAKES[t]
+        out[t] = {"motion": spec.motion, "path": spec.path, "subject": spec.subject, "subject_seed": spec.seed,
+                  "chosen": list(spec.chosen), "held_out": spec.held_out}
     return out
 
 
@@ -196,6 +225,19 @@ def markdown(agg: list[dict], takes: list[str]) -> str:
             r = cell.get((t, alg, n, k))
             vals.append(f"{r['mean_mm']:.1f} ± {r['std_mm']:.1f}" if r else "-")
         lines.append(f"| {alg.upper()} | {n} | {k} | " + " | ".join(vals) + " |")
+    lines += ["", "Seed spread: the per-seed means' min-max (std) [mm], and the worst single frame [mm] (its seed)", "",
+              "| algorithm | particles | it. | " + " | ".join(takes) + " |",
+              "| --- | --- | --- | " + " | ".join("---" for _ in takes) + " |"]
+    for alg, n, k in keys:
+        vals = []
+        for t in takes:
+            r = cell.get((t, alg, n, k))
+            vals.append(f"{r['seed_min_mm']:.1f}-{r['seed_max_mm']:.1f} ({r['seed_std_mm']:.1f}); "
+                        f"{r['max_frame_mm']:.0f} (s{r['worst_seed']})" if r else "-")
+        lines.append(f"| {alg.upper()} | {n} | {k} | " + " | ".join(vals) + " |")
+    labels = take_labels(takes)
+    lines += ["", "Takes, and what was chosen on each (none: held out)", "", "| take | chosen on it |", "| --- | --- |"]
+    lines += [f"| {t} | {', '.join(v['chosen']) or 'nothing (held out)'} |" for t, v in labels.items()]
     recordings = sorted({t.rsplit("_", 1)[0] for t in takes})
     lines += ["", "Table 2: 300 particles, 20 iterations [mm]", "",
               "| recording | APSO straight | APSO diagonal | RAPSO straight | RAPSO diagonal |",
@@ -267,9 +309,13 @@ def main(argv: list[str] | None = None) -> int:
     for name in takes:
         wanted += run_take(name, args, base, done, results, code, meta["commit"])
     agg = aggregate(wanted)
+    labels = take_labels(takes)
+    for r in agg:
+        r["chosen"] = labels[r["take"]]["chosen"]
     print_table(agg, [("take", "take", "s"), ("algorithm", "alg", "s"), ("particles", "N", "d"),
                       ("iterations", "K", "d"), ("seeds", "seeds", "d"), ("mean_mm", "mean mm", ".1f"),
-                      ("std_mm", "std mm", ".1f"), ("seed_spread_mm", "± seeds", ".1f"),
+                      ("std_mm", "std mm", ".1f"), ("seed_min_mm", "seed min", ".1f"),
+                      ("seed_max_mm", "seed max", ".1f"), ("seed_std_mm", "± seeds", ".1f"),
                       ("max_frame_mm", "max frame", ".0f"), ("wrists_mm", "wrists", ".1f"),
                       ("elbows_mm", "elbows", ".1f"), ("optimisation_ms", "opt ms", ".0f")])
     md = markdown(agg, takes)
@@ -279,7 +325,8 @@ def main(argv: list[str] | None = None) -> int:
         Path(args.markdown).write_text(md)
     if args.json:
         commits = sorted({str(r.get("commit")) for r in wanted})
-        write_json(args.json, agg, {**meta, "code": code, "run_commits": commits, "runs": wanted,
+        write_json(args.json, agg, {**meta, "code": code, "run_commits": commits, "takes": labels,
+                                    "runs": wanted,
                                     "scale": args.scale, "predict": args.predict, "swarms": args.swarms,
                                     "swarm": base.swarm_options}, "accuracy")
     return 0

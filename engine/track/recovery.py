@@ -7,6 +7,18 @@ fitness exceeds the recent median by more than ``jump`` (absolute) and by more t
 with the estimate). After ``patience`` degraded frames in a row the tracker searches the
 current frame for the person (``swarmcap.track.auto_init``, with the last estimate as one
 more candidate) and takes what it finds when that fits better: a re-initialisation.
+
+Losses that no verdict on the fitness alone can see: a pair of limbs swapped, left for
+right. Silhouettes from four sides hardly tell the left leg (or arm) from the right, so when
+the legs cross in a walk the swarm can follow them onto the wrong sides, and the fit then
+costs only 0.01-0.03 more than the true pose's, less than the true pose's own fitness varies
+over a gait cycle (0.15-0.18 on the lab walks): the monitor's jump test never fires, the
+lost frames enter its history and raise the median it tests against, and the per-frame
+swarm N(g, Sigma_0) cannot get back, since that takes two limbs moving far at once. So
+every frame the estimate with each pair in ``swaps`` swapped (``swapped``) is refined by a
+small swarm (``swap_particles`` x ``swap_iterations``), and the refined pose replaces the
+estimate when it fits better: the two basins are compared at their own optima, where f tells
+them apart, rather than by a threshold.
 """
 from __future__ import annotations
 
@@ -15,12 +27,41 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..world.pose import LAYOUT
+
+#: Left-right pairs whose swap the tracker checks: name -> prefixes of their dofs.
+LIMB_PAIRS = {"legs": ("hip_", "knee_"), "arms": ("shoulder_", "elbow_")}
+
+
+def swap_permutation(pair: str) -> np.ndarray:
+    """Index permutation ``(D,)`` that swaps the left and right dofs of ``pair`` ("legs", "arms")
+    in a pose (the layout's side signs make swapping the values enough)."""
+    try:
+        prefixes = LIMB_PAIRS[pair]
+    except KeyError:
+        raise ValueError(f"unknown limb pair {pair!r}; choose from {', '.join(LIMB_PAIRS)}") from None
+    names = list(LAYOUT.names)
+    perm = np.arange(len(names))
+    for i, n in enumerate(names):
+        if not n.startswith(prefixes):
+            continue
+        stem, side, rest = n.partition("_l") if "_l" in n else n.partition("_r")
+        other = stem + ("_r" if side == "_l" else "_l") + rest
+        perm[i] = names.index(other)
+    return perm
+
+
+def swapped(pose: np.ndarray, pair: str) -> np.ndarray:
+    """``pose`` ``(D,)`` with the left and right limbs of ``pair`` swapped."""
+    return LAYOUT.clip(np.asarray(pose, dtype=np.float64)[swap_permutation(pair)])
+
 
 @dataclass(frozen=True)
 class RecoveryConfig:
     """The ``[recovery]`` table: enabled, window (frames of history), warmup (frames
     before any check), jump, mads, min_coverage, patience, cooldown (frames after a search
-    before the next)."""
+    before the next); swaps (limb pairs of ``LIMB_PAIRS`` checked swapped every frame, empty:
+    none), swap_particles x swap_iterations (the swarm that refines each swapped pose)."""
 
     enabled: bool = True
     window: int = 30
@@ -30,8 +71,16 @@ class RecoveryConfig:
     min_coverage: float = 0.25
     patience: int = 2
     cooldown: int = 10
+    swaps: tuple[str, ...] = ("legs", "arms")
+    swap_particles: int = 100
+    swap_iterations: int = 10
 
     def __post_init__(self) -> None:
+        unknown = [p for p in self.swaps if p not in LIMB_PAIRS]
+        if unknown:
+            raise ValueError(f"recovery: unknown swaps {unknown}; choose from {', '.join(LIMB_PAIRS)}")
+        if self.swap_particles < 2 or self.swap_iterations < 0:
+            raise ValueError("recovery: need swap_particles >= 2 and swap_iterations >= 0")
         if self.window < 3 or self.warmup < 1 or self.patience < 1 or self.cooldown < 0:
             raise ValueError("recovery: need window >= 3, warmup >= 1, patience >= 1, cooldown >= 0")
         if not (self.jump >= 0 and self.mads >= 0 and 0 <= self.min_coverage < 1):
@@ -51,6 +100,7 @@ class FitMonitor:
     def reset(self) -> None:
         self.history.clear()
         self.degraded_run = 0
+        self.quiet = 0
         self.frames = 0
 
     def degraded(self, fitness: float, coverage: np.ndarray | None = None) -> bool:

@@ -51,7 +51,8 @@ class FrameEstimate:
     optimisation_ms: float
     evaluations: int
     #: "" normally; "adopted" when a search after a degraded fit replaced the estimate,
-    #: "kept" when it searched and found nothing better
+    #: "kept" when it searched and found nothing better, "swapped" when the estimate with a
+    #: pair of limbs swapped left for right fitted better (``swarmcap.track.recovery``)
     recovery: str = ""
     cluster: "ClusterFrame | None" = None     # with workers: which answered, bytes, waits
 
@@ -168,6 +169,35 @@ class Tracker:
         periodic = np.array([n == "root_yaw" for n in LAYOUT.names])
         return make_optimiser(swarm, dim=LAYOUT.size, lower=LAYOUT.lower, upper=LAYOUT.upper, periodic=periodic)
 
+    def swap_optimiser(self):
+        """A fresh single-swarm optimiser of the swap check's size (``[recovery]`` swap_particles, swap_iterations)."""
+        from ..swarm import make_optimiser
+
+        rec = self.config.recovery
+        swarm = self.config.swarm_config().with_(particles=rec.swap_particles, iterations=rec.swap_iterations, swarms=1)
+        periodic = np.array([n == "root_yaw" for n in LAYOUT.names])
+        return make_optimiser(swarm, dim=LAYOUT.size, lower=LAYOUT.lower, upper=LAYOUT.upper, periodic=periodic)
+
+    def check_swaps(self, obs, best: np.ndarray, best_fitness: float):
+        """The estimate against itself with each ``[recovery] swaps`` pair of limbs swapped
+        left for right, each refined by the swap optimiser around the swapped pose
+        (``swarmcap.track.recovery``): ``(best, fitness, evaluations, swapped)``."""
+        from .recovery import swapped
+
+        rec = self.config.recovery
+        spent, which = 0, ""
+        rng = np.random.default_rng([self.config.seed, self.frame, 92])
+        start = best
+        for pair in rec.swaps:
+            result = self.swap_optimiser().step(lambda poses: self.fitness.evaluate(obs, poses), swapped(start, pair),
+                                                self.sigma, rng)
+            spent += int(result.evaluations)
+            if float(result.best_fitness) < best_fitness:
+                best, best_fitness, which = np.asarray(result.best, dtype=np.float64), float(result.best_fitness), pair
+        if which:
+            log.info("frame %d: the %s swapped left for right fit better (f = %.4f)", self.frame, which, best_fitness)
+        return best, best_fitness, spent, which
+
     def search(self, obs, around: np.ndarray | None = None, body: Body | None = None, seed: int = 0):
         """Search one ``Observation`` for the person (``swarmcap.track.auto_init``); returns a
         ``StartSearch`` or None. body None: scaled to the visual hull (the tracker's body is
@@ -235,7 +265,7 @@ class Tracker:
             obs, np.asarray(result.best, dtype=np.float64), float(result.best_fitness), int(result.evaluations))
         t2 = time.perf_counter()
         self._previous, self._last = self._last, best
-        if recovery == "adopted":
+        if recovery in ("adopted", "swapped"):
             self._previous = None
         est = FrameEstimate(frame=self.frame, pose=best.copy(),
                             joints=forward_kinematics(best, self.body).joints[0],
@@ -246,13 +276,18 @@ class Tracker:
 
     def _recover(self, obs, best: np.ndarray, best_fitness: float, evaluations: int):
         """After a degraded fit, a search for the person (``swarmcap.track.recovery``):
-        ``(best, fitness, evaluations, recovery)`` with recovery "", "kept" or "adopted"."""
+        ``(best, fitness, evaluations, recovery)`` with recovery "", "kept", "adopted" or
+        "swapped" (the limb-swap check of every frame first)."""
         recovery = ""
+        if self.monitor.config.enabled and self.monitor.config.swaps:
+            best, best_fitness, spent, which = self.check_swaps(obs, best, best_fitness)
+            evaluations += spent
+            recovery = "swapped" if which else ""
         if self.monitor.config.enabled:
             _, terms = self.fitness.evaluate(obs, best[None], terms=True)
             if self.monitor.should_search(best_fitness, terms.coverage[0]):
                 found = self.search(obs, around=best, body=self.body)
-                recovery = "kept"
+                recovery = recovery or "kept"
                 if found is not None:
                     evaluations += found.evaluations
                     if found.best.fitness < best_fitness:
@@ -273,7 +308,7 @@ class Tracker:
         if observation is not None:
             best, best_fitness, evaluations, recovery = self._recover(observation, best, best_fitness, evaluations)
         self._previous, self._last = self._last, best
-        if recovery == "adopted":
+        if recovery in ("adopted", "swapped"):
             self._previous = None
         est = FrameEstimate(frame=self.frame, pose=best.copy(), joints=forward_kinematics(best, self.body).joints[0],
                             fitness=best_fitness, observation_ms=observation_ms,

@@ -65,7 +65,7 @@ class TrackResult:
     errors: np.ndarray | None = None   # (T,) mean joint error per frame, mm, when ground truth exists
     read_ms: np.ndarray | None = None  # (T,) reading (decoding) the views, wall ms
     wall_ms: np.ndarray | None = None  # (T,) end to end: from the previous frame's end to this one's
-    #: (T,) per frame "" or, after a degraded fit, "adopted" / "kept" (see Tracker.step)
+    #: (T,) per frame "" or, after a degraded fit, "adopted" / "kept", or "swapped" (see Tracker.step)
     recovery: np.ndarray | None = None
     #: how tracking started: plates, body, start pose (``swarmcap.track.bootstrap``)
     start: dict | None = None
@@ -103,8 +103,11 @@ class TrackResult:
             out["error"] = summarize(self.errors)
         if self.recovery is not None:
             rec = np.asarray(self.recovery)
-            out["recoveries"] = {"searches": int(np.sum(rec != "")), "reinitialisations": int(np.sum(rec == "adopted")),
-                                 "frames": [int(f) for f in self.frames[rec == "adopted"]]}
+            out["recoveries"] = {"searches": int(np.sum((rec == "adopted") | (rec == "kept"))),
+                                 "reinitialisations": int(np.sum(rec == "adopted")),
+                                 "frames": [int(f) for f in self.frames[rec == "adopted"]],
+                                 "limb_swaps": int(np.sum(rec == "swapped")),
+                                 "swap_frames": [int(f) for f in self.frames[rec == "swapped"]]}
         if self.start is not None:
             out["start"] = self.start
         return out
