@@ -19,7 +19,7 @@ from swarmcap.mocap import bundled
 from swarmcap.mocap.keypoints import read_keypoints
 from swarmcap.track.auto_init import InitConfig, mirrored
 from swarmcap.track.bootstrap import prepare
-from swarmcap.track.recovery import FitMonitor, RecoveryConfig
+from swarmcap.track.recovery import FitMonitor, RecoveryConfig, swapped
 from swarmcap.vision.background import BackgroundConfig, RecordingBackground
 from swarmcap.vision.carving import VoxelGrid
 from swarmcap.world.pose import JOINT_NAMES, LAYOUT
@@ -245,6 +245,56 @@ def test_a_lost_tracker_is_re_initialised(walk):
         errors.append(np.nanmean(np.linalg.norm(est.joints - truth[i], axis=1)))
     assert "adopted" in events[5:7], events
     assert max(errors[:5]) < 100 and errors[-1] < 100, np.round(errors)
+
+
+def test_swapped_puts_each_limb_where_the_other_was():
+    pose = LAYOUT.rest.copy()
+    pose[LAYOUT.index("hip_l_flex")], pose[LAYOUT.index("knee_r")] = 0.5, 0.9
+    pose[LAYOUT.index("shoulder_l_flex")], pose[LAYOUT.index("elbow_l")] = 0.4, 0.7
+    body = swarmcap.default_body()
+    a = swarmcap.forward_kinematics(pose, body).joints[0]
+    for pair, moved, kept in (("legs", ("knee", "ankle"), ("elbow", "wrist")),
+                              ("arms", ("elbow", "wrist"), ("knee", "ankle"))):
+        s = swapped(pose, pair)
+        b = swarmcap.forward_kinematics(s, body).joints[0]
+        b_back = b.copy()
+        b_back[:, 0] = 2 * pose[0] - b[:, 0]       # mirrored about the sagittal plane (yaw 0)
+        for n in moved:
+            np.testing.assert_allclose(a[JOINT_NAMES.index(f"{n}_l")], b_back[JOINT_NAMES.index(f"{n}_r")], atol=1e-6)
+        for n in kept:
+            np.testing.assert_allclose(a[JOINT_NAMES.index(f"{n}_l")], b[JOINT_NAMES.index(f"{n}_l")], atol=1e-9)
+        np.testing.assert_allclose(swapped(s, pair), pose, atol=1e-12)
+    with pytest.raises(ValueError, match="unknown limb pair"):
+        swapped(pose, "wings")
+    with pytest.raises(ValueError, match="unknown swaps"):
+        RecoveryConfig(swaps=("legs", "tail"))
+
+
+@pytest.mark.parametrize("swaps", [("legs", "arms"), ()])
+def test_legs_swapped_left_for_right_are_swapped_back(walk, swaps):
+    """A walker's legs put on the wrong sides mid-take cost the fit too little for the
+    monitor (its search is off here); the swap check puts them back in that frame, and
+    without it that frame's estimate keeps them swapped."""
+    from swarmcap.track.whole_take import make_tracker, start_joints
+
+    take = load_take(walk)
+    truth = take.ground_truth.as_model_joints()
+    legs = [JOINT_NAMES.index(f"{n}_{s}") for n in ("knee", "ankle") for s in "lr"]
+    config = TrackerConfig(**SMALL).with_(recovery=RecoveryConfig(jump=1.0, min_coverage=0.0, swaps=swaps))
+    tracker = make_tracker(take, config)
+    tracker.start(joints=start_joints(take))
+    events, errors = [], []
+    for i in range(12):
+        if i == 6:                               # the legs apart: put each where the other is
+            tracker._last = swapped(tracker._last, "legs")
+        est = tracker.step(take.images(i))
+        events.append(est.recovery)
+        errors.append(np.linalg.norm(est.joints[legs] - truth[i][legs], axis=1).mean())
+    assert max(errors[:6]) < 80, np.round(errors)
+    if swaps:
+        assert events[6] == "swapped" and errors[6] < 80 and max(errors[7:]) < 80, (events, np.round(errors))
+    else:
+        assert events == [""] * 12 and errors[6] > 120, np.round(errors)
 
 
 # ---------------------------------------------------------------- the real recording
