@@ -51,9 +51,9 @@ STANDARD_TAKES: dict[str, LabTake] = {
     "cmu49_straight": LabTake("cmu_49_19/49_19.amc", "straight", _RECOVERY),
     "cmu49_diagonal": LabTake("cmu_49_19/49_19.amc", "diagonal", _RECOVERY),
     # never looked at before their one measurement: another subject (slim, girths and
-    # clothes of seed 7) doing CMU 49_19's arm movements
-    "cmu49slim_straight": LabTake("cmu_49_19/49_19.amc", "straight", (), subject="slim", seed=7),
-    "cmu49slim_diagonal": LabTake("cmu_49_19/49_19.amc", "diagonal", (), subject="slim", seed=7),
+    # clothes of seed 7) doing the first 60 frames (2.4 s) of CMU 49_19's arm movements
+    "cmu49slim_straight": LabTake("cmu_49_19/49_19.amc", "straight", (), subject="slim", seed=7, frames=60),
+    "cmu49slim_diagonal": LabTake("cmu_49_19/49_19.amc", "diagonal", (), subject="slim", seed=7, frames=60),
 }
 #: Takes whose errors tuned the settings (edge band, Canny thresholds, d_max, ...).
 TUNING_TAKES = ("cmu_straight", "cmu_diagonal")
