@@ -199,3 +199,35 @@ def test_cli_main(tmp_path, capsys):
         main(["--motion", str(CMU), "--out", str(tmp_path / "x"), "--size", "500x300"])
     assert main(["--motion", str(CMU), "--out", str(tmp_path / "y"), "--frames", "9999", "--size", "240x135"]) == 2
     assert main(["--motion", str(CMU), "--out", str(tmp_path / "z"), "--noise", "loud", "--size", "240x135"]) == 2
+
+
+def test_standard_takes_say_what_was_chosen_on_them():
+    from swarmcap.lab.standard_takes import HELD_OUT_TAKES, STANDARD_TAKES, TUNING_TAKES
+
+    for name, take in STANDARD_TAKES.items():
+        assert isinstance(take.chosen, tuple) and all(isinstance(c, str) and c for c in take.chosen), name
+        assert take.held_out == (not take.chosen)
+    assert len(HELD_OUT_TAKES) >= 2 and all(STANDARD_TAKES[n].held_out for n in HELD_OUT_TAKES)
+    for name in TUNING_TAKES:
+        assert "edge band" in STANDARD_TAKES[name].chosen
+    # the RAPSO smoothing, arm radii, arm Sigma_0 and edge weight were chosen on the walks
+    for name in ("opensim_straight", "opensim_diagonal", "cmu_straight", "cmu_diagonal"):
+        assert {"rapso smoothing", "arm radii", "arm Sigma_0", "edge weight w2"} <= set(STANDARD_TAKES[name].chosen)
+
+
+def test_accuracy_cells_carry_the_seed_spread_and_the_takes_their_labels():
+    from swarmcap.bench.accuracy import aggregate, markdown, take_labels
+
+    rows = [{"take": "cmu_straight", "algorithm": "rapso", "particles": 300, "iterations": 20, "seed": s,
+             "mean_mm": m, "std_mm": 5.0, "max_mm": x, "optimisation_ms": 30.0, "evaluations": 6300}
+            for s, m, x in ((2, 40.0, 90.0), (0, 30.0, 50.0), (1, 35.0, 60.0))]
+    (cell,) = aggregate(rows)
+    assert cell["seed_means_mm"] == [30.0, 35.0, 40.0]
+    assert (cell["seed_min_mm"], cell["seed_max_mm"]) == (30.0, 40.0)
+    assert cell["seed_std_mm"] == pytest.approx(np.std([30.0, 35.0, 40.0]))
+    assert (cell["max_frame_mm"], cell["worst_seed"]) == (90.0, 2)
+    md = markdown([cell], ["cmu_straight"])
+    assert "30.0-40.0 (4.1); 90 (s2)" in md and "| cmu_straight | rapso smoothing" in md
+    labels = take_labels(["cmu49slim_straight", "cmu_straight"])
+    assert labels["cmu49slim_straight"]["chosen"] == [] and labels["cmu49slim_straight"]["held_out"]
+    assert not labels["cmu_straight"]["held_out"]
