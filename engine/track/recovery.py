@@ -16,9 +16,10 @@ over a gait cycle (0.15-0.18 on the lab walks): the monitor's jump test never fi
 lost frames enter its history and raise the median it tests against, and the per-frame
 swarm N(g, Sigma_0) cannot get back, since that takes two limbs moving far at once. So
 every frame the estimate with each pair in ``swaps`` swapped (``swapped``) is refined by a
-small swarm (``swap_particles`` x ``swap_iterations``), and the refined pose replaces the
-estimate when it fits better: the two basins are compared at their own optima, where f tells
-them apart, rather than by a threshold.
+small swarm (``swap_particles`` x ``swap_iterations``); when it fits better than the
+estimate, the estimate is refined by the same swarm too, and the swapped pose replaces it
+only if it still fits better: the two basins are compared at their own optima and at equal
+effort, where f tells them apart, rather than by a threshold.
 """
 from __future__ import annotations
 

@@ -180,18 +180,28 @@ class Tracker:
 
     def check_swaps(self, obs, best: np.ndarray, best_fitness: float):
         """The estimate against itself with each ``[recovery] swaps`` pair of limbs swapped
-        left for right, each refined by the swap optimiser around the swapped pose
-        (``swarmcap.track.recovery``): ``(best, fitness, evaluations, swapped)``."""
+        left for right (``swarmcap.track.recovery``): each swapped pose is refined by the
+        swap optimiser, and when it fits better than the estimate, the estimate is refined
+        by the same optimiser too, so that the two are compared at equal effort; the
+        swapped one replaces the estimate only when it still fits better.
+        Returns ``(best, fitness, evaluations, swapped pair or "")``."""
         from .recovery import swapped
 
         rec = self.config.recovery
         spent, which = 0, ""
         rng = np.random.default_rng([self.config.seed, self.frame, 92])
-        start = best
+        evaluate = lambda poses: self.fitness.evaluate(obs, poses)
+        start, unswapped = best, None
         for pair in rec.swaps:
-            result = self.swap_optimiser().step(lambda poses: self.fitness.evaluate(obs, poses), swapped(start, pair),
-                                                self.sigma, rng)
+            result = self.swap_optimiser().step(evaluate, swapped(start, pair), self.sigma, rng)
             spent += int(result.evaluations)
+            if float(result.best_fitness) >= best_fitness:
+                continue
+            if unswapped is None:
+                unswapped = self.swap_optimiser().step(evaluate, start, self.sigma, rng)
+                spent += int(unswapped.evaluations)
+                if float(unswapped.best_fitness) < best_fitness:
+                    best, best_fitness = np.asarray(unswapped.best, dtype=np.float64), float(unswapped.best_fitness)
             if float(result.best_fitness) < best_fitness:
                 best, best_fitness, which = np.asarray(result.best, dtype=np.float64), float(result.best_fitness), pair
         if which:
