@@ -39,17 +39,18 @@ _WALKS = ("rapso smoothing", "rapso loop", "arm radii", "arm Sigma_0", "edge wei
 #: Chosen on the CMU 02_01 walks only (the tuning takes): the edge band, Canny thresholds
 #: and d_max (kept), larger arm Sigma_0 and w2 = 2 (rejected).
 _TUNING = ("edge band", "canny thresholds", "d_max")
-#: The recovery search's verdict on a lost fit (``swarmcap.track.recovery``): its fix
-#: was made looking at the worst of 10 seeds on each of these six takes.
-_RECOVERY = ("recovery",)
+#: The limb-swap check of the recovery (``swarmcap.track.recovery``): made looking at the
+#: lost runs of CMU straight (per frame), its size chosen there; checked against the target
+#: (no frame over 70 mm over 10 seeds) on the four walks.
+_RECOVERY = ("limb-swap check",)
 
 STANDARD_TAKES: dict[str, LabTake] = {
     "cmu_straight": LabTake("cmu_02_01/02_01.amc", "straight", _WALKS + _TUNING + _RECOVERY),
     "cmu_diagonal": LabTake("cmu_02_01/02_01.amc", "diagonal", _WALKS + _TUNING + _RECOVERY),
     "opensim_straight": LabTake("opensim_rajagopal_walk/motion_capture_walk.trc", "straight", _WALKS + _RECOVERY),
     "opensim_diagonal": LabTake("opensim_rajagopal_walk/motion_capture_walk.trc", "diagonal", _WALKS + _RECOVERY),
-    "cmu49_straight": LabTake("cmu_49_19/49_19.amc", "straight", _RECOVERY),
-    "cmu49_diagonal": LabTake("cmu_49_19/49_19.amc", "diagonal", _RECOVERY),
+    "cmu49_straight": LabTake("cmu_49_19/49_19.amc", "straight", ()),
+    "cmu49_diagonal": LabTake("cmu_49_19/49_19.amc", "diagonal", ()),
     # never looked at before their one measurement: another subject (slim, girths and
     # clothes of seed 7) doing the first 60 frames (2.4 s) of CMU 49_19's arm movements
     "cmu49slim_straight": LabTake("cmu_49_19/49_19.amc", "straight", (), subject="slim", seed=7, frames=60),
