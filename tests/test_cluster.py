@@ -76,7 +76,8 @@ def test_three_workers_give_one_estimate_per_frame(take, workers):
         assert set(r.answered) == {w.control for w in workers} and not r.missing
         assert sorted(i for _, ids in r.assignment for i in ids) == list(range(6))
         assert r.best_worker in r.answered and r.bytes_out > 0 and r.bytes_in > 0
-        assert min(a.fitness for a in r.answers) == pytest.approx(result.fitness[r.frame])
+        # the best answer, or better where the local limb-swap check found a better pose
+        assert result.fitness[r.frame] <= min(a.fitness for a in r.answers) + 1e-6
         assert sum(a.evaluations for a in r.answers) == 120 * 9
     assert np.mean(result.errors) < 60.0, result.errors
     assert summary["frames_with_missing_worker"] == 0 and summary["late_answers"] == 0
