@@ -51,7 +51,8 @@ class FrameEstimate:
     optimisation_ms: float
     evaluations: int
     #: "" normally; "adopted" when a search after a degraded fit replaced the estimate,
-    #: "kept" when it searched and found nothing better
+    #: "kept" when it searched and found nothing better, "swapped" when the estimate with a
+    #: pair of limbs swapped left for right fitted better (``swarmcap.track.recovery``)
     recovery: str = ""
     cluster: "ClusterFrame | None" = None     # with workers: which answered, bytes, waits
     #: per view ``(V,)``: the estimate's overlap o_v (share of the model on the silhouette)
@@ -210,6 +211,45 @@ class Tracker:
         periodic = LAYOUT.periodic
         return make_optimiser(swarm, dim=LAYOUT.size, lower=LAYOUT.lower, upper=LAYOUT.upper, periodic=periodic)
 
+    def swap_optimiser(self):
+        """A fresh single-swarm optimiser of the swap check's size (``[recovery]`` swap_particles, swap_iterations)."""
+        from ..swarm import make_optimiser
+
+        rec = self.config.recovery
+        swarm = self.config.swarm_config().with_(particles=rec.swap_particles, iterations=rec.swap_iterations, swarms=1)
+        periodic = np.array([n == "root_yaw" for n in LAYOUT.names])
+        return make_optimiser(swarm, dim=LAYOUT.size, lower=LAYOUT.lower, upper=LAYOUT.upper, periodic=periodic)
+
+    def check_swaps(self, obs, best: np.ndarray, best_fitness: float):
+        """The estimate against itself with each ``[recovery] swaps`` pair of limbs swapped
+        left for right (``swarmcap.track.recovery``): each swapped pose is refined by the
+        swap optimiser, and when it fits better than the estimate, the estimate is refined
+        by the same optimiser too, so that the two are compared at equal effort; the
+        swapped one replaces the estimate only when it still fits better.
+        Returns ``(best, fitness, evaluations, swapped pair or "")``."""
+        from .recovery import swapped
+
+        rec = self.config.recovery
+        spent, which = 0, ""
+        rng = np.random.default_rng([self.config.seed, self.frame, 92])
+        evaluate = lambda poses: self.fitness.evaluate(obs, poses)
+        start, unswapped = best, None
+        for pair in rec.swaps:
+            result = self.swap_optimiser().step(evaluate, swapped(start, pair), self.sigma, rng)
+            spent += int(result.evaluations)
+            if float(result.best_fitness) >= best_fitness:
+                continue
+            if unswapped is None:
+                unswapped = self.swap_optimiser().step(evaluate, start, self.sigma, rng)
+                spent += int(unswapped.evaluations)
+                if float(unswapped.best_fitness) < best_fitness:
+                    best, best_fitness = np.asarray(unswapped.best, dtype=np.float64), float(unswapped.best_fitness)
+            if float(result.best_fitness) < best_fitness:
+                best, best_fitness, which = np.asarray(result.best, dtype=np.float64), float(result.best_fitness), pair
+        if which:
+            log.info("frame %d: the %s swapped left for right fit better (f = %.4f)", self.frame, which, best_fitness)
+        return best, best_fitness, spent, which
+
     def search(self, obs, around: np.ndarray | None = None, body: Body | None = None, seed: int = 0):
         """Search one ``Observation`` for the person (``swarmcap.track.auto_init``); returns a
         ``StartSearch`` or None. body None: scaled to the visual hull (the tracker's body is
@@ -279,7 +319,7 @@ class Tracker:
         terms = self._terms(obs, best)
         t2 = time.perf_counter()
         self._previous, self._last = self._last, best
-        if recovery == "adopted":
+        if recovery in ("adopted", "swapped"):
             self._previous = None
         self.crop_poses.put(self.frame, best)
         est = FrameEstimate(frame=self.frame, pose=best.copy(),
@@ -301,19 +341,25 @@ class Tracker:
 
     def _recover(self, obs, best: np.ndarray, best_fitness: float, evaluations: int):
         """After a degraded fit, a search for the person (``swarmcap.track.recovery``):
-        ``(best, fitness, evaluations, recovery)`` with recovery "", "kept" or "adopted"."""
+        ``(best, fitness, evaluations, recovery)`` with recovery "", "kept", "adopted" or
+        "swapped" (the limb-swap check of every frame first)."""
         recovery = ""
         if self.monitor.config.enabled and getattr(obs, "keypoints", None) is not None:
             found = self._landmark_recovery(obs, best, best_fitness)
             if found is not None:
                 self.monitor.reset()
                 return found[0], found[1], evaluations + 1, "adopted"
+        # the landmarks tell left from right themselves: the swap check is for silhouettes alone
+        if self.monitor.config.enabled and self.monitor.config.swaps and getattr(obs, "keypoints", None) is None:
+            best, best_fitness, spent, which = self.check_swaps(obs, best, best_fitness)
+            evaluations += spent
+            recovery = "swapped" if which else ""
         if self.monitor.config.enabled:
             _, terms = self.fitness.evaluate(obs, best[None], terms=True)
             self._best_terms = (obs, best.copy(), terms)
             if self.monitor.should_search(best_fitness, terms.coverage[0]):
                 found = self.search(obs, around=best, body=self.body)
-                recovery = "kept"
+                recovery = recovery or "kept"
                 if found is not None:
                     evaluations += found.evaluations
                     if found.best.fitness < best_fitness:
@@ -360,7 +406,7 @@ class Tracker:
             best, best_fitness, evaluations, recovery = self._recover(observation, best, best_fitness, evaluations)
             terms = self._terms(observation, best)
         self._previous, self._last = self._last, best
-        if recovery == "adopted":
+        if recovery in ("adopted", "swapped"):
             self._previous = None
         self.crop_poses.put(self.frame, best)
         est = FrameEstimate(frame=self.frame, pose=best.copy(), joints=forward_kinematics(best, self.body).joints[0],
