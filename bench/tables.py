@@ -25,7 +25,11 @@ TAKES = ("cmu_straight", "cmu_diagonal", "opensim_straight", "opensim_diagonal",
 WALKS = TAKES[:4]
 TAKE_NAMES = {"cmu_straight": "CMU straight", "cmu_diagonal": "CMU diagonal", "opensim_straight": "OpenSim straight",
               "opensim_diagonal": "OpenSim diagonal", "cmu49_straight": "CMU 49_19 straight",
-              "cmu49_diagonal": "CMU 49_19 diagonal"}
+              "cmu49_diagonal": "CMU 49_19 diagonal", "cmu49slim_straight": "CMU 49_19 slim straight",
+              "cmu49slim_diagonal": "CMU 49_19 slim diagonal"}
+#: The RAPSO 300x20 rerun at the current code (10 seeds, seed spread); accuracy.json is the whole grid.
+RAPSO_TAKES = ("cmu_straight", "cmu_diagonal", "opensim_straight", "opensim_diagonal", "cmu49slim_straight",
+               "cmu49slim_diagonal")
 ALGORITHMS = ("pso", "apso", "rapso", "apf")
 
 
@@ -146,15 +150,19 @@ def t_accuracy(r: Results, prefix: str) -> str:
 
 
 def t_accuracy_rapso(r: Results, prefix: str) -> str:
-    data = r("accuracy.json")
+    data = r("accuracy_rapso.json")
     cells = by_take(data, algorithm="rapso", particles=300, iterations=20)
-    rows = [[TAKE_NAMES[t], f"{c['mean_mm']:.1f}", f"{c['seed_spread_mm']:.1f}", f"{c['max_frame_mm']:.0f}",
+    rows = [[TAKE_NAMES[t], f"{c['mean_mm']:.1f}", f"{c['seed_min_mm']:.1f}-{c['seed_max_mm']:.1f}",
+             f"{c['seed_std_mm']:.1f}", f"{c['max_frame_mm']:.0f} (seed {c['worst_seed']})",
              f"{c['wrists_mm']:.1f}", f"{c['elbows_mm']:.1f}", chosen_on(t, data)]
-            for t in TAKES if (c := cells.get(t))]
-    return (table(["take", "mean mm", "std over seeds mm", "worst frame mm", "wrists mm", "elbows mm",
-                   "chosen on this take"], rows)
-            + "\n\nRAPSO 300x20. Std over seeds: the standard deviation of the per-seed means.\n"
-            + source(r, prefix, "accuracy.json"))
+            for t in RAPSO_TAKES if (c := cells.get(t))]
+    return (table(["take", "mean mm", "per-seed means mm", "std over seeds mm", "worst frame mm", "wrists mm",
+                   "elbows mm", "chosen on this take"], rows)
+            + "\n\nRAPSO 300x20, 10 seeds, at the current code (with the limb-swap check). Std over seeds: the "
+              "standard deviation of the per-seed means.\n"
+            + source(r, prefix, "accuracy_rapso.json",
+                     command="python -m swarmcap.bench.accuracy --algorithms rapso --budgets 300x20 --seeds 10 "
+                             "--takes " + ",".join(RAPSO_TAKES) + " --json bench/results/accuracy_rapso.json"))
 
 
 def _walk_mean(cells: dict) -> float:
@@ -246,6 +254,27 @@ def t_real_joints(r: Results, prefix: str) -> str:
                                                           f"{off['tracked_frame0_mm'][j]:.1f}"])
     return (table(["joint"] + [f"{n} mm" for n in runs] + ["frame-0 fit residual", "frame 0 tracked"], rows)
             + "\n\n" + source(r, prefix, "real.json"))
+
+
+def t_person(r: Results, prefix: str) -> str:
+    """BlazePose's cost per frame of four views (2 cores), by how the views are spread."""
+    rows = [[x["workers"], x["cv2_threads"], x["image"], f"{float(x['frame_cpu_ms']):.0f}",
+             f"{x['frame_ms']['median']:.0f}"] for x in r("person.json")["rows"] if x["what"] == "timing"]
+    note = r("person.json")["metadata"].get("note") or ""
+    return (table(["network copies", "OpenCV threads", "view", "CPU ms per frame (4 views)", "wall ms per frame, median"],
+                  rows) + ("\n\n" + note if note else "") + "\n" + source(
+                r, prefix, "person.json", command="python -m swarmcap.bench.person --json bench/results/person.json"))
+
+
+def t_kernels_f3(r: Results, prefix: str) -> str:
+    """The fitness with and without the landmark term f3, the same run."""
+    ev = {(x["resolution"], str(x["w3"])): x for x in r("kernels_f3.json")["rows"] if x["stage"] == "evaluate"}
+    rows = []
+    for res in sorted({k[0] for k in ev}, key=lambda t: int(t.split("x")[0])):
+        a, b = ev[(res, "0")], ev[(res, "1")]
+        rows.append([res, f"{a['cpu_ms']:.1f}", f"{b['cpu_ms']:.1f}", f"{100 * (b['cpu_ms'] / a['cpu_ms'] - 1):+.0f} %"])
+    return (table(["resolution", "CPU ms, w3 = 0", "CPU ms, w3 = 1", "cost of f3"], rows) + "\n\n" + source(
+        r, prefix, "kernels_f3.json", command="python -m swarmcap.bench.kernels --json bench/results/kernels_f3.json"))
 
 
 def t_parsec(r: Results, prefix: str) -> str:
@@ -407,8 +436,21 @@ def t_iou(r: Results, prefix: str) -> str:
             + source(r, prefix, "iou.json", command="python -m swarmcap.bench.silhouette_iou --json bench/results/iou.json"))
 
 
+def _default_evidence(real: dict) -> str:
+    from swarmcap.vision.evidence import AUTO_LEARNED
+
+    return AUTO_LEARNED if any(k[0].startswith(AUTO_LEARNED + " ") for k in real) else "background"
+
+
+def _real_row(real: dict, start: str, evidence: str | None = None) -> dict:
+    """The raw row of ``start`` (reference-start / no-start) for ``evidence`` (default: the
+    default on real video); rows of a background-only run carry no evidence prefix."""
+    ev = evidence or _default_evidence(real)
+    return real.get((f"{ev} {start}", "raw")) or real[(start, "raw")]
+
+
 def t_headline(r: Results, prefix: str) -> str:
-    acc = r("accuracy.json")
+    acc = r("accuracy_rapso.json")
     cells = by_take(acc, algorithm="rapso", particles=300, iterations=20)
     real = {(x["run"], x["joints"]): x for x in r("real.json")["rows"]}
     kern = next(x for x in r("kernels_review.json")["rows"] if x["resolution"] == "480x270" and x["stage"] == "evaluate")
@@ -427,13 +469,17 @@ def t_headline(r: Results, prefix: str) -> str:
 
     rows = [
         ["lab takes, RAPSO 300x20, 10 seeds: mean joint error (15 joints)",
-         f"{min(c['mean_mm'] for c in cells.values()):.1f}-{max(c['mean_mm'] for c in cells.values()):.1f} mm per take; "
-         f"held out (CMU 49_19): {cells['cmu49_straight']['mean_mm']:.1f} and {cells['cmu49_diagonal']['mean_mm']:.1f} mm; "
-         f"the paper's best 35.3 mm", link("accuracy.json", "Accuracy"), commit("accuracy.json")],
-        ["real Pose2Sim trial, 12 limb joints vs the markerless reference (tuned on)",
-         f"{real[('reference-start', 'raw')]['mean']:.1f} mm from its frame 0, "
-         f"{real[('no-start', 'raw')]['mean']:.1f} mm from nothing", link("real.json", "Real recording"),
-         commit("real.json")],
+         f"{min(c['mean_mm'] for c in cells.values()):.1f}-{max(c['mean_mm'] for c in cells.values()):.1f} mm per take, "
+         f"worst frame {max(c['max_frame_mm'] for c in cells.values()):.0f} mm; held out (CMU 49_19 slim): "
+         f"{cells['cmu49slim_straight']['mean_mm']:.1f} and {cells['cmu49slim_diagonal']['mean_mm']:.1f} mm; "
+         f"the paper's best 35.3 mm", link("accuracy_rapso.json", "Accuracy"), commit("accuracy_rapso.json")],
+        ["real Pose2Sim trial, 12 limb joints vs the markerless reference (tuned on), default evidence "
+         f"({_default_evidence(real)})",
+         f"{_real_row(real, 'reference-start')['mean']:.1f} mm from its frame 0, "
+         f"{_real_row(real, 'no-start')['mean']:.1f} mm from nothing; background subtraction alone "
+         f"{_real_row(real, 'reference-start', 'background')['mean']:.1f} and "
+         f"{_real_row(real, 'no-start', 'background')['mean']:.1f} mm",
+         link("real.json", "Real recording"), commit("real.json")],
         ["fitness of 6000 poses x 4 views at 480x270, 2 threads",
          f"{kern['median_ms']:.1f} ms ({kern['hypotheses_per_s'] / 1e3:.0f}k poses/s)",
          link("kernels_review.json", "Kernels"), commit("kernels_review.json")],
@@ -449,7 +495,7 @@ def t_headline(r: Results, prefix: str) -> str:
         ["a best's trip between processes (loopback)", f"{ping:.2f} ms median", link("cluster.json", "Cluster"),
          short(cluster_commit)],
     ]
-    metas = [r(n)["metadata"] for n in ("accuracy.json", "real.json", "kernels_review.json", "frame_e2e_quiet.json",
+    metas = [r(n)["metadata"] for n in ("accuracy_rapso.json", "real.json", "kernels_review.json", "frame_e2e_quiet.json",
                                         "cluster.json")]
     cpus = sorted({f"{m.get('cpu', '?')}, {m.get('cpus', '?')} cores" for m in metas})
     pocl = sorted({str(m.get("pocl", "?")) for m in metas})
@@ -461,7 +507,7 @@ def t_headline(r: Results, prefix: str) -> str:
 TABLES: dict[str, Callable[[Results, str], str]] = {
     "headline": t_headline, "takes": t_takes, "accuracy": t_accuracy, "accuracy_rapso": t_accuracy_rapso,
     "rapso_readings": t_rapso_readings, "swarms": t_swarms, "edge_tuning": t_edge_tuning, "arms_band": t_arms_band,
-    "real": t_real, "real_joints": t_real_joints, "parsec": t_parsec, "parsec_tracked": t_parsec_tracked, "kernels": t_kernels, "frame_e2e": t_frame_e2e, "frame_e2e_loaded": t_frame_e2e_loaded, "cpu": t_cpu,
+    "real": t_real, "real_joints": t_real_joints, "person": t_person, "kernels_f3": t_kernels_f3, "parsec": t_parsec, "parsec_tracked": t_parsec_tracked, "kernels": t_kernels, "frame_e2e": t_frame_e2e, "frame_e2e_loaded": t_frame_e2e_loaded, "cpu": t_cpu,
     "cluster_speed": t_cluster_speed, "cluster_accuracy": t_cluster_accuracy, "cluster_model": t_cluster_model,
     "iou": t_iou,
 }
