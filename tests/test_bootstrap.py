@@ -21,6 +21,7 @@ from swarmcap.track.auto_init import InitConfig, mirrored
 from swarmcap.track.bootstrap import prepare
 from swarmcap.track.metrics import limb_errors
 from swarmcap.track.recovery import FitMonitor, RecoveryConfig, swapped
+from swarmcap.vision.evidence import EvidenceConfig
 from swarmcap.vision.background import BackgroundConfig, RecordingBackground
 from swarmcap.vision.carving import VoxelGrid
 from swarmcap.world.pose import JOINT_NAMES, LAYOUT
@@ -182,7 +183,9 @@ def test_mirrored_swaps_left_and_right():
 def test_no_start_finds_the_person_and_tracks(walk, tmp_path):
     take = load_take(_bare(walk, tmp_path))
     assert take.init is None and take.backgrounds() is None
-    config = TrackerConfig(**{**SMALL, "scale": 1.0}).with_(init=SMALL_INIT, background=SMALL_BG)
+    # the heading search (background evidence: the lab's rendered people are not for BlazePose)
+    config = TrackerConfig(**{**SMALL, "scale": 1.0}).with_(init=SMALL_INIT, background=SMALL_BG,
+                                                            evidence=EvidenceConfig(kind="background"))
     result = swarmcap.track_take(take, config, frames=8)
     start = result.start["start"]
     assert start["method"] == "search" and len(start["hypotheses"]) >= 1

@@ -68,7 +68,11 @@ def test_map_landmarks_are_blazepose_sides_and_spheres_are_the_joints(fit0):
     want = {11: "shoulder_l", 12: "shoulder_r", 13: "elbow_l", 14: "elbow_r", 15: "wrist_l", 16: "wrist_r",
             23: "hip_l", 24: "hip_r", 25: "knee_l", 26: "knee_r", 27: "ankle_l", 28: "ankle_r"}
     assert dict(zip(KEYPOINTS.landmarks, KEYPOINTS.joints)) == want
-    assert all(KEYPOINTS.offset[j] == 0.0 for j in range(J)) and all(t > 0 for t in KEYPOINTS.tol_mm)
+    # the hips' landmarks lie below the joint (0.15 of the thigh toward the knee); the others on it
+    hips = {j for j, n in enumerate(KEYPOINTS.joints) if n.startswith("hip_")}
+    assert all(KEYPOINTS.offset[j] == (0.15 if j in hips else 0.0) for j in range(J))
+    assert all(KEYPOINTS.toward[j] == KEYPOINTS.joints[j].replace("hip", "knee") for j in hips)
+    assert all(t > 0 for t in KEYPOINTS.tol_mm)
     # the sphere the kernels use for each joint lies on that joint (kinematics kernel vs numpy)
     poses = random_poses(rest_pose(BODY), 20, seed=1, scale=2.0)
     spheres = fit0.kinematics(poses).reshape(20, 22, 3)

@@ -66,7 +66,7 @@ def test_the_bystander_of_the_real_trial_is_not(tmp_path):
     assert main(["track", str(rec), "--scale", "4", "--frames", "12", "--config", str(cfg), "--out", str(run),
                  *FAST]) == 0
     s = _summary(run)
-    assert s["start"]["start"]["method"] == "search"
+    assert s["start"]["start"]["method"] == "landmarks"          # the default evidence on real video
     assert s["warnings"] == [], s["warnings"]
     ck = np.load(run / "checkpoint.npz")
     assert np.all(np.isfinite(ck["coverage"])) and np.all(np.isfinite(ck["fitness"]))
