@@ -42,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..net import on_workers
 from .common import metadata, print_table
 
 PARTS = ("speed", "pair", "ping", "bytes", "accuracy", "kill", "model")
@@ -86,7 +87,7 @@ def run_speed(take, endpoints, args) -> list[dict]:
     for rnd in range(args.rounds):
         for P, S, N in configs:
             config = _config(N, K, S)
-            tracker = make_tracker(take, config, workers=endpoints[:P] if P else None)
+            tracker = make_tracker(take, config, remote=on_workers(endpoints[:P]) if P else None)
             tracker.start(joints=start)
             for i, img in enumerate(images):
                 t0 = time.perf_counter()
@@ -96,7 +97,7 @@ def run_speed(take, endpoints, args) -> list[dict]:
             tracker.close()
             tracker.preprocessor.close()
             if P:
-                stats[(P, S, N)].append(tracker.coordinator.summary())
+                stats[(P, S, N)].append(tracker.remote.summary())
         print(f"  round {rnd + 1}/{args.rounds}: " + ", ".join(
             f"P{P}/S{S}/N{N} {np.median([t for t, _ in samples[(P, S, N)]]):.0f}" for P, S, N in configs) + " ms/frame",
             flush=True)
@@ -154,8 +155,8 @@ def run_pair(take, pool, args) -> dict:
     pids = [w.pid for w in pool.workers[:3]]
 
     images = [take.images(i % take.frame_count) for i in range(args.pair_frames + args.warmup)]
-    one = make_tracker(take, _config(args.particles, args.iterations, 1), workers=endpoints[:1])
-    two = make_tracker(take, _config(args.particles, args.iterations, 2), workers=endpoints[1:3])
+    one = make_tracker(take, _config(args.particles, args.iterations, 1), remote=on_workers(endpoints[:1]))
+    two = make_tracker(take, _config(args.particles, args.iterations, 2), remote=on_workers(endpoints[1:3]))
     times = {"one": [], "two": []}
     cpu = {pid: 0.0 for pid in pids}          # CPU seconds over the timed frames, per worker
     try:
@@ -189,7 +190,7 @@ def run_pair(take, pool, args) -> dict:
 def _sizes(particles: int, swarms: int, procs: int) -> list[int]:
     """Particles per process for ``swarms`` sub-swarms over ``procs`` workers (coordinator's split)."""
     from swarmcap.swarm.subswarms import split_particles
-    from swarmcap.track.coordinator import assign
+    from swarmcap.net.coordinator import assign
 
     sizes = split_particles(particles, swarms)
     return [sum(sizes[i] for i in ids) for ids in assign(swarms, [str(i) for i in range(procs)]).values()]
@@ -279,13 +280,13 @@ def run_bytes(take, frames: int = 5) -> dict:
 def _track(take, config, endpoints, on_frame=None):
     from swarmcap.track.whole_take import make_tracker, track_take
 
-    tracker = make_tracker(take, config, workers=endpoints)
+    tracker = make_tracker(take, config, remote=on_workers(endpoints))
     try:
         result = track_take(take, config, tracker=tracker, on_frame=on_frame)
     finally:
         tracker.close()
         tracker.preprocessor.close()
-    return result, tracker.coordinator.summary(), tracker.coordinator.frames
+    return result, tracker.remote.summary(), tracker.remote.frames
 
 
 def run_accuracy(takes, endpoints, args) -> list[dict]:

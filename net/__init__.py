@@ -7,10 +7,13 @@ worker daemons that share their bests as they go.
 ``compact``: observations, images and rigs on the wire; ``exchange``: ``ZmqExchange``, the
 ``swarmcap.swarm.Exchange`` of bests over PUB/SUB; ``security``: CURVE keys, the
 allow-list, loopback rules; ``worker``: the ``swarmcap worker`` daemon; ``local``: daemons
-started on this machine. The coordinator, the per-frame API over them, is
-``swarmcap.track.coordinator``.
+started on this machine; ``coordinator``: the per-frame ``SubSwarmSet`` over worker daemons
+that a ``Tracker`` drives (``Tracker(..., remote=on_workers([...]))``); ``cluster_run``:
+whole takes on workers (``swarmcap track --workers``).
 """
+from .coordinator import ClusterError, Coordinator, WorkerSet, on_workers
 from .exchange import ExchangeStats, ZmqExchange
 from .protocol import BestMessage, ProtocolError, decode, encode
 
-__all__ = ["BestMessage", "ExchangeStats", "ProtocolError", "ZmqExchange", "decode", "encode"]
+__all__ = ["BestMessage", "ClusterError", "Coordinator", "ExchangeStats", "ProtocolError", "WorkerSet",
+           "ZmqExchange", "decode", "encode", "on_workers"]

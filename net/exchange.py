@@ -6,9 +6,12 @@ finishes an iteration goes on with the bests it has, never waiting for a peer.
 
 A received best is kept when it belongs to this node's session and pose layout and to a
 frame in ``[current, current + window]`` (``current``: the newest frame this node's
-swarms published or collected for). Anything else is dropped and counted in ``stats``
-under its reason (``late`` for an older frame, ``outside_window``, ``wrong_session``,
-``layout``, ``malformed``, ``version``, ``oversized``); nothing raises.
+swarms published or collected for) and whose pose lies inside the joint limits. Anything
+else is dropped and counted in ``stats`` under its reason (``late`` for an older frame,
+``outside_window``, ``wrong_session``, ``layout``, ``outside_limits``, ``malformed``,
+``version``, ``oversized``); nothing raises. The SUB socket accepts no message part
+larger than a best has (``zmq.MAXMSGSIZE``); a larger one cuts its connection, counted
+under ``connection_cut`` (as is a peer that leaves).
 
 With ``lockstep``, a collect instead waits (at most ``wait_s``, after which a missing
 swarm is given up for the rest of the frame; at once for the swarms of a peer that
@@ -34,7 +37,8 @@ from typing import Iterable, Sequence
 import numpy as np
 import zmq
 
-from .protocol import BEST_TOPIC, ProtocolError, decode, encode, pose_layout_id
+from ..swarm.exchange import BestsBoard
+from .protocol import BEST_TOPIC, MAX_BEST_HEADER_BYTES, ProtocolError, decode, encode, pose_layout_id
 
 log = logging.getLogger(__name__)
 
@@ -87,14 +91,21 @@ class ZmqExchange:
     dim: pose size D; window: how many frames ahead of the current one a received best
     is kept for; session: the session id carried and required; layout: pose layout
     fingerprint (default swarmcap's); context: a ``zmq.Context`` to share; keys: CURVE;
-    lockstep, wait_s: see the module docstring.
+    lockstep, wait_s: see the module docstring; lower, upper: the joint limits ``(D,)`` a
+    received pose must lie within (default swarmcap's pose layout when ``dim`` is its size).
     """
 
     def __init__(self, bind: str, peers: Iterable = (), dim: int = 27, window: int = 2,
                  context: zmq.Context | None = None, hwm: int = 1000, session: str = "",
                  layout: str | None = None, keys=None, keep_frames: int | None = None,
-                 lockstep: bool = False, wait_s: float = 1.0):
+                 lockstep: bool = False, wait_s: float = 1.0, lower=None, upper=None):
+        from ..world.pose import LAYOUT
+
         self.dim = int(dim)
+        if lower is None and upper is None and self.dim == LAYOUT.size:
+            lower, upper = LAYOUT.lower, LAYOUT.upper
+        self.lower = np.full(self.dim, -np.inf) if lower is None else np.asarray(lower, dtype=np.float64)
+        self.upper = np.full(self.dim, np.inf) if upper is None else np.asarray(upper, dtype=np.float64)
         self.window = int(window if keep_frames is None else keep_frames)
         self.session = session
         self.layout = layout if layout is not None else pose_layout_id()
@@ -111,7 +122,7 @@ class ZmqExchange:
         self._sub, self._sub_monitor = self._new_sub()
         self._peers: dict[str, str | None] = {}
         self._peer_ids: dict[str, frozenset[int]] = {}
-        self._board: dict[int, dict[int, tuple[np.ndarray, float]]] = {}
+        self._board = BestsBoard()
         self._rounds: dict[tuple[int, int], dict[int, tuple[np.ndarray, float]]] = {}
         self._current = 0
         self._round = -1
@@ -131,6 +142,8 @@ class ZmqExchange:
         sub.setsockopt(zmq.RCVHWM, self._hwm)
         sub.setsockopt(zmq.LINGER, 0)
         sub.setsockopt(zmq.SUBSCRIBE, BEST_TOPIC)
+        # the largest part of a best: its header or its pose; nothing larger is received
+        sub.setsockopt(zmq.MAXMSGSIZE, max(MAX_BEST_HEADER_BYTES, 8 * self.dim, len(BEST_TOPIC)))
         # a peer that disconnects will publish nothing more: a lockstep wait stops waiting for it
         return sub, sub.get_monitor_socket(zmq.EVENT_DISCONNECTED)
 
@@ -226,9 +239,9 @@ class ZmqExchange:
             self._drain()
             if self.lockstep:
                 board = self._wait_round(frame, max(self._round, 0))
+                out = [(p.copy(), f) for sid, (p, f) in sorted(board.items()) if sid != int(swarm_id)]
             else:
-                board = self._board.get(frame, {})
-            out = [(p.copy(), f) for sid, (p, f) in sorted(board.items()) if sid != int(swarm_id)]
+                out = self._board.others(swarm_id, frame)
         self.stats.exchange_s += time.perf_counter() - t0
         return out
 
@@ -269,6 +282,7 @@ class ZmqExchange:
             event = recv_monitor_message(self._sub_monitor)
             endpoint = event.get("endpoint", b"")
             endpoint = endpoint.decode() if isinstance(endpoint, bytes) else str(endpoint)
+            self.stats.dropped["connection_cut"] += 1
             ids = self._peer_ids.get(endpoint, frozenset())
             if ids - self._gone:
                 self._gone |= ids
@@ -282,13 +296,13 @@ class ZmqExchange:
             self._round, self._publishing = -1, False
             self._gone = set()
             self._own = {}
-            for f in [f for f in self._board if f < frame]:
-                del self._board[f]
+            self._board.forget_before(frame)
             for key in [k for k in self._rounds if k[0] < frame]:
                 del self._rounds[key]
 
     def _drain(self) -> None:
         stats = self.stats
+        self._peers_lost()
         while True:
             try:
                 frames = self._sub.recv_multipart(flags=zmq.NOBLOCK, copy=True)
@@ -311,16 +325,16 @@ class ZmqExchange:
             if msg.frame > self._current + self.window:
                 stats.dropped["outside_window"] += 1
                 continue
+            if not np.all((msg.pose >= self.lower) & (msg.pose <= self.upper)):
+                stats.dropped["outside_limits"] += 1
+                continue
             stats.received += 1
             if msg.sent > 0:
                 stats.ages_ms.append((now - msg.sent) * 1e3)
             self._record(msg.swarm, msg.frame, msg.pose, msg.fitness, msg.round)
 
     def _record(self, swarm: int, frame: int, pose: np.ndarray, fitness: float, rnd: int) -> None:
-        board = self._board.setdefault(frame, {})
-        old = board.get(swarm)
-        if old is None or fitness <= old[1]:
-            board[swarm] = (pose, fitness)
+        self._board.record(swarm, frame, pose, fitness)
         if self.lockstep:
             self._rounds.setdefault((frame, rnd), {})[swarm] = (pose, fitness)
 

@@ -33,7 +33,6 @@ import numpy as np
 # ---------------------------------------------------------------- constants
 VERSION = 2
 BEST_TOPIC = b"swarmcap.best"
-TOPIC = BEST_TOPIC                     # the name the version-1 module exported
 DTYPE = "<f8"
 MAX_HEADER_BYTES = 256 * 1024          # session headers carry cameras and settings
 MAX_BEST_HEADER_BYTES = 1024
@@ -52,7 +51,7 @@ MAX_ATTEMPTS = 4
 
 #: why a message was dropped (the receivers' counters use these names)
 REASONS = ("malformed", "version", "oversized", "layout", "wrong_session", "outside_window", "late",
-           "unexpected")
+           "unexpected", "limits", "outside_limits")
 
 BEST_KEYS = {"v", "kind", "session", "swarm", "frame", "round", "fitness", "layout", "t", "dtype", "shape"}
 

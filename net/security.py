@@ -1,7 +1,9 @@
 """Keys and who may talk to whom: CURVE certificates, an allow-list, loopback rules.
 
 ``swarmcap keys DIR --name NAME`` writes ``DIR/NAME.key`` (public) and
-``DIR/NAME.key_secret`` (public and secret) with ``zmq.auth.create_certificates``.
+``DIR/NAME.key_secret`` (public and secret), in ``zmq.auth``'s certificate format. The
+secret file is created with mode 0600 (never readable by others, not even for an
+instant), and a secret file that others may read or change is refused.
 
 - A worker serves with its secret certificate (``--key worker.key_secret``) and admits
   only clients whose public certificates lie in its allow-list folder (``--allow DIR``),
@@ -18,9 +20,11 @@
 """
 from __future__ import annotations
 
+import datetime
 import ipaddress
 import os
 import re
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -41,9 +45,42 @@ def make_keys(directory: str | os.PathLike, name: str, force: bool = False) -> t
     public, secret = directory / f"{name}.key", directory / f"{name}.key_secret"
     if not force and (public.exists() or secret.exists()):
         raise KeyFileError(f"{public} or {secret} exists; pass --force to replace them")
-    pub, sec = zmq.auth.create_certificates(str(directory), name)
-    os.chmod(sec, 0o600)
-    return Path(pub), Path(sec)
+    public_key, secret_key = zmq.curve_keypair()
+    stamp = datetime.datetime.now().isoformat(timespec="seconds")
+    body = f'metadata\ncurve\n    public-key = "{public_key.decode()}"\n'
+    _write_private(public, f"#   ZeroMQ CURVE Public Certificate (swarmcap keys, {stamp})\n\n{body}", 0o644)
+    _write_private(secret, f"#   ZeroMQ CURVE **Secret** Certificate (swarmcap keys, {stamp})\n"
+                           f"#   DO NOT PROVIDE THIS FILE TO OTHER USERS nor change its permissions.\n\n"
+                           f'{body}    secret-key = "{secret_key.decode()}"\n', 0o600)
+    return public, secret
+
+
+def _write_private(path: Path, text: str, mode: int) -> None:
+    """Write ``text`` to ``path`` through a temporary file created with ``mode`` (os.open), then
+    renamed over it: the secret is never in a file with wider permissions."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
+    try:
+        os.fchmod(fd, mode)             # the umask may have narrowed it; never widened
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def check_private(path: str | os.PathLike) -> None:
+    """Refuse a secret-key file that users other than its owner may read or change."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError as exc:
+        raise KeyFileError(f"{path}: cannot read the secret key ({exc.strerror})") from None
+    if mode & 0o077:
+        raise KeyFileError(f"{path}: the secret key is open to other users (mode {stat.S_IMODE(mode):04o}); "
+                           f"make it private with `chmod 600 {path}`")
 
 
 def _certificate(path: str | os.PathLike) -> tuple[bytes | None, bytes | None]:
@@ -72,6 +109,7 @@ class NodeKeys:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "NodeKeys":
+        check_private(path)
         public, secret = _certificate(path)
         if not secret:
             raise KeyFileError(f"{path}: has no secret key; give the .key_secret file made by `swarmcap keys`")

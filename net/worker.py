@@ -2,8 +2,8 @@
 
     swarmcap worker --bind tcp://0.0.0.0:5601 --key worker.key_secret --allow allowed/
 
-A coordinator (``swarmcap track --workers ...`` or ``swarmcap.Tracker(..., workers=[...])``)
-connects to ``--bind`` and opens a session: cameras, body, settings, seed. Then, frame
+A coordinator (``swarmcap track --workers ...``, or ``swarmcap.Tracker(...,
+remote=swarmcap.net.on_workers([...]))``) connects to ``--bind`` and opens a session: cameras, body, settings, seed. Then, frame
 after frame, it sends the observation (or the images), the re-diversification centre
 and the ids of the sub-swarms this worker runs for that frame. The worker optimises
 them on its own OpenCL fitness, publishing its bests on ``--publish`` (PUB) as it goes
@@ -22,6 +22,15 @@ closes the sockets and exits 0.
 Every control message carries the session id; messages of another session, of another
 pose layout, oversized, malformed or of another protocol version are dropped and
 counted (``status`` reports the counters), never unpickled.
+
+Limits (``WorkerConfig``, each settable on the command line): a session whose settings
+exceed one (``max_particles``, ``max_iterations``, ``max_cameras``, ``max_camera_width``
+/ ``max_camera_height``, ``max_threads``) is refused with an answer that names the field
+and the limit. The largest part of a control message the socket accepts follows from
+them (``zmq.MAXMSGSIZE``; a larger one cuts its connection, counted under
+``connections_cut``), and a frame larger than the session's own sizes allow is dropped
+under ``dropped_oversized``. Any failure inside a session (bad input, ``MemoryError``, an
+OpenCL error) ends that session with a ``refused`` answer naming it; the daemon serves on.
 """
 from __future__ import annotations
 
@@ -53,6 +62,30 @@ log = logging.getLogger(__name__)
 
 _WORKER = tomllib.loads(resources.files("swarmcap").joinpath("data/worker.toml").read_text())["worker"]
 
+#: the highest value each session limit may be set to
+LIMIT_CEILINGS = {"max_particles": 1_000_000, "max_iterations": 100_000, "max_cameras": 64,
+                  "max_camera_width": 16384, "max_camera_height": 16384, "max_threads": 256}
+
+#: the option that sets each limit
+LIMIT_OPTIONS = {name: "--" + name.replace("_", "-") for name in LIMIT_CEILINGS}
+
+
+def check_limits(session: "_Session", config: WorkerConfig) -> None:
+    """Refuse (``ProtocolError`` naming the field) a session whose sizes exceed ``config``'s limits."""
+    def over(field: str, value, limit_name: str) -> None:
+        limit = getattr(config, limit_name)
+        if value > limit:
+            raise ProtocolError(f"{field} = {value} exceeds this worker's limit of {limit} "
+                                f"(swarmcap worker {LIMIT_OPTIONS[limit_name]})", "limits")
+
+    over("swarm.particles", session.swarm.particles, "max_particles")
+    over("swarm.iterations", session.swarm.iterations, "max_iterations")
+    over("cameras", len(session.cameras), "max_cameras")
+    for c in session.cameras:
+        over(f"camera {c.name!r} size[0] (width)", c.size[0], "max_camera_width")
+        over(f"camera {c.name!r} size[1] (height)", c.size[1], "max_camera_height")
+    over("fitness.band_rows", session.fitness_config.band_rows, "max_camera_height")
+
 
 @dataclass(frozen=True)
 class WorkerConfig:
@@ -67,6 +100,12 @@ class WorkerConfig:
     insecure: bool = _WORKER["insecure"]
     max_message_mb: float = _WORKER["max_message_mb"]
     sessions: int = _WORKER["sessions"]
+    max_particles: int = _WORKER["max_particles"]
+    max_iterations: int = _WORKER["max_iterations"]
+    max_cameras: int = _WORKER["max_cameras"]
+    max_camera_width: int = _WORKER["max_camera_width"]
+    max_camera_height: int = _WORKER["max_camera_height"]
+    max_threads: int = _WORKER["max_threads"]
 
     def __post_init__(self) -> None:
         endpoint_host(self.bind)
@@ -76,6 +115,21 @@ class WorkerConfig:
             raise ValueError(f"max_message_mb must be > 0, got {self.max_message_mb}")
         if self.sessions < 0:
             raise ValueError(f"sessions must be >= 0, got {self.sessions}")
+        for name, high in LIMIT_CEILINGS.items():
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= high):
+                raise ValueError(f"{name} must be an integer in [1, {high}], got {v!r}")
+
+    def largest_part(self) -> int:
+        """Bytes of the largest message part a session within these limits sends: a header,
+        a frame's edge distances of every view (deflated at worst a little larger), or one
+        view as PNG (3 bytes a pixel, a filter byte a row, chunk overheads)."""
+        from .protocol import MAX_HEADER_BYTES
+
+        pixels = self.max_camera_width * self.max_camera_height
+        observation = self.max_cameras * pixels
+        png = 3 * pixels + self.max_camera_height
+        return int(max(MAX_HEADER_BYTES, max(observation, png) * 1.01 + 65536))
 
     @classmethod
     def load(cls, path: str | os.PathLike | None = None) -> "WorkerConfig":
@@ -206,6 +260,9 @@ class _Session:
         self.lockstep_wait_s = get_float(h, "lockstep_wait_ms", 0.0, 3.6e6) / 1e3
         self.cameras = compact.cameras_from(h)
         self.body = compact.body_from(h)
+        if self.swarm.swarms > self.swarm.particles:
+            raise ProtocolError("swarm.swarms exceeds swarm.particles")
+        check_limits(self, daemon.config)
         self.rig_key = json.dumps([h["cameras"], h["body"], compact.dataclass_fields(self.fitness_config)],
                                   sort_keys=True)
         self.fitness, self.reused = daemon.fitness_for(self)
@@ -214,6 +271,9 @@ class _Session:
             from swarmcap.vision.preprocess import PreprocessConfig, Preprocessor
 
             pre = compact.dataclass_from(PreprocessConfig, h.get("preprocess"), "preprocess settings")
+            if pre.threads > daemon.config.max_threads:
+                raise ProtocolError(f"preprocess.threads = {pre.threads} exceeds this worker's limit of "
+                                    f"{daemon.config.max_threads} (swarmcap worker --max-threads)", "limits")
             plates = None
             if msg.buffers:
                 plates = [compact.decode_png(b, c.size, f"background of {c.name}")
@@ -241,6 +301,20 @@ class _Session:
                 raise RuntimeError(f"sub-swarm sizes {opt.sizes} differ from the session's split {sizes}")
             self.optimisers[ids] = opt
         return opt
+
+    def frame_bytes(self) -> int:
+        """The largest frame message of this session: header, centre pose, and the
+        observation (silhouette bits and edge distances, deflated at worst a little larger)
+        or the views as PNG (with masks)."""
+        from .protocol import MAX_HEADER_BYTES
+
+        pixels = [c.size[0] * c.size[1] for c in self.cameras.scaled(self.scale)] if self.send == "observation" \
+            else [c.size[0] * c.size[1] for c in self.cameras]
+        if self.send == "observation":
+            data = sum(p + p // 8 + 64 for p in pixels)
+        else:
+            data = 2 * sum(4 * p + 65536 for p in pixels)
+        return int(MAX_HEADER_BYTES + 8 * len(self.sigma) + data * 1.01 + 65536)
 
     def close(self) -> None:
         if self.preprocessor is not None:
@@ -275,7 +349,10 @@ class WorkerDaemon:
         self.auth = start_authenticator(self.ctx, config.allow) if self.keys is not None else None
         self.control = self.ctx.socket(zmq.ROUTER)
         self.control.setsockopt(zmq.LINGER, 0)
-        self.control.setsockopt(zmq.MAXMSGSIZE, self.max_bytes * 2)
+        # no part larger than a session within the limits sends is ever received (a larger
+        # one cuts its connection: counted under connections_cut)
+        self.control.setsockopt(zmq.MAXMSGSIZE, min(self.max_bytes, config.largest_part()))
+        self._frame_limit = self.max_bytes     # the current session's largest frame message
         self.control.setsockopt(zmq.ROUTER_HANDOVER, 1)
         if self.keys is not None:
             self.keys.make_server(self.control)
@@ -283,7 +360,8 @@ class WorkerDaemon:
         self.control_endpoint = self.control.getsockopt(zmq.LAST_ENDPOINT).decode()
         self.monitor = self.control.get_monitor_socket(zmq.EVENT_HANDSHAKE_FAILED_AUTH
                                                        | zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL
-                                                       | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL)
+                                                       | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL
+                                                       | zmq.EVENT_DISCONNECTED)
         self.exchange = ZmqExchange(_zmq_endpoint(publish), dim=LAYOUT.size, context=self.ctx, keys=self.keys)
         self.cancel = threading.Event()
         self.exchange.abort = self.cancel      # a superseded frame stops waiting for its peers, too
@@ -338,6 +416,9 @@ class WorkerDaemon:
                     continue
                 try:
                     self._run(job)
+                except Exception:        # never let one job end the daemon
+                    self.counters["jobs_failed"] += 1
+                    log.exception("job %s of session %s failed", job.kind, job.session)
                 finally:
                     self.jobs.done()
                 if self.config.sessions and self.sessions_served >= self.config.sessions and self.session is None:
@@ -357,11 +438,18 @@ class WorkerDaemon:
             t0 = time.perf_counter()
             try:
                 self.session = _Session(job.message, self)
-            except (ProtocolError, ValueError, TypeError) as exc:
+            except (ProtocolError, ValueError, TypeError, KeyError) as exc:
                 self.counters["sessions_refused"] += 1
                 log.warning("refused session %s: %s", job.session, exc)
                 self._send("refused", job.session, {"reason": str(exc)[:2000]})
                 return
+            except Exception as exc:      # MemoryError, an OpenCL error, ...: this session only
+                self.counters["sessions_failed"] += 1
+                log.exception("session %s could not be set up", job.session)
+                self._send("refused", job.session, {"reason": f"setting up the session failed: "
+                                                              f"{type(exc).__name__}: {str(exc)[:1000]}"})
+                return
+            self._frame_limit = self.session.frame_bytes()
             self.exchange.start_session(job.session)
             self.exchange.window = (self.session.window + 1) * MAX_ATTEMPTS - 1
             self.exchange.lockstep, self.exchange.wait_s = self.session.lockstep, self.session.lockstep_wait_s
@@ -382,6 +470,14 @@ class WorkerDaemon:
             except ProtocolError as exc:
                 self.counters[f"dropped_{exc.reason}"] += 1
                 log.warning("dropped frame %s of session %s: %s", job.message.header.get("frame"), job.session, exc)
+            except Exception as exc:      # MemoryError, an OpenCL error, ...: the session ends, the daemon serves on
+                self.counters["sessions_failed"] += 1
+                log.exception("frame %s of session %s failed; ending the session", job.message.header.get("frame"),
+                              job.session)
+                s = self.session
+                self._end_session(notify=False)
+                self._send("refused", s.id, {"reason": f"the session ended: frame {job.message.header.get('frame')} "
+                                                       f"failed: {type(exc).__name__}: {str(exc)[:1000]}"})
         elif job.kind == "end":
             if self.session is not None and self.session.id == job.session:
                 self._end_session(notify=job.notify)
@@ -391,6 +487,7 @@ class WorkerDaemon:
         if s is None:
             return
         self.session = None
+        self._frame_limit = self.max_bytes
         self.sessions_served += 1
         stats = self.exchange.stats.as_dict()
         s.close()
@@ -421,7 +518,7 @@ class WorkerDaemon:
             raise ProtocolError(f"swarm_ids must be distinct ids in [0, {s.swarm.swarms}), got {list(ids)[:16]}")
         ids = tuple(sorted(ids))
         peers = []
-        for p in get_list(h, "peers", list, 1024):
+        for p in get_list(h, "peers", list, s.swarm.swarms):
             if len(p) != 3 or not isinstance(p[0], str) or not (p[1] is None or isinstance(p[1], str)) \
                     or not isinstance(p[2], list) or not all(isinstance(i, int) for i in p[2]):
                 raise ProtocolError("peers must be [endpoint, public key or null, [swarm ids]]")
@@ -537,6 +634,10 @@ class WorkerDaemon:
                 try:
                     get_int(msg.header, "frame")
                     get_int(msg.header, "attempt", 0, MAX_ATTEMPTS - 1)
+                    size = sum(len(f) for f in rest)
+                    if size > self._frame_limit:
+                        raise ProtocolError(f"frame message of {size} bytes; this session's frames are at most "
+                                            f"{self._frame_limit}", "oversized")
                 except ProtocolError as exc:
                     self.counters[f"dropped_{exc.reason}"] += 1
                     return
@@ -572,9 +673,13 @@ class WorkerDaemon:
     def _on_monitor(self) -> None:
         from zmq.utils.monitor import recv_monitor_message
 
-        event = recv_monitor_message(self.monitor)
+        event = recv_monitor_message(self.monitor)["event"]
+        if event == zmq.EVENT_DISCONNECTED:
+            # a client left, or sent a part over MAXMSGSIZE and was cut off
+            self.counters["connections_cut"] += 1
+            return
         self.counters["clients_refused"] += 1
-        log.warning("refused a client: %s", zmq.Event(event["event"]).name)
+        log.warning("refused a client: %s", zmq.Event(event).name)
 
     def _io_loop(self) -> None:
         poller = zmq.Poller()
@@ -584,12 +689,16 @@ class WorkerDaemon:
         while not self._stop.is_set():
             wait = min(self._heartbeat_s, 0.1)
             for sock, _ in poller.poll(int(wait * 1000)):
-                if sock is self.control:
-                    self._on_control(self.control.recv_multipart())
-                elif sock is self._outbox_pull:
-                    self._on_outbox(self._outbox_pull.recv_multipart())
-                else:
-                    self._on_monitor()
+                try:
+                    if sock is self.control:
+                        self._on_control(self.control.recv_multipart())
+                    elif sock is self._outbox_pull:
+                        self._on_outbox(self._outbox_pull.recv_multipart())
+                    else:
+                        self._on_monitor()
+                except Exception:          # a message this code did not foresee: drop it, keep serving
+                    self.counters["dropped_failed"] += 1
+                    log.exception("a control message could not be handled")
             now = time.monotonic()
             if self._owner_session:
                 if now - self._last_heard > self._timeout_s:
@@ -646,6 +755,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", help="OpenCL device: cpu, gpu or a name substring (default: PoCL CPU)")
     p.add_argument("--max-message-mb", type=float, dest="max_message_mb", help="drop larger control messages")
     p.add_argument("--sessions", type=int, help="exit after this many sessions (0: serve until SIGTERM)")
+    lim = p.add_argument_group("session limits", "a session that exceeds one is refused, naming the field")
+    lim.add_argument("--max-particles", type=int, dest="max_particles",
+                     help=f"particles of a session, all sub-swarms together (default {_WORKER['max_particles']})")
+    lim.add_argument("--max-iterations", type=int, dest="max_iterations",
+                     help=f"iterations per frame (default {_WORKER['max_iterations']})")
+    lim.add_argument("--max-cameras", type=int, dest="max_cameras",
+                     help=f"cameras (views) of a session (default {_WORKER['max_cameras']})")
+    lim.add_argument("--max-camera-width", type=int, dest="max_camera_width",
+                     help=f"pixels, full-size width of each camera (default {_WORKER['max_camera_width']})")
+    lim.add_argument("--max-camera-height", type=int, dest="max_camera_height",
+                     help=f"pixels, full-size height of each camera (default {_WORKER['max_camera_height']})")
+    lim.add_argument("--max-threads", type=int, dest="max_threads",
+                     help=f"preprocess threads a session (send = images) may ask for (default {_WORKER['max_threads']})")
     p.add_argument("--config", help="TOML file with a [worker] table (under the command line, over the defaults)")
     p.add_argument("-v", "--verbose", action="store_true", help="log each session")
     return p

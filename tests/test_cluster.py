@@ -20,7 +20,7 @@ import zmq
 from swarmcap import TrackerConfig
 from swarmcap.net.local import start_worker, start_workers, stop_worker
 from swarmcap.net.protocol import TO_COORDINATOR, pack, unpack
-from swarmcap.track.coordinator import ClusterError, assign
+from swarmcap.net.coordinator import ClusterError, assign, on_workers
 from swarmcap.track.whole_take import make_tracker, track_take
 
 FAST = dict(algorithm="rapso", particles=120, iterations=8, scale=1.0, seed=2)
@@ -66,10 +66,10 @@ def test_assign_spreads_contiguous_blocks():
 
 def test_three_workers_give_one_estimate_per_frame(take, workers):
     config = cluster_config(6)
-    with make_tracker(take, config, workers=[w.control for w in workers]) as tracker:
+    with make_tracker(take, config, remote=on_workers([w.control for w in workers])) as tracker:
         result = track_take(take, config, tracker=tracker)
-        reports = tracker.coordinator.frames
-    summary = tracker.coordinator.summary()       # after close: with the workers' own counters
+        reports = tracker.remote.frames
+    summary = tracker.remote.summary()       # after close: with the workers' own counters
     assert len(result.frames) == take.frame_count == len(reports)
     assert [r.frame for r in reports] == list(range(take.frame_count))
     for r in reports:
@@ -93,9 +93,9 @@ def test_two_worker_processes_draw_different_swarms(take, workers):
     config = cluster_config(2).with_(particles=60, iterations=0)
 
     def first_frame(endpoints):
-        with make_tracker(take, config, workers=endpoints) as tracker:
+        with make_tracker(take, config, remote=on_workers(endpoints)) as tracker:
             track_take(take, config, frames=1, tracker=tracker)
-            return {i: f for a in tracker.coordinator.frames[0].answers for i, f in zip(a.swarm_ids, a.init_fitness)}
+            return {i: f for a in tracker.remote.frames[0].answers for i, f in zip(a.swarm_ids, a.init_fitness)}
 
     two = first_frame([workers[0].control, workers[1].control])
     one = first_frame([workers[2].control])
@@ -108,7 +108,7 @@ def test_lockstep_gives_the_same_poses_on_any_number_of_workers(take, workers):
     config = cluster_config(4, lockstep=True)
 
     def poses(endpoints):
-        with make_tracker(take, config, workers=endpoints) as tracker:
+        with make_tracker(take, config, remote=on_workers(endpoints)) as tracker:
             return track_take(take, config, frames=3, tracker=tracker).poses
 
     three = poses([w.control for w in workers])
@@ -120,7 +120,7 @@ def test_killing_one_of_three_workers_loses_no_frame_and_it_rejoins(take, worker
     # kill did, not by the timing of the asynchronous exchange
     config = cluster_config(6, lockstep=True, lockstep_wait_ms=10000.0).with_(particles=240, iterations=12)
     endpoints = [w.control for w in workers]
-    with make_tracker(take, config, workers=endpoints) as tracker:
+    with make_tracker(take, config, remote=on_workers(endpoints)) as tracker:
         ref = track_take(take, config, tracker=tracker)
     reference = float(np.mean(ref.errors))
     victim = workers[2]
@@ -138,14 +138,14 @@ def test_killing_one_of_three_workers_loses_no_frame_and_it_rejoins(take, worker
             state["new"] = start_worker(threads=1, bind=f"tcp://127.0.0.1:{port}",
                                         args=["--publish", "tcp://127.0.0.1:0"])
             end = time.monotonic() + 60
-            while tracker.coordinator.states()[victim.control] != "ready" and time.monotonic() < end:
+            while tracker.remote.states()[victim.control] != "ready" and time.monotonic() < end:
                 time.sleep(0.05)
 
     try:
-        with make_tracker(take, config, workers=endpoints) as tracker:
+        with make_tracker(take, config, remote=on_workers(endpoints)) as tracker:
             result = track_take(take, config, tracker=tracker, on_frame=on_frame)
-            reports = tracker.coordinator.frames
-            summary = tracker.coordinator.summary()
+            reports = tracker.remote.frames
+            summary = tracker.remote.summary()
     finally:
         if "new" in state:
             workers[2] = state["new"]      # the fixture stops it
@@ -170,7 +170,7 @@ def test_a_stopped_worker_never_stalls_a_frame_beyond_the_deadline(take, workers
     # the deadline is far below the heartbeat timeout: only the deadline can end these frames
     config = cluster_config(3, deadline_ms=300.0, timeout_s=30.0)
     slow = workers[1]
-    with make_tracker(take, config, workers=[w.control for w in workers]) as tracker:
+    with make_tracker(take, config, remote=on_workers([w.control for w in workers])) as tracker:
         def on_frame(est, snapshot):
             if est.frame == 1:
                 os.kill(slow.process.pid, signal.SIGSTOP)
@@ -180,7 +180,7 @@ def test_a_stopped_worker_never_stalls_a_frame_beyond_the_deadline(take, workers
             result = track_take(take, config, frames=6, tracker=tracker, on_frame=on_frame)
         finally:
             os.kill(slow.process.pid, signal.SIGCONT)
-        reports = tracker.coordinator.frames
+        reports = tracker.remote.frames
         before = hello(slow.control)["counters"].get("frames_superseded", 0)
     assert len(result.frames) == 6
     for r in reports[2:5]:
@@ -197,7 +197,7 @@ def test_a_dead_coordinator_loses_its_session_and_the_worker_serves_the_next(tmp
         from dataclasses import replace
         from swarmcap import TrackerConfig, default_body
         from swarmcap.lab.scenes import corner_cameras
-        from swarmcap.track.coordinator import Coordinator
+        from swarmcap.net.coordinator import Coordinator
         base = TrackerConfig(particles=40, iterations=2, scale=1.0)
         config = base.with_(cluster=replace(base.cluster, heartbeat_s=0.2, timeout_s=1.0))
         c = Coordinator([{target.control!r}], corner_cameras(480, 270), default_body(), config)
@@ -223,7 +223,7 @@ def test_a_dead_coordinator_loses_its_session_and_the_worker_serves_the_next(tmp
             proc.wait()
     # and it takes the next session
     config = cluster_config(1)
-    with make_tracker(take, config, workers=[target.control]) as tracker:
+    with make_tracker(take, config, remote=on_workers([target.control])) as tracker:
         assert len(track_take(take, config, frames=2, tracker=tracker).frames) == 2
 
 
@@ -236,30 +236,41 @@ def test_bad_control_messages_are_dropped_and_counted(workers):
     try:
         sock.send_multipart([b"\x80\x04\x95 a pickle"])                                           # malformed
         sock.send_multipart([json.dumps({"v": 1, "kind": "hello", "session": ""}).encode()])      # old version
-        sock.send_multipart([*pack("frame", "ab" * 8, {"frame": 0}), b"\0" * (70 << 20)])        # oversized
+        # oversized in all (each part under the socket's limit): received, dropped, counted
+        sock.send_multipart([*pack("frame", "ab" * 8, {"frame": 0}), b"\0" * (33 << 20), b"\0" * (33 << 20)])
         sock.send_multipart(pack("frame", "cd" * 8, {"frame": 0}, [np.zeros(27)]))               # no such session
         time.sleep(0.3)
     finally:
         sock.close(0)
+    # one part over the socket's MAXMSGSIZE: never received whole; the connection is cut, and counted
+    cut = zmq.Context.instance().socket(zmq.DEALER)
+    cut.setsockopt(zmq.LINGER, 0)
+    cut.connect(endpoint)
+    try:
+        cut.send_multipart([*pack("frame", "ab" * 8, {"frame": 0}), b"\0" * (70 << 20)])
+        time.sleep(0.5)
+    finally:
+        cut.close(0)
     after = hello(endpoint)["counters"]
     for key in ("dropped_malformed", "dropped_version", "dropped_oversized", "dropped_wrong_session"):
         assert after.get(key, 0) == before.get(key, 0) + 1, (key, before, after)
+    assert after.get("connections_cut", 0) >= before.get("connections_cut", 0) + 2, (before, after)
 
 
 def test_sigterm_stops_a_worker_cleanly_mid_take(take, workers):
     extra = start_worker(threads=1)
     config = cluster_config(4)
-    with make_tracker(take, config, workers=[workers[0].control, extra.control]) as tracker:
+    with make_tracker(take, config, remote=on_workers([workers[0].control, extra.control])) as tracker:
         def on_frame(est, snapshot):
             if est.frame == 2:
                 extra.process.send_signal(signal.SIGTERM)
         result = track_take(take, config, frames=7, tracker=tracker, on_frame=on_frame)
-        summary = tracker.coordinator.summary()
+        summary = tracker.remote.summary()
     assert extra.process.wait(20) == 0, extra.stderr()[-2000:]
     stop_worker(extra)
     assert len(result.frames) == 7
     assert summary["workers_lost"].get("left") == 1
-    assert tracker.coordinator.frames[-1].answered == (workers[0].control,)
+    assert tracker.remote.frames[-1].answered == (workers[0].control,)
 
 
 def test_curve_keys_admit_known_clients_and_refuse_the_others(tmp_path, take):
@@ -284,13 +295,15 @@ def test_curve_keys_admit_known_clients_and_refuse_the_others(tmp_path, take):
         assert status["counters"].get("clients_refused", 0) >= 1
         # a coordinator with the right keys tracks; the workers' bests also travel encrypted
         config = cluster_config(2)
-        with make_tracker(take, config, workers=[w.control for w in secured], keys=client) as tracker:
+        with make_tracker(take, config, remote=on_workers([w.control for w in secured], keys=client)) as tracker:
             assert len(track_take(take, config, frames=3, tracker=tracker).frames) == 3
-        summary = tracker.coordinator.summary()
+        summary = tracker.remote.summary()
         assert all(v["worker"]["exchange"]["received"] > 0 for v in summary["per_worker"].values())
-        with pytest.raises(ClusterError, match="no worker set up the session"):
-            make_tracker(take, replace(config, cluster=replace(config.cluster, setup_timeout_s=1.0)),
-                         workers=[endpoint], keys=stranger)
+        # a key the workers do not allow is known at the handshake: the default timeouts are not waited out
+        t0 = time.monotonic()
+        with pytest.raises(ClusterError, match=f"no usable worker: {endpoint}: refused our key"):
+            make_tracker(take, config, remote=on_workers([endpoint], keys=stranger))
+        assert time.monotonic() - t0 < 10.0
     finally:
         assert [stop_worker(w) for w in secured] == [0, 0]
 
@@ -300,7 +313,7 @@ def test_plain_tcp_beyond_loopback_needs_insecure():
 
     assert worker_main(["--bind", "tcp://0.0.0.0:0"]) == 2
     with pytest.raises(ValueError, match="--insecure"):
-        from swarmcap.track.coordinator import Coordinator
+        from swarmcap.net.coordinator import Coordinator
         from swarmcap.lab.scenes import corner_cameras
         from swarmcap import default_body
 

@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 
 from swarmcap import TrackerConfig, load_take
+from swarmcap.net import on_workers
 from swarmcap.net.local import start_worker, stop_worker
 from swarmcap.net.security import ClientKeys, make_keys
 from swarmcap.track.whole_take import make_tracker, track_take
@@ -170,10 +171,10 @@ def test_workers_on_three_hosts_with_keys_and_a_slow_link(hosts, lab_walk_dir, t
         base = TrackerConfig(algorithm="rapso", particles=90, iterations=6, scale=1.0, swarms=3, seed=1)
         config = base.with_(cluster=replace(base.cluster, heartbeat_s=0.2, timeout_s=3.0, deadline_ms=4000.0))
         client = ClientKeys.load(keys / "coordinator.key_secret", keys / "worker.key")
-        with make_tracker(take, config, workers=endpoints, keys=client) as tracker:
+        with make_tracker(take, config, remote=on_workers(endpoints, keys=client)) as tracker:
             result = track_take(take, config, frames=4, tracker=tracker)
-            reports = tracker.coordinator.frames
-        summary = tracker.coordinator.summary()
+            reports = tracker.remote.frames
+        summary = tracker.remote.summary()
         assert len(result.frames) == 4 and np.all(np.isfinite(result.errors))
         for r in reports:
             assert set(r.answered) == set(endpoints)

@@ -4,6 +4,12 @@ render, report, bench.
 Settings follow one rule in every command: the command line over ``--config`` over the
 defaults in ``engine/data`` (argparse defaults are None, so an option not given never
 overrides the file).
+
+Exit codes: 0 done; 1 ``calibrate check --strict`` with warnings; 2 bad input or settings
+(the message names the file, field or option); 3 ``swarmcap track --workers``: no worker
+can give an estimate (none usable at the start: each refused our key, spoke another
+protocol or did not answer within ``--connect-timeout``; or all were lost), or
+``swarmcap opensim`` without the ``opensim`` package.
 """
 from __future__ import annotations
 
@@ -36,7 +42,8 @@ def tracker_config_from_args(args: argparse.Namespace):
                                  "seed": args.seed, "predict": args.predict}.items() if v is not None}
     if args.scale is not None:
         changes["scale"] = args.scale
-    cluster = {k: v for k, v in {"deadline_ms": args.deadline}.items() if v is not None}
+    cluster = {k: v for k, v in {"deadline_ms": args.deadline, "connect_timeout_s": args.connect_timeout}.items()
+               if v is not None}
     if cluster:
         changes["cluster"] = replace(config.cluster, **cluster)
     return config.with_(**changes)
@@ -83,7 +90,7 @@ def _track(args: argparse.Namespace) -> int:
         (run.start_dir / "start.json").unlink(missing_ok=True)
     cluster = None
     if args.workers or args.local_workers:
-        from ..track.cluster_run import track_on_workers
+        from ..net.cluster_run import track_on_workers
 
         keys = None
         if args.key or args.server_key:
@@ -109,6 +116,8 @@ def _track(args: argparse.Namespace) -> int:
         print(f"on {len(cluster['workers'])} workers: {cluster['frames_with_missing_worker']} frames with a missing "
               f"worker, {cluster['late_answers']} late answers, {cluster['rejoins']} rejoins; "
               f"{(cluster['bytes_per_frame']['out_median'] or 0) / 1024:.0f} KiB sent per frame")
+        for endpoint, why in cluster["unusable"].items():
+            print(f"not used: {endpoint}: {why}")
         print(f"wrote {out / 'poses.csv'}, {out / 'summary.json'} and {out / 'cluster.csv'}")
     else:
         print(f"wrote {out / 'poses.csv'} and {out / 'summary.json'}")
@@ -168,6 +177,9 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--server-key", help="the workers' public certificate (.key)")
     t.add_argument("--insecure", action="store_true", help="plain TCP to workers beyond loopback (no keys)")
     t.add_argument("--deadline", type=float, help="ms after which a frame takes the best answer so far")
+    t.add_argument("--connect-timeout", type=float, dest="connect_timeout",
+                   help="seconds to wait for a silent worker before it counts as unusable (default 30; a worker that "
+                        "refuses our key is known at once); with no usable worker the command exits with code 3")
     t.add_argument("--smooth", default="none", help="smoothing of poses.csv: none (default: the raw estimates) or "
                                                     "butterworth:CUTOFF_HZ (zero-phase, order 4, at the take's fps)")
     t.add_argument("--max-gap", type=int, help="in poses.csv, fill gaps of untracked frames up to this many frames "
@@ -229,7 +241,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"swarmcap {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except RuntimeError as exc:
-        from ..track.coordinator import ClusterError
+        from ..net.coordinator import ClusterError
 
         if not isinstance(exc, ClusterError):
             raise

@@ -5,6 +5,6 @@ Takes: cameras, a body, a start and frames (images or observations). Gives: one
 resumable output folders (``whole_take``, its frames read and observed ahead in threads
 by ``stream``), the settings (``config``, TOML merged over
 ``data/tracker.toml``) and the accuracy measures (``metrics``). Stage 3, the optimisers
-it drives, is ``swarmcap.swarm``; on worker daemons (``swarmcap.net``) the tracker drives
-them through ``coordinator`` (whole takes: ``cluster_run``).
+it drives, is ``swarmcap.swarm``; ``subswarm_set`` is what the tracker asks of them, in
+this process or on worker daemons (``swarmcap.net``, which comes after this stage).
 """

@@ -117,8 +117,10 @@ class ClusterConfig:
     deadline_ms: a frame's estimate is the best of the answers that arrived within this
     many ms of sending it (the first answer is always waited for); heartbeat_s: interval
     of heartbeats both ways; timeout_s: silence after which a worker (or, on the
-    worker, the coordinator) counts as gone; setup_timeout_s: longest wait for workers
-    to set up a session; send: "observation" (compact silhouettes and edge distances,
+    worker, the coordinator) counts as gone; connect_timeout_s: a worker that has not
+    answered (no handshake, no status) this many seconds after the start is reported as
+    unusable ("no answer"); one that refuses our key or speaks another protocol is known
+    at once; setup_timeout_s: longest wait for a reachable worker to set up a session; send: "observation" (compact silhouettes and edge distances,
     computed once by the coordinator) or "images" (PNG; every worker runs the observation
     pipeline); compress: "zlib" deflates the observation; window: frames ahead of a
     worker's current frame whose bests it keeps; max_message_mb: larger messages are
@@ -131,6 +133,7 @@ class ClusterConfig:
     deadline_ms: float = _CLUSTER["deadline_ms"]
     heartbeat_s: float = _CLUSTER["heartbeat_s"]
     timeout_s: float = _CLUSTER["timeout_s"]
+    connect_timeout_s: float = _CLUSTER["connect_timeout_s"]
     setup_timeout_s: float = _CLUSTER["setup_timeout_s"]
     send: str = _CLUSTER["send"]
     compress: str = _CLUSTER["compress"]
@@ -146,7 +149,7 @@ class ClusterConfig:
             raise ValueError(f"cluster.compress must be one of {COMPRESSIONS}, got {self.compress!r}")
         if not isinstance(self.lockstep, bool):
             raise ValueError(f"cluster.lockstep must be true or false, got {self.lockstep!r}")
-        for name in ("deadline_ms", "heartbeat_s", "timeout_s", "setup_timeout_s", "max_message_mb",
+        for name in ("deadline_ms", "heartbeat_s", "timeout_s", "connect_timeout_s", "setup_timeout_s", "max_message_mb",
                      "lockstep_wait_ms"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0):

@@ -8,10 +8,11 @@ Each frame: the images become an ``Observation`` (silhouettes, edge distances), 
 swarm is re-diversified around the last estimate with N(g_{t-1}, Sigma_0) and
 optimised on the OpenCL fitness; the best particle is the estimate.
 
-With ``workers=[...]`` (endpoints of ``swarmcap worker`` daemons) the sub-swarms run on
-those workers instead, and each estimate is the best answer before the frame's deadline
-(see ``swarmcap.track.coordinator``); ``close()`` ends their session. The local fitness
-then only serves the search after a degraded fit.
+With ``remote=swarmcap.net.on_workers([...])`` (endpoints of ``swarmcap worker``
+daemons) the sub-swarms run on those workers instead (any ``SubSwarmSet``, see
+``swarmcap.track.subswarm_set``), and each estimate is the best answer before the
+frame's deadline; ``close()`` ends their session. The local fitness then checks the
+chosen answer and serves the search after a degraded fit.
 """
 from __future__ import annotations
 
@@ -29,7 +30,7 @@ from ..world.kinematics import forward_kinematics
 from ..world.pose import LAYOUT
 
 if TYPE_CHECKING:
-    from .coordinator import ClusterFrame
+    from .subswarm_set import RemoteFactory
 
 log = logging.getLogger(__name__)
 
@@ -53,7 +54,7 @@ class FrameEstimate:
     #: "" normally; "adopted" when a search after a degraded fit replaced the estimate,
     #: "kept" when it searched and found nothing better
     recovery: str = ""
-    cluster: "ClusterFrame | None" = None     # with workers: which answered, bytes, waits
+    cluster: object = None     # with a remote set: its report of the frame (which answered, bytes, waits)
 
     @property
     def total_ms(self) -> float:
@@ -66,16 +67,16 @@ class Tracker:
     cameras: full-size ``CameraGroup``; body: the subject's ``Body``; config:
     ``TrackerConfig``; backgrounds: per-camera empty-scene images for background
     subtraction (or pass masks to ``step``); device: OpenCL device choice (see
-    ``swarmcap.fitness.opencl``); workers: endpoints of worker daemons to run the
-    sub-swarms on, with ``keys`` (``swarmcap.net.security.ClientKeys``) for CURVE and
-    ``insecure`` for plain TCP beyond loopback.
+    ``swarmcap.fitness.opencl``); remote: a factory of the remote ``SubSwarmSet`` to run
+    the sub-swarms on (``swarmcap.net.on_workers(endpoints, keys=...)``), called with
+    ``(cameras, body, config, backgrounds, preprocess, score)``.
     """
 
     def __init__(self, cameras: CameraGroup, body: Body, config: TrackerConfig | None = None,
                  backgrounds: Sequence[np.ndarray] | None = None, device: str | None = None,
                  preprocess=None, fitness=None, exchange=None, swarm_ids: Sequence[int] | None = None,
                  always_foreground: Sequence[np.ndarray] | None = None,
-                 workers: Sequence[str] | None = None, keys=None, insecure: bool = False):
+                 remote: "RemoteFactory | None" = None):
         from ..fitness.host import Fitness
         from ..vision.preprocess import Preprocessor
         self.cameras = cameras
@@ -88,17 +89,15 @@ class Tracker:
                                          always_foreground=always_foreground)
         self.fitness = Fitness(cameras, body, device=device, config=fitness or self.config.fitness)
         self._exchange, self._swarm_ids = exchange, swarm_ids
-        self.coordinator = None
-        if workers:
-            from .coordinator import Coordinator
-
+        self.sigma = self.config.sigma_array
+        self.remote = None
+        if remote is not None:
             cfg = self.config if fitness is None else self.config.with_(fitness=fitness)
-            self.coordinator = Coordinator(workers, cameras, body, cfg, backgrounds=backgrounds,
-                                           preprocess=preprocess or self.config.preprocess, keys=keys,
-                                           insecure=insecure)
+            self.remote = remote(cameras, body, cfg, backgrounds, preprocess or self.config.preprocess,
+                                 lambda obs, poses: self.fitness.evaluate(obs, poses))
+            self.swarms = self.remote
         else:
             self._build_optimiser()
-        self.sigma = self.config.sigma_array
         self.frame = 0
         self._last: np.ndarray | None = None
         self._previous: np.ndarray | None = None
@@ -119,10 +118,13 @@ class Tracker:
         else:
             self.optimiser = make_optimiser(cfg, dim=LAYOUT.size, lower=LAYOUT.lower, upper=LAYOUT.upper,
                                             periodic=periodic)
+        from .subswarm_set import LocalSubSwarms
+
+        self.swarms = LocalSubSwarms(self.optimiser, self.fitness, self.sigma, self.config.seed)
 
     def configure(self, config: TrackerConfig) -> None:
         """Switch to other optimiser settings, keeping the compiled kernels and buffers."""
-        if self.coordinator is not None:
+        if self.remote is not None:
             raise ValueError("configure() is for in-process tracking; with workers, make a new Tracker "
                              "(the workers keep their kernels from session to session)")
         if config.scale != self.config.scale:
@@ -144,7 +146,7 @@ class Tracker:
 
     def set_body(self, body: Body) -> None:
         """Track another body (segment lengths, radii) from now on, keeping the kernels."""
-        if self.coordinator is not None:
+        if self.remote is not None:
             raise ValueError("set_body() is for in-process tracking; with workers, make a new Tracker for another "
                              "body (a new session; the workers keep their kernels)")
         self.body = body
@@ -216,33 +218,14 @@ class Tracker:
     def step(self, images: Sequence[np.ndarray], masks: Sequence[np.ndarray] | None = None) -> FrameEstimate:
         """Estimate the pose in one synchronised frame (one image per camera, camera order)."""
         t0 = time.perf_counter()
-        if self.coordinator is not None and self.config.cluster.send == "images":
-            return self._on_workers(images=images, masks=masks)
+        if self.swarms.needs == "images":
+            return self._step_set(images=images, masks=masks)
         obs = self.preprocessor.observe(images, masks)
         return self.step_observation(obs, observation_ms=(time.perf_counter() - t0) * 1e3)
 
     def step_observation(self, obs, observation_ms: float = 0.0) -> FrameEstimate:
         """Estimate the pose from a ready ``Observation`` (benchmarks reuse observations)."""
-        if self.coordinator is not None:
-            return self._on_workers(observation=obs, observation_ms=observation_ms)
-        t1 = time.perf_counter()
-        fitness = self.fitness
-        if hasattr(self.optimiser, "frame"):
-            self.optimiser.frame = self.frame   # sub-swarms tag their exchanges with the frame index
-        result = self.optimiser.step(lambda poses: fitness.evaluate(obs, poses), self.center(), self.sigma,
-                                     np.random.default_rng([self.config.seed, self.frame]))
-        best, best_fitness, evaluations, recovery = self._recover(
-            obs, np.asarray(result.best, dtype=np.float64), float(result.best_fitness), int(result.evaluations))
-        t2 = time.perf_counter()
-        self._previous, self._last = self._last, best
-        if recovery == "adopted":
-            self._previous = None
-        est = FrameEstimate(frame=self.frame, pose=best.copy(),
-                            joints=forward_kinematics(best, self.body).joints[0],
-                            fitness=best_fitness, observation_ms=observation_ms,
-                            optimisation_ms=(t2 - t1) * 1e3, evaluations=evaluations, recovery=recovery)
-        self.frame += 1
-        return est
+        return self._step_set(observation=obs, observation_ms=observation_ms)
 
     def _recover(self, obs, best: np.ndarray, best_fitness: float, evaluations: int):
         """After a degraded fit, a search for the person (``swarmcap.track.recovery``):
@@ -261,15 +244,17 @@ class Tracker:
                 log.info("frame %d: fit degraded; searched for the person: %s", self.frame, recovery)
         return best, best_fitness, evaluations, recovery
 
-    def _on_workers(self, observation=None, images=None, masks=None, observation_ms: float = 0.0) -> FrameEstimate:
-        """One frame on the workers: the best answer before the deadline (then, with an
-        observation here, the same recovery as in-process)."""
+    def _step_set(self, observation=None, images=None, masks=None, observation_ms: float = 0.0) -> FrameEstimate:
+        """One frame on the sub-swarm set (in-process or remote: its best; then, with an
+        observation here, the search after a degraded fit)."""
         if self._last is None:
             raise RuntimeError("call start() before step()")
         t1 = time.perf_counter()
-        out = self.coordinator.step(self.frame, self.center(), observation=observation, images=images, masks=masks)
-        best, best_fitness, evaluations, recovery = LAYOUT.clip(np.asarray(out.pose, dtype=np.float64)), \
-            float(out.fitness), int(out.evaluations), ""
+        out = self.swarms.step(self.frame, self.center(), observation=observation, images=images, masks=masks)
+        best = np.asarray(out.pose, dtype=np.float64)
+        if self.remote is not None:
+            best = LAYOUT.clip(best)
+        best_fitness, evaluations, recovery = float(out.fitness), int(out.evaluations), ""
         if observation is not None:
             best, best_fitness, evaluations, recovery = self._recover(observation, best, best_fitness, evaluations)
         self._previous, self._last = self._last, best
@@ -284,8 +269,8 @@ class Tracker:
 
     def close(self) -> None:
         """End the workers' session (no-op in-process)."""
-        if self.coordinator is not None:
-            self.coordinator.close()
+        if self.remote is not None:
+            self.remote.close()
 
     def __enter__(self) -> "Tracker":
         return self

@@ -60,6 +60,11 @@ class PoseLayout:
         """Poses ``(..., D)`` clipped to the joint limits (a new array)."""
         return np.clip(poses, self.lower, self.upper)
 
+    def within(self, poses: np.ndarray) -> np.ndarray:
+        """Which poses ``(..., D)`` lie inside the joint limits (``(...)`` bool; NaN is outside)."""
+        p = np.asarray(poses, dtype=np.float64)
+        return np.all((p >= self.lower) & (p <= self.upper), axis=-1)
+
     def check(self, poses: np.ndarray, what: str = "poses") -> np.ndarray:
         """Validate ``(N, D)`` or ``(D,)`` poses; returns a float64 ``(N, D)`` array."""
         arr = np.asarray(poses, dtype=np.float64)

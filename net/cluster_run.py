@@ -4,6 +4,12 @@ Writes what ``TrackRun`` writes (``poses.csv``, ``summary.json``, the checkpoint
 the coordinator's counters under ``"cluster"`` in ``summary.json`` and one row per frame
 in ``cluster.csv``: ``frame, answered, missing, best_worker, wait_ms, deadline_hit,
 resent, bytes_out, bytes_in`` (workers as ``;``-separated endpoints).
+
+Before anything is prepared or written, every worker is asked for its status
+(``coordinator.probe``): with none usable the run ends with ``ClusterError`` naming each
+worker and why (refused our key, wrong protocol, no answer within ``connect_timeout_s``),
+and the output folder is left as it was; with some, the run goes on with those, logs the
+others and lists them under ``cluster.unusable`` in ``summary.json``.
 """
 from __future__ import annotations
 
@@ -14,9 +20,10 @@ import logging
 from contextlib import ExitStack
 from typing import Sequence
 
+from ..track.tracker import Tracker
+from ..track.whole_take import TrackResult, TrackRun
 from ..world.atomic import write_text_atomic
-from .tracker import Tracker
-from .whole_take import TrackResult, TrackRun
+from .coordinator import ClusterError, on_workers, probe
 
 log = logging.getLogger(__name__)
 
@@ -46,7 +53,7 @@ def track_on_workers(run: TrackRun, workers: Sequence[str] = (), local_workers: 
     (each with ``worker_threads`` PoCL threads); returns the result and the cluster counters.
     A whole take always sends observations (computed ahead on this machine, see
     ``swarmcap.track.stream``); ``send = "images"`` is for ``Tracker.step(images)``."""
-    from swarmcap.net.local import LocalWorkers
+    from .local import LocalWorkers
 
     if run.config.cluster.send != "observation":
         raise ValueError("a whole take on workers sends observations, computed here ahead of the frames; "
@@ -63,18 +70,27 @@ def track_on_workers(run: TrackRun, workers: Sequence[str] = (), local_workers: 
             endpoints += local.endpoints
         if not endpoints:
             raise ValueError("give --workers or --local-workers")
+        found = probe(endpoints, keys, run.config.cluster.connect_timeout_s)
+        unusable = {e: why for e, why in found.items() if why is not None}
+        endpoints = [e for e in endpoints if found[e] is None]
+        if not endpoints:
+            raise ClusterError("no usable worker: " + "; ".join(f"{e}: {why}" for e, why in unusable.items()))
+        if unusable:
+            log.warning("going on with %d of %d workers; not usable: %s", len(endpoints),
+                        len(endpoints) + len(unusable), "; ".join(f"{e}: {why}" for e, why in unusable.items()))
         done = len(run.load().frames) if run.checkpoint.exists() else 0
         made: list[Tracker] = []
 
         def tracker_for(start) -> Tracker:
             take = run.take
-            made.append(start.tracker(take, run.config, workers=endpoints, keys=keys, insecure=insecure))
+            made.append(start.tracker(take, run.config, remote=on_workers(endpoints, keys=keys, insecure=insecure)))
             return made[-1]
 
         rows = _earlier_rows(run.out / "cluster.csv", done)
         result = run.run(progress=progress, pipeline=pipeline, tracker_for=tracker_for,
                          on_frame=lambda est: rows.append(_row(est.cluster)))
-        counters = made[0].coordinator.summary()
+        counters = made[0].remote.summary()
+        counters["unusable"] = {**unusable, **counters["unusable"]}
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=CLUSTER_COLUMNS, lineterminator="\n")
     writer.writeheader()

@@ -1,13 +1,22 @@
 """The coordinator: one estimate per frame from sub-swarms running on worker daemons.
 
-``Tracker(cameras, body, config, workers=["tcp://h1:5601", ...])`` hands its frames to a
-``Coordinator``. It opens a session on every worker (cameras, body, settings, seed), then
+``Tracker(cameras, body, config, remote=on_workers(["tcp://h1:5601", ...]))`` hands its
+frames to a ``Coordinator``, a ``swarmcap.track.subswarm_set.SubSwarmSet``. It opens a session on every worker (cameras, body, settings, seed), then
 per frame spreads the ``config.swarms`` sub-swarm ids over the workers that are up,
 sends each of them the observation (compact, see ``swarmcap.net.compact``) or the
 images with the re-diversification centre, and returns the best of the answers that
 arrived before the deadline (``config.cluster.deadline_ms`` after sending; the first
 answer is always awaited). Each answer is already the best of all bests its worker had
-received from the others, so that is the best of all bests.
+received from the others, so that is the best of all bests. An answer whose pose is
+outside the joint limits is dropped; the pose chosen is scored again here on the
+observation the workers were sent (one evaluation), and when its claimed fitness is
+wrong by more than rounding (``FITNESS_TOLERANCE``) the next best answer is taken.
+
+Reaching the workers: a worker that refuses our key (CURVE handshake refused) or speaks
+another protocol is known at the handshake and reported at once; one that does not
+answer within ``connect_timeout_s`` is reported as silent. The run goes on with the
+workers that set up the session (logged, and listed under ``unusable`` in
+``summary()``); with none, ``ClusterError`` names each worker and why.
 
 Faults, all counted in ``summary()``:
 
@@ -39,12 +48,28 @@ from typing import Sequence
 import numpy as np
 import zmq
 
-from ..net.protocol import MAX_ATTEMPTS
+from ..track.subswarm_set import SetStep
 from ..world.pose import LAYOUT
+from . import compact
+from .protocol import (MAX_ATTEMPTS, MAX_HEADER_BYTES, TO_COORDINATOR, ProtocolError, finite_array, get_int,
+                       get_str, pack, pose_layout_id, unpack)
+from .security import endpoint_host, is_loopback
 
 log = logging.getLogger(__name__)
 
+#: a claimed fitness may differ from the coordinator's own score of the same pose on the
+#: same (decoded) observation by float32 rounding only
+FITNESS_TOLERANCE = 1e-4
 
+#: why a worker cannot be used, by the handshake event that told
+HANDSHAKE_REASONS = {
+    zmq.EVENT_HANDSHAKE_FAILED_AUTH: "refused our key (CURVE handshake refused: is this coordinator's public key "
+                                     "in the worker's --allow folder, and --server-key the worker's?)",
+    zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL: "wrong protocol (the ZeroMQ handshake failed: not a swarmcap worker, or "
+                                         "one with CURVE keys where this coordinator has none, or the reverse)",
+    zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL: "wrong protocol (the handshake failed without detail: not a ZeroMQ "
+                                          "peer, or keys on one side only)",
+}
 
 
 class ClusterError(RuntimeError):
@@ -93,16 +118,6 @@ class ClusterFrame:
     resent: bool = False
 
 
-@dataclass(frozen=True)
-class ClusterStep:
-    """The estimate of one frame: pose ``(D,)``, its fitness, evaluations spent, the report."""
-
-    pose: np.ndarray
-    fitness: float
-    evaluations: int
-    report: ClusterFrame
-
-
 def assign(swarms: int, workers: Sequence[str]) -> dict[str, tuple[int, ...]]:
     """Contiguous blocks of the ids ``0..swarms-1`` over ``workers``, sizes differing by at most one."""
     if not workers:
@@ -140,8 +155,6 @@ def _check_status(h: dict) -> None:
     """A worker's status must name its bests port, host and key sanely: peers get them."""
     import re
 
-    from swarmcap.net.protocol import ProtocolError, get_int, get_str
-
     get_int(h, "publish_port", 1, 65535)
     host = get_str(h, "publish_host", 255)
     if host and not re.fullmatch(r"[A-Za-z0-9_.:\[\]-]+", host):
@@ -157,7 +170,7 @@ class _Worker:
     endpoint: str
     sock: zmq.Socket
     monitor: zmq.Socket
-    state: str = "connecting"       # connecting -> setup -> ready; dead; refused
+    state: str = "connecting"       # connecting -> setup -> ready; dead; refused (by us or the worker)
     last_heard: float = 0.0
     last_sent: float = 0.0
     setup_since: float = 0.0
@@ -165,6 +178,7 @@ class _Worker:
     publish: str | None = None
     public_key: str | None = None
     reason: str = ""
+    handshake_failed: bool = False
     answered: int = 0
     missing: int = 0
     ended: dict | None = None
@@ -187,6 +201,8 @@ class _Flight:
     resent: bool = False
     attempt: int = 0
     first_sent: float = 0.0
+    deadline_hit: bool = False
+    decided_at: float = 0.0
 
 
 class Coordinator:
@@ -196,15 +212,12 @@ class Coordinator:
     ``cluster`` table sets deadline, heartbeats, what is sent); backgrounds, preprocess:
     for ``send = "images"`` (the workers subtract the backgrounds); keys: a
     ``swarmcap.net.security.ClientKeys`` for CURVE (None: plain TCP, loopback only
-    unless ``insecure``).
+    unless ``insecure``); score: ``score(observation, poses (N, D)) -> (N,)``, the
+    fitness that checks the pose chosen per frame (None: answers are taken as claimed).
     """
 
     def __init__(self, workers: Sequence[str], cameras, body, config, backgrounds=None, preprocess=None,
-                 keys=None, insecure: bool = False, context: zmq.Context | None = None):
-        from swarmcap.net import compact
-        from swarmcap.net.protocol import pose_layout_id
-        from swarmcap.net.security import is_loopback
-
+                 keys=None, insecure: bool = False, context: zmq.Context | None = None, score=None):
         workers = [w.strip() for w in workers if w.strip()]
         if not workers:
             raise ValueError("workers: give at least one endpoint, e.g. tcp://127.0.0.1:5601")
@@ -220,7 +233,11 @@ class Coordinator:
         self.cameras = cameras
         self.session = secrets.token_hex(16)
         self.keys = keys
-        self.max_bytes = int(self.cluster.max_message_mb * 1024 * 1024)
+        self.needs = self.cluster.send
+        self._score = score
+        # what a worker sends: a JSON header and at most one pose; nothing larger is received
+        self.max_frame_bytes = max(MAX_HEADER_BYTES, 8 * LAYOUT.size)
+        self.max_bytes = min(int(self.cluster.max_message_mb * 1024 * 1024), MAX_HEADER_BYTES + 8 * LAYOUT.size)
         swarm = asdict(config.swarm_config())
         fields = {"layout": pose_layout_id(), "dim": LAYOUT.size, "swarm": swarm, "fitness": asdict(config.fitness),
                   "scale": float(config.scale), "seed": int(config.seed), "sigma": [float(s) for s in config.sigma],
@@ -256,6 +273,7 @@ class Coordinator:
         self.dropped: collections.Counter = collections.Counter()
         self.frames: list[ClusterFrame] = []
         self._started = time.monotonic()
+        self.setup_unusable: dict[str, str] = {}
         self._io = threading.Thread(target=self._io_loop, name="swarmcap-coordinator-io", daemon=True)
         self._io.start()
         self._wait_for_setup()
@@ -267,7 +285,7 @@ class Coordinator:
         sock.setsockopt(zmq.IMMEDIATE, 1)          # never queue for a worker that is not connected
         sock.setsockopt(zmq.RECONNECT_IVL, 100)
         sock.setsockopt(zmq.RECONNECT_IVL_MAX, 1000)
-        sock.setsockopt(zmq.MAXMSGSIZE, self.max_bytes * 2)
+        sock.setsockopt(zmq.MAXMSGSIZE, self.max_frame_bytes)     # larger: the connection is cut (counted)
         sock.setsockopt(zmq.SNDHWM, 4)
         if self.keys is not None:
             self.keys.make_client(sock)
@@ -279,8 +297,6 @@ class Coordinator:
         return _Worker(endpoint=endpoint, sock=sock, monitor=monitor)
 
     def _send(self, w: _Worker, kind: str, fields: dict | None = None, buffers=()) -> int:
-        from swarmcap.net.protocol import pack
-
         frames = pack(kind, self.session, fields, buffers)
         try:
             w.sock.send_multipart(frames, flags=zmq.NOBLOCK)
@@ -303,18 +319,25 @@ class Coordinator:
     def states(self) -> dict[str, str]:
         return {e: w.state for e, w in self._workers.items()}
 
+    def unusable(self) -> dict[str, str]:
+        """Workers that could not be used, with why (refused our key, no answer, wrong protocol, ...)."""
+        return {e: w.reason or w.state for e, w in self._workers.items() if w.state != "ready"}
+
     def _wait_for_setup(self) -> None:
-        if not self._setup_done.wait(self.cluster.setup_timeout_s + 1.0) or not self._ready():
-            reasons = "; ".join(f"{e}: {w.state}{' (' + w.reason + ')' if w.reason else ''}"
-                                for e, w in self._workers.items())
+        c = self.cluster
+        self._setup_done.wait(max(c.setup_timeout_s, c.connect_timeout_s) + 1.0)
+        if not self._ready():
+            reasons = "; ".join(f"{e}: {why}" for e, why in self.unusable().items())
             self.close()
-            raise ClusterError(f"no worker set up the session within {self.cluster.setup_timeout_s:g} s ({reasons}); "
-                               "is `swarmcap worker --bind ...` running there, with matching keys?")
+            raise ClusterError(f"no usable worker: {reasons}")
+        bad = self.unusable()
+        if bad:
+            log.warning("going on with %d of %d workers; not usable: %s", len(self._ready()), len(self._workers),
+                        "; ".join(f"{e}: {why}" for e, why in bad.items()))
+        self.setup_unusable = bad
 
-    def step(self, frame: int, center: np.ndarray, observation=None, images=None, masks=None) -> ClusterStep:
+    def step(self, frame: int, center: np.ndarray, observation=None, images=None, masks=None) -> SetStep:
         """One frame: send the observation (or images) and ``center (D,)``, return the estimate."""
-        from swarmcap.net import compact
-
         if self._stop.is_set():
             raise ClusterError("the coordinator is closed")
         if self.cluster.send == "observation":
@@ -327,12 +350,52 @@ class Coordinator:
             data, buffers = compact.encode_images(images, masks)
         reply: queue.Queue = queue.Queue()
         center = np.ascontiguousarray(center, dtype="<f8")
-        self._commands.put(_Flight(frame=int(frame), center=center, data=data, buffers=buffers, reply=reply))
+        flight = _Flight(frame=int(frame), center=center, data=data, buffers=buffers, reply=reply)
+        self._commands.put(flight)
         self._wake()
+        seen = None
+        if self._score is not None and self.cluster.send == "observation":
+            # decoded while the workers optimise: the very observation they score on
+            seen = compact.decode_observation(data, buffers, self.cameras, self.config.fitness.d_max)
         out = reply.get()
         if isinstance(out, Exception):
             raise out
-        return out
+        return self._choose(out, seen)
+
+    def _choose(self, f: _Flight, seen) -> SetStep:
+        """The estimate of a decided frame: the best answer whose claimed fitness holds up
+        when scored here on ``seen`` (the decoded observation; None: taken as claimed)."""
+        order = sorted(f.answers, key=lambda e: f.answers[e][0])
+        best, checked = order[0], 0
+        fitness, pose, _ = f.answers[best]
+        if seen is not None:
+            rescored = {}
+            for e in order:
+                claimed, p, _ = f.answers[e]
+                own = float(self._score(seen, p[None])[0])
+                checked += 1
+                rescored[e] = own
+                if abs(own - claimed) <= FITNESS_TOLERANCE * max(1.0, abs(own)):
+                    best, fitness, pose = e, claimed, p
+                    break
+                self.counters["fitness_mismatches"] += 1
+                log.warning("frame %d: %s claimed fitness %.6f, scored here %.6f; taking the next answer",
+                            f.frame, e, claimed, own)
+            else:
+                best = min(rescored, key=rescored.get)
+                fitness, pose = rescored[best], f.answers[best][1]
+        self.counters["rescored"] += checked
+        missing = tuple(e for e in f.assignment if e not in f.answers)
+        for e in missing:
+            self._workers[e].missing += 1
+        answers = tuple(_answer(e, fit, h) for e, (fit, _, h) in f.answers.items())
+        evaluations = sum(a.evaluations for a in answers) + checked
+        report = ClusterFrame(frame=f.frame, answered=tuple(e for e in f.assignment if e in f.answers),
+                              missing=missing, assignment=tuple(f.assignment.items()), best_worker=best,
+                              wait_ms=(f.decided_at - f.sent_at) * 1e3, deadline_hit=f.deadline_hit,
+                              bytes_out=f.bytes_out, bytes_in=f.bytes_in, answers=answers, resent=f.resent)
+        self.frames.append(report)
+        return SetStep(pose=pose, fitness=fitness, evaluations=evaluations, report=report)
 
     def summary(self) -> dict:
         """Counters of the run for ``summary.json``."""
@@ -348,6 +411,10 @@ class Coordinator:
             "rejoins": self.counters["rejoins"],
             "workers_lost": {k[5:]: v for k, v in self.counters.items() if k.startswith("lost_")},
             "sessions_refused": self.counters["refused"],
+            "unusable": dict(self.setup_unusable),
+            "answers_outside_limits": self.dropped["outside_limits"],
+            "fitness_mismatches": self.counters["fitness_mismatches"],
+            "rescored": self.counters["rescored"],
             "auth_failures": self.counters["auth_failures"],
             "send_failed": self.counters["send_failed"],
             "dropped": dict(self.dropped),
@@ -387,8 +454,6 @@ class Coordinator:
         return [e for e, w in self._workers.items() if w.state == "ready"]
 
     def _publish_endpoint(self, w: _Worker) -> str | None:
-        from swarmcap.net.security import endpoint_host
-
         port = w.status.get("publish_port")
         if not isinstance(port, int):
             return None
@@ -402,80 +467,101 @@ class Coordinator:
         w.state = "dead"
 
     def _on_message(self, w: _Worker, frames: list[bytes]) -> None:
-        from swarmcap.net.protocol import TO_COORDINATOR, ProtocolError, finite_array, unpack
-
         try:
             msg = unpack(frames, TO_COORDINATOR, self.max_bytes)
         except ProtocolError as exc:
             self.dropped[exc.reason] += 1
+            if exc.reason == "version" and w.state == "connecting":
+                w.reason = f"wrong protocol ({exc})"
             return
         now = time.monotonic()
         if msg.kind == "status":
-            try:
-                _check_status(msg.header)
-            except ProtocolError as exc:
-                self.dropped[exc.reason] += 1
-                log.warning("worker %s: bad status: %s", w.endpoint, exc)
-                return
-            w.last_heard = now
-            w.status = msg.header
-            theirs = msg.header.get("busy_session")
-            if theirs == self.session:
-                if w.state in ("dead", "connecting"):
-                    w.state = "ready"
-                    self.counters["rejoins"] += 1
-            elif w.state == "setup" and not theirs:
-                # our session is on its way (the worker answered an earlier message first), unless
-                # it has had ample time: then the session message was lost, and goes again
-                if now - w.setup_since > max(1.0, 2 * self.cluster.heartbeat_s):
-                    w.setup_since = now
-                    self._send(w, "session", self._session_fields, self._session_buffers)
-            elif not theirs:
-                if w.state == "ready":
-                    self._mark_lost(w, "session")     # it lost our session (restarted): set it up again
-                w.state, w.setup_since, w.reason = "setup", now, ""
-                self._send(w, "session", self._session_fields, self._session_buffers)
-            else:
-                w.state, w.reason = "refused", f"busy with session {theirs}"
+            self._on_status(w, msg, now)
             return
         if msg.session != self.session:
             self.dropped["wrong_session"] += 1
             return
         w.last_heard = now
-        if msg.kind == "ready":
-            if w.state != "ready":
-                if w.joined:
-                    self.counters["rejoins"] += 1
-                w.state, w.joined, w.reason = "ready", True, ""
-                log.info("worker %s ready (%.0f ms)", w.endpoint, msg.header.get("setup_ms", 0.0))
-                if self._first_ready is None:
-                    self._first_ready = now
-        elif msg.kind == "refused":
-            w.state, w.reason = "refused", str(msg.header.get("reason", ""))[:500]
-            self.counters["refused"] += 1
-            log.error("worker %s refused the session: %s", w.endpoint, w.reason)
-        elif msg.kind == "leaving":
-            self._mark_lost(w, "left")
-        elif msg.kind == "ended":
-            w.ended = {k: msg.header.get(k) for k in ("frames", "exchange", "counters")}
-        elif msg.kind == "result":
-            f = self._flight
-            frame, attempt = msg.header.get("frame"), msg.header.get("attempt")
-            if f is None or frame != f.frame or attempt != f.attempt or w.endpoint not in f.assignment \
-                    or w.endpoint in f.answers:
-                self.counters["late_answers"] += 1
-                return
-            try:
-                pose = finite_array(msg.buffers[0] if msg.buffers else b"", "<f8", (LAYOUT.size,), "best pose")
-                fitness = float(msg.header["fitness"])
-                if not np.isfinite(fitness):
-                    raise ProtocolError("fitness is not finite")
-            except (ProtocolError, KeyError, TypeError, ValueError) as exc:
-                self.dropped[getattr(exc, "reason", "malformed")] += 1
-                return
-            f.answers[w.endpoint] = (fitness, pose, msg.header)
-            f.bytes_in += sum(len(b) for b in frames)
-            w.answered += 1
+        handler = self._HANDLERS.get(msg.kind)
+        if handler is not None:
+            handler(self, w, msg, frames)
+
+    def _on_status(self, w: _Worker, msg, now: float) -> None:
+        try:
+            _check_status(msg.header)
+        except ProtocolError as exc:
+            self.dropped[exc.reason] += 1
+            log.warning("worker %s: bad status: %s", w.endpoint, exc)
+            return
+        w.last_heard = now
+        w.status = msg.header
+        theirs = msg.header.get("busy_session")
+        if theirs == self.session:
+            if w.state in ("dead", "connecting"):
+                w.state = "ready"
+                self.counters["rejoins"] += 1
+        elif w.state == "setup" and not theirs:
+            # our session is on its way (the worker answered an earlier message first), unless
+            # it has had ample time: then the session message was lost, and goes again
+            if now - w.setup_since > max(1.0, 2 * self.cluster.heartbeat_s):
+                w.setup_since = now
+                self._send(w, "session", self._session_fields, self._session_buffers)
+        elif not theirs:
+            if w.state == "ready":
+                self._mark_lost(w, "session")     # it lost our session (restarted): set it up again
+            w.state, w.setup_since, w.reason = "setup", now, ""
+            self._send(w, "session", self._session_fields, self._session_buffers)
+        else:
+            w.state, w.reason = "refused", f"busy with session {theirs}"
+
+    def _on_ready(self, w: _Worker, msg, frames) -> None:
+        if w.state != "ready":
+            if w.joined:
+                self.counters["rejoins"] += 1
+            w.state, w.joined, w.reason = "ready", True, ""
+            log.info("worker %s ready (%.0f ms)", w.endpoint, msg.header.get("setup_ms", 0.0))
+            if self._first_ready is None:
+                self._first_ready = time.monotonic()
+
+    def _on_refused(self, w: _Worker, msg, frames) -> None:
+        w.state, w.reason = "refused", "refused the session: " + str(msg.header.get("reason", ""))[:500]
+        self.counters["refused"] += 1
+        log.error("worker %s %s", w.endpoint, w.reason)
+
+    def _on_leaving(self, w: _Worker, msg, frames) -> None:
+        self._mark_lost(w, "left")
+
+    def _on_ended(self, w: _Worker, msg, frames) -> None:
+        w.ended = {k: msg.header.get(k) for k in ("frames", "exchange", "counters")}
+
+    def _on_heartbeat(self, w: _Worker, msg, frames) -> None:
+        return None                           # last_heard is already updated
+
+    def _on_result(self, w: _Worker, msg, frames) -> None:
+        f = self._flight
+        frame, attempt = msg.header.get("frame"), msg.header.get("attempt")
+        if f is None or frame != f.frame or attempt != f.attempt or w.endpoint not in f.assignment \
+                or w.endpoint in f.answers:
+            self.counters["late_answers"] += 1
+            return
+        try:
+            pose = finite_array(msg.buffers[0] if msg.buffers else b"", "<f8", (LAYOUT.size,), "best pose")
+            fitness = float(msg.header["fitness"])
+            if not np.isfinite(fitness):
+                raise ProtocolError("fitness is not finite")
+            if not LAYOUT.within(pose):
+                raise ProtocolError("best pose is outside the joint limits", "outside_limits")
+        except (ProtocolError, KeyError, TypeError, ValueError) as exc:
+            self.dropped[getattr(exc, "reason", "malformed")] += 1
+            log.warning("worker %s: answer to frame %s dropped: %s", w.endpoint, frame, exc)
+            return
+        f.answers[w.endpoint] = (fitness, pose, msg.header)
+        f.bytes_in += sum(len(b) for b in frames)
+        w.answered += 1
+
+    #: control kinds from a worker (other than ``status``) and their handlers
+    _HANDLERS = {"ready": _on_ready, "refused": _on_refused, "leaving": _on_leaving, "ended": _on_ended,
+                 "heartbeat": _on_heartbeat, "result": _on_result}
 
     def _on_monitor(self, w: _Worker) -> None:
         from zmq.utils.monitor import recv_monitor_message
@@ -484,12 +570,17 @@ class Coordinator:
         if event == zmq.EVENT_DISCONNECTED:
             self._mark_lost(w, "disconnect")
         elif event == zmq.EVENT_HANDSHAKE_SUCCEEDED:
-            if w.state in ("connecting", "dead"):
+            if w.state in ("connecting", "dead") or (w.state == "refused" and w.handshake_failed):
+                w.state, w.handshake_failed = "connecting", False
                 self._send(w, "hello")
         else:
             self.counters["auth_failures"] += 1
-            w.reason = f"handshake failed ({zmq.Event(event).name}): keys not accepted?"
-            log.warning("worker %s: %s", w.endpoint, w.reason)
+            reason = HANDSHAKE_REASONS.get(event, f"handshake failed ({zmq.Event(event).name})")
+            if w.reason != reason:
+                log.warning("worker %s: %s", w.endpoint, reason)
+            w.reason = reason
+            if w.state in ("connecting", "dead"):
+                w.state, w.handshake_failed = "refused", True
 
     def _dispatch(self, f: _Flight, workers: list[str]) -> None:
         f.assignment = assign(self.config.swarms, workers)
@@ -505,20 +596,10 @@ class Coordinator:
             f.bytes_out += self._send(self._workers[e], "frame", fields, [f.center, *f.buffers])
 
     def _finish(self, f: _Flight, deadline_hit: bool) -> None:
+        """The frame is decided: hand its answers to the caller's thread (``_choose``)."""
         self._flight = None
-        best = min(f.answers, key=lambda e: f.answers[e][0])
-        fitness, pose, _ = f.answers[best]
-        missing = tuple(e for e in f.assignment if e not in f.answers)
-        for e in missing:
-            self._workers[e].missing += 1
-        answers = tuple(_answer(e, fit, h) for e, (fit, _, h) in f.answers.items())
-        evaluations = sum(a.evaluations for a in answers)
-        report = ClusterFrame(frame=f.frame, answered=tuple(e for e in f.assignment if e in f.answers),
-                              missing=missing, assignment=tuple(f.assignment.items()), best_worker=best,
-                              wait_ms=(time.monotonic() - f.sent_at) * 1e3, deadline_hit=deadline_hit,
-                              bytes_out=f.bytes_out, bytes_in=f.bytes_in, answers=answers, resent=f.resent)
-        self.frames.append(report)
-        f.reply.put(ClusterStep(pose=pose, fitness=fitness, evaluations=evaluations, report=report))
+        f.deadline_hit, f.decided_at = deadline_hit, time.monotonic()
+        f.reply.put(f)
 
     def _check_flight(self, now: float) -> None:
         f = self._flight
@@ -585,13 +666,19 @@ class Coordinator:
                 self._send(w, "hello")
                 w.last_sent = now
         if not self._setup_done.is_set():
-            states = [w.state for w in self._workers.values()]
+            silent = now - self._started > c.connect_timeout_s
+            for w in self._workers.values():
+                if w.state == "connecting" and silent and not w.reason:
+                    w.reason = f"no answer within {c.connect_timeout_s:g} s (nothing listening there, or unreachable)"
+            # settled: set up, refused, or silent past the connect timeout
+            settled = [w.state in ("ready", "refused") or (w.state == "connecting" and silent)
+                       for w in self._workers.values()]
             grace = min(5.0, c.setup_timeout_s)
-            if all(s in ("ready", "refused") for s in states) and any(s == "ready" for s in states):
+            if all(settled):
                 self._setup_done.set()
             elif self._first_ready is not None and now - self._first_ready > grace:
                 self._setup_done.set()
-            elif now - self._started > c.setup_timeout_s or all(s == "refused" for s in states):
+            elif now - self._started > c.setup_timeout_s:
                 self._setup_done.set()
 
     def _io_loop(self) -> None:
@@ -648,3 +735,89 @@ class Coordinator:
             if self._flight is not None:
                 self._flight.reply.put(ClusterError(f"coordinator I/O failed: {exc}"))
             self._setup_done.set()
+
+
+def probe(endpoints: Sequence[str], keys=None, timeout_s: float = 30.0,
+          context: zmq.Context | None = None) -> dict[str, str | None]:
+    """Ask each worker for its status as a coordinator would: ``{endpoint: None}`` for one
+    that answered, else why it cannot be used (refused our key, wrong protocol, no answer
+    within ``timeout_s``). Returns as soon as every worker has answered or failed its
+    handshake; nothing else is sent."""
+    ctx = context or zmq.Context.instance()
+    out: dict[str, str | None] = {}
+    socks, monitors = {}, {}
+    poller = zmq.Poller()
+    try:
+        for e in endpoints:
+            sock = ctx.socket(zmq.DEALER)
+            sock.setsockopt(zmq.LINGER, 0)
+            sock.setsockopt(zmq.MAXMSGSIZE, MAX_HEADER_BYTES)
+            sock.setsockopt(zmq.RECONNECT_IVL, 100)
+            if keys is not None:
+                keys.make_client(sock)
+            monitors[e] = sock.get_monitor_socket(zmq.EVENT_HANDSHAKE_SUCCEEDED | zmq.EVENT_HANDSHAKE_FAILED_AUTH
+                                                  | zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL
+                                                  | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL)
+            sock.connect(e)
+            socks[e] = sock
+            poller.register(sock, zmq.POLLIN)
+            poller.register(monitors[e], zmq.POLLIN)
+        by = {**{s: (e, False) for e, s in socks.items()}, **{m: (e, True) for e, m in monitors.items()}}
+        end = time.monotonic() + timeout_s
+        while len(out) < len(socks) and time.monotonic() < end:
+            for sock, _ in poller.poll(max(1, int(min(0.2, end - time.monotonic()) * 1000))):
+                e, is_monitor = by[sock]
+                if is_monitor:
+                    from zmq.utils.monitor import recv_monitor_message
+
+                    event = recv_monitor_message(sock)["event"]
+                    if event == zmq.EVENT_HANDSHAKE_SUCCEEDED:
+                        socks[e].send_multipart(pack("hello", ""), flags=zmq.NOBLOCK)
+                    elif e not in out:
+                        out[e] = HANDSHAKE_REASONS.get(event, f"handshake failed ({zmq.Event(event).name})")
+                    continue
+                frames = sock.recv_multipart()
+                if e in out:
+                    continue
+                try:
+                    msg = unpack(frames, TO_COORDINATOR, MAX_HEADER_BYTES)
+                    if msg.kind != "status":
+                        raise ProtocolError(f"answered a hello with {msg.kind!r}")
+                    _check_status(msg.header)
+                    out[e] = None
+                except ProtocolError as exc:
+                    out[e] = f"wrong protocol ({exc})"
+        for e in socks:
+            out.setdefault(e, f"no answer within {timeout_s:g} s (nothing listening there, or unreachable)")
+        return {e: out[e] for e in endpoints}
+    finally:
+        for m in monitors.values():
+            m.close(0)
+        for sock in socks.values():
+            sock.close(0)
+
+
+@dataclass(frozen=True)
+class WorkerSet:
+    """Worker daemons for a ``Tracker``: ``Tracker(..., remote=on_workers(endpoints, keys=...))``.
+
+    Called by the tracker with ``(cameras, body, config, backgrounds, preprocess, score)``,
+    it opens a ``Coordinator`` session on ``endpoints``.
+    """
+
+    endpoints: tuple[str, ...]
+    keys: object = None
+    insecure: bool = False
+
+    def __call__(self, cameras, body, config, backgrounds, preprocess, score) -> Coordinator:
+        return Coordinator(self.endpoints, cameras, body, config, backgrounds=backgrounds, preprocess=preprocess,
+                           keys=self.keys, insecure=self.insecure, score=score)
+
+
+def on_workers(endpoints: Sequence[str], keys=None, insecure: bool = False) -> WorkerSet:
+    """The sub-swarms of a ``Tracker`` on the worker daemons at ``endpoints`` (e.g.
+    ``["tcp://10.0.0.2:5601"]``); keys: ``swarmcap.net.security.ClientKeys`` for CURVE;
+    insecure: allow plain TCP beyond loopback."""
+    if isinstance(endpoints, str):
+        endpoints = [endpoints]
+    return WorkerSet(tuple(endpoints), keys, insecure)
