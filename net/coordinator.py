@@ -151,6 +151,22 @@ def _answer(worker: str, fitness: float, h: dict) -> WorkerAnswer:
                         exchange_s=number(ex, "s", 0.0))
 
 
+def session_fields(cameras, body, config, preprocess=None) -> dict:
+    """The header fields of a ``session`` message: pose layout, settings, seed, rig."""
+    c = config.cluster
+    fields = {"layout": pose_layout_id(), "dim": LAYOUT.size, "swarm": asdict(config.swarm_config()),
+              "fitness": asdict(config.fitness), "scale": float(config.scale), "seed": int(config.seed),
+              "sigma": [float(s) for s in config.sigma], "send": c.send, "window": int(c.window),
+              "lockstep": bool(c.lockstep), "lockstep_wait_ms": float(c.lockstep_wait_ms),
+              "heartbeat_s": float(c.heartbeat_s), "timeout_s": float(c.timeout_s),
+              **compact.rig_fields(cameras, body)}
+    if c.send == "images":
+        from ..vision.preprocess import PreprocessConfig
+
+        fields["preprocess"] = asdict(preprocess or PreprocessConfig())
+    return fields
+
+
 def _check_status(h: dict) -> None:
     """A worker's status must name its bests port, host and key sanely: peers get them."""
     import re
@@ -238,21 +254,10 @@ class Coordinator:
         # what a worker sends: a JSON header and at most one pose; nothing larger is received
         self.max_frame_bytes = max(MAX_HEADER_BYTES, 8 * LAYOUT.size)
         self.max_bytes = min(int(self.cluster.max_message_mb * 1024 * 1024), MAX_HEADER_BYTES + 8 * LAYOUT.size)
-        swarm = asdict(config.swarm_config())
-        fields = {"layout": pose_layout_id(), "dim": LAYOUT.size, "swarm": swarm, "fitness": asdict(config.fitness),
-                  "scale": float(config.scale), "seed": int(config.seed), "sigma": [float(s) for s in config.sigma],
-                  "send": self.cluster.send, "window": int(self.cluster.window),
-                  "lockstep": bool(self.cluster.lockstep), "lockstep_wait_ms": float(self.cluster.lockstep_wait_ms),
-                  "heartbeat_s": float(self.cluster.heartbeat_s), "timeout_s": float(self.cluster.timeout_s),
-                  **compact.rig_fields(cameras, body)}
+        self._session_fields = session_fields(cameras, body, config, preprocess)
         self._session_buffers: list[bytes] = []
-        if self.cluster.send == "images":
-            from swarmcap.vision.preprocess import PreprocessConfig
-
-            fields["preprocess"] = asdict(preprocess or PreprocessConfig())
-            if backgrounds is not None:
-                self._session_buffers = [compact._png(b) for b in backgrounds]
-        self._session_fields = fields
+        if self.cluster.send == "images" and backgrounds is not None:
+            self._session_buffers = [compact._png(b) for b in backgrounds]
         self._ctx = context or zmq.Context()
         self._own_ctx = context is None
         self._workers: dict[str, _Worker] = {}
@@ -626,6 +631,10 @@ class Coordinator:
             self._finish(f, deadline_hit=bool(alive))
             return
         if not f.answers and not alive:
+            if not ready and not self._hopeful():
+                self._flight = None
+                f.reply.put(ClusterError(f"frame {f.frame}: no worker can answer any more ({self._describe()})"))
+                return
             if ready and f.attempt + 1 < MAX_ATTEMPTS:
                 log.warning("frame %d: no answer can come from %s; sending it to %s", f.frame,
                             ", ".join(f.assignment), ", ".join(ready))
@@ -644,6 +653,11 @@ class Coordinator:
         f.resent = True
         f.answers.clear()
         self._dispatch(f, ready)
+
+    def _hopeful(self) -> bool:
+        """Whether a worker not ready now may still be (reconnecting, setting up, or busy for a while)."""
+        return any(w.state in ("connecting", "setup", "dead") or (w.state == "refused" and w.reason.startswith("busy"))
+                   for w in self._workers.values())
 
     def _describe(self) -> str:
         return "; ".join(f"{e}: {w.state}{' (' + w.reason + ')' if w.reason else ''}" for e, w in self._workers.items())

@@ -1,0 +1,81 @@
+"""A stage imports only the stages before it (read from the source with ``ast``, so that
+an import inside a function counts as much as one at the top).
+
+Stages in order: world, mocap, vision, fitness, swarm, track, net (``swarmcap.net``,
+the cluster), lab, export, calibrate, app. ``swarmcap/__init__.py``, the public facade,
+may import any of them.
+"""
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+STAGES = ("world", "mocap", "vision", "fitness", "swarm", "track", "net", "lab", "export", "calibrate", "app")
+#: stages that must never import the cluster code
+BEFORE_NET = STAGES[:STAGES.index("net")]
+
+
+def _modules():
+    """(stage, dotted module name, path) of every module of the stages."""
+    for path in sorted((ROOT / "engine").rglob("*.py")):
+        rel = path.relative_to(ROOT / "engine")
+        if len(rel.parts) < 2 or rel.parts[0] not in STAGES:
+            continue
+        yield rel.parts[0], "swarmcap." + ".".join(rel.with_suffix("").parts), path
+    for path in sorted((ROOT / "net").rglob("*.py")):
+        rel = path.relative_to(ROOT / "net")
+        yield "net", "swarmcap.net." + ".".join(rel.with_suffix("").parts), path
+
+
+def imported(module: str, path: Path) -> set[str]:
+    """Absolute names of every module ``path`` imports (relative imports resolved)."""
+    package = module.rsplit(".", 1)[0] if path.name != "__init__.py" else module.removesuffix(".__init__")
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[:len(base) - node.level + 1]
+                name = ".".join(base + ([node.module] if node.module else []))
+            else:
+                name = node.module or ""
+            out.add(name)
+            out |= {f"{name}.{a.name}" for a in node.names}
+    return out
+
+
+def _stage_of(name: str) -> str | None:
+    parts = name.split(".")
+    if len(parts) >= 2 and parts[0] == "swarmcap" and parts[1] in STAGES:
+        return parts[1]
+    return None
+
+
+def test_the_import_resolver_sees_relative_and_nested_imports(tmp_path):
+    f = tmp_path / "mod.py"
+    f.write_text("from ..net import coordinator\ndef g():\n    from swarmcap.net.worker import main\n")
+    got = imported("swarmcap.track.mod", f)
+    assert "swarmcap.net" in got and "swarmcap.net.worker" in got
+
+
+@pytest.mark.parametrize("stage", STAGES)
+def test_a_stage_imports_only_the_stages_before_it(stage):
+    order = {s: i for i, s in enumerate(STAGES)}
+    bad = []
+    for s, module, path in _modules():
+        if s != stage:
+            continue
+        for name in imported(module, path):
+            target = _stage_of(name)
+            if target is not None and order[target] > order[stage]:
+                bad.append(f"{path.relative_to(ROOT)} imports {name}")
+    assert not bad, "\n".join(sorted(set(bad)))
+
+
+def test_no_stage_before_net_imports_the_cluster():
+    bad = [f"{path.relative_to(ROOT)} imports {name}" for s, module, path in _modules() if s in BEFORE_NET
+           for name in imported(module, path) if _stage_of(name) == "net"]
+    assert not bad, "\n".join(sorted(set(bad)))
