@@ -49,8 +49,13 @@ def _namespaces_unavailable() -> str | None:
     return None
 
 
-_REASON = _namespaces_unavailable()
-pytestmark = pytest.mark.skipif(_REASON is not None, reason=f"no network namespaces: {_REASON}")
+@pytest.fixture(scope="module")
+def namespaces():
+    """Skips the module's tests, with the reason, where namespaces cannot be made (checked
+    when a test runs, not while pytest collects)."""
+    reason = _namespaces_unavailable()
+    if reason is not None:
+        pytest.skip(f"no network namespaces: {reason}")
 
 
 class DelayProxy:
@@ -116,7 +121,7 @@ class DelayProxy:
 
 
 @pytest.fixture
-def hosts():
+def hosts(namespaces):
     """``HOSTS`` namespaces on a bridge; yields (bridge address, [(namespace, address)])."""
     tag = f"{os.getpid() % 100000}{random.randrange(100):02d}"[-6:]
     net = f"10.{random.randrange(100, 250)}.{random.randrange(1, 250)}"
@@ -186,3 +191,16 @@ def test_workers_on_three_hosts_with_keys_and_a_slow_link(hosts, lab_walk_dir, t
             proxy.close()
         codes = [stop_worker(w) for w in workers]
     assert codes == [0] * HOSTS, [w.stderr()[-1500:] for w in workers]
+
+
+def test_collecting_this_module_makes_no_namespace(tmp_path):
+    """pytest collecting the module runs no ``ip`` command: namespaces are made by fixtures."""
+    calls = tmp_path / "calls"
+    spy = tmp_path / "ip"
+    spy.write_text(f'#!/bin/sh\necho "$@" >> {calls}\nexit 1\n')
+    spy.chmod(0o755)
+    env = {**os.environ, "PATH": f"{tmp_path}{os.pathsep}{os.environ.get('PATH', '')}"}
+    proc = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q", "-p", "no:cacheprovider", __file__],
+                          env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert not calls.exists(), calls.read_text()
