@@ -109,10 +109,10 @@ class NodeKeys:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "NodeKeys":
-        check_private(path)
         public, secret = _certificate(path)
         if not secret:
             raise KeyFileError(f"{path}: has no secret key; give the .key_secret file made by `swarmcap keys`")
+        check_private(path)
         return cls(public=public, secret=secret, source=str(path))
 
     @property

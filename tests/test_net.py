@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 import zmq
 
+from swarmcap.world.pose import LAYOUT
+
 from swarmcap.net import compact
 from swarmcap.net.exchange import ZmqExchange
 from swarmcap.net.protocol import (BEST_TOPIC, TO_WORKER, VERSION, ProtocolError, decode, encode, pack,
@@ -98,7 +100,7 @@ def test_exchange_keeps_its_session_layout_and_window_and_counts_the_rest():
     rogue_port = rogue.bind_to_random_port("tcp://127.0.0.1")
     b.connect(f"tcp://127.0.0.1:{rogue_port}")
     try:
-        pose = np.arange(D, dtype=float)
+        pose = LAYOUT.clip(np.arange(D, dtype=float))          # inside the joint limits (others are dropped)
         # PUB/SUB joins asynchronously: publish until the subscription is live
         assert _wait_for(lambda: (a.publish(0, 5, pose, 0.3), b.collect(1, 5))[1] != [])
         got = b.collect(1, 5)
