@@ -1,8 +1,8 @@
 """The coordinator: one estimate per frame from sub-swarms running on worker daemons.
 
 ``Tracker(cameras, body, config, remote=on_workers(["tcp://h1:5601", ...]))`` hands its
-frames to a ``Coordinator``, a ``swarmcap.track.subswarm_set.SubSwarmSet``. It opens a session on every worker (cameras, body, settings, seed), then
-per frame spreads the ``config.swarms`` sub-swarm ids over the workers that are up,
+frames to a ``Coordinator``, a ``swarmcap.track.subswarm_set.SubSwarmSet``. It opens a
+session on every worker (cameras, body, settings, seed), then per frame spreads the ``config.swarms`` sub-swarm ids over the workers that are up,
 sends each of them the observation (compact, see ``swarmcap.net.compact``) or the
 images with the re-diversification centre, and returns the best of the answers that
 arrived before the deadline (``config.cluster.deadline_ms`` after sending; the first

@@ -3,8 +3,8 @@
     swarmcap worker --bind tcp://0.0.0.0:5601 --key worker.key_secret --allow allowed/
 
 A coordinator (``swarmcap track --workers ...``, or ``swarmcap.Tracker(...,
-remote=swarmcap.net.on_workers([...]))``) connects to ``--bind`` and opens a session: cameras, body, settings, seed. Then, frame
-after frame, it sends the observation (or the images), the re-diversification centre
+remote=swarmcap.net.on_workers([...]))``) connects to ``--bind`` and opens a session:
+cameras, body, settings, seed. Then, frame after frame, it sends the observation (or the images), the re-diversification centre
 and the ids of the sub-swarms this worker runs for that frame. The worker optimises
 them on its own OpenCL fitness, publishing its bests on ``--publish`` (PUB) as it goes
 and folding in its peers' bests from their PUB sockets whenever they have arrived,
@@ -767,7 +767,8 @@ def build_parser() -> argparse.ArgumentParser:
     lim.add_argument("--max-camera-height", type=int, dest="max_camera_height",
                      help=f"pixels, full-size height of each camera (default {_WORKER['max_camera_height']})")
     lim.add_argument("--max-threads", type=int, dest="max_threads",
-                     help=f"preprocess threads a session (send = images) may ask for (default {_WORKER['max_threads']})")
+                     help="preprocess threads a session (send = images) may ask for "
+                          f"(default {_WORKER['max_threads']})")
     p.add_argument("--config", help="TOML file with a [worker] table (under the command line, over the defaults)")
     p.add_argument("-v", "--verbose", action="store_true", help="log each session")
     return p

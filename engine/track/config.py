@@ -120,8 +120,9 @@ class ClusterConfig:
     worker, the coordinator) counts as gone; connect_timeout_s: a worker that has not
     answered (no handshake, no status) this many seconds after the start is reported as
     unusable ("no answer"); one that refuses our key or speaks another protocol is known
-    at once; setup_timeout_s: longest wait for a reachable worker to set up a session; send: "observation" (compact silhouettes and edge distances,
-    computed once by the coordinator) or "images" (PNG; every worker runs the observation
+    at once; setup_timeout_s: longest wait for a reachable worker to set up a session;
+    send: "observation" (compact silhouettes and edge distances, computed once by the
+    coordinator) or "images" (PNG; every worker runs the observation
     pipeline); compress: "zlib" deflates the observation; window: frames ahead of a
     worker's current frame whose bests it keeps; max_message_mb: larger messages are
     dropped; lockstep: every exchange waits (up to lockstep_wait_ms) for the bests of
@@ -149,8 +150,8 @@ class ClusterConfig:
             raise ValueError(f"cluster.compress must be one of {COMPRESSIONS}, got {self.compress!r}")
         if not isinstance(self.lockstep, bool):
             raise ValueError(f"cluster.lockstep must be true or false, got {self.lockstep!r}")
-        for name in ("deadline_ms", "heartbeat_s", "timeout_s", "connect_timeout_s", "setup_timeout_s", "max_message_mb",
-                     "lockstep_wait_ms"):
+        for name in ("deadline_ms", "heartbeat_s", "timeout_s", "connect_timeout_s", "setup_timeout_s",
+                     "max_message_mb", "lockstep_wait_ms"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0):
                 raise ValueError(f"cluster.{name} must be a positive number, got {v!r}")
