@@ -292,6 +292,7 @@ class ZmqExchange:
     # ---------------------------------------------------------------- internals
     def _advance(self, frame: int) -> None:
         if frame > self._current:
+            self._peers_lost()             # once a frame: disconnects (and cut connections) are counted
             self._current = frame
             self._round, self._publishing = -1, False
             self._gone = set()
@@ -302,7 +303,6 @@ class ZmqExchange:
 
     def _drain(self) -> None:
         stats = self.stats
-        self._peers_lost()
         while True:
             try:
                 frames = self._sub.recv_multipart(flags=zmq.NOBLOCK, copy=True)
