@@ -56,6 +56,23 @@ def _inflate(buf: bytes, compress: str, size: int, what: str) -> bytes:
 
 
 # ---------------------------------------------------------------- observation
+def _quantise(edge_distance: np.ndarray, step: float) -> np.ndarray:
+    """Edge distances ``(V, H, W)`` px as 8-bit steps of ``step`` px (saturating at 255)."""
+    q = np.empty(np.shape(edge_distance), np.uint8)
+    np.clip(np.rint(np.asarray(edge_distance) * np.float32(1.0 / step)), 0, 255, out=q, casting="unsafe")
+    return q
+
+
+def as_received(obs, d_max: float):
+    """The ``Observation`` a worker decodes from ``encode_observation(obs, d_max)``, made
+    here without the round trip: the silhouettes are sent losslessly, so only the edge
+    distances change (to their 8-bit steps)."""
+    from dataclasses import replace
+
+    step = edge_step(d_max)
+    return replace(obs, edge_distance=_quantise(obs.edge_distance, step).astype(np.float32) * np.float32(step))
+
+
 def encode_observation(obs, d_max: float, compress: str = "none") -> tuple[dict, list[bytes]]:
     """``(fields, buffers)`` of an ``Observation``: silhouettes and 8-bit edge distances."""
     if compress not in COMPRESSIONS:
@@ -63,8 +80,7 @@ def encode_observation(obs, d_max: float, compress: str = "none") -> tuple[dict,
     V, H, W = obs.silhouette.shape
     bits = np.packbits(np.asarray(obs.silhouette) != 0, axis=-1)
     step = edge_step(d_max)
-    q = np.empty((V, H, W), np.uint8)
-    np.clip(np.rint(np.asarray(obs.edge_distance) * np.float32(1.0 / step)), 0, 255, out=q, casting="unsafe")
+    q = _quantise(obs.edge_distance, step)
     fields_ = {"views": V, "height": H, "width": W, "scale": float(obs.scale), "edge_step": step,
                "compress": compress}
     return fields_, [_deflate(bits.tobytes(), compress), _deflate(q.tobytes(), compress)]

@@ -360,8 +360,8 @@ class Coordinator:
         self._wake()
         seen = None
         if self._score is not None and self.cluster.send == "observation":
-            # decoded while the workers optimise: the very observation they score on
-            seen = compact.decode_observation(data, buffers, self.cameras, self.config.fitness.d_max)
+            # made while the workers optimise: the very observation they score on
+            seen = compact.as_received(observation, self.config.fitness.d_max)
         out = reply.get()
         if isinstance(out, Exception):
             raise out

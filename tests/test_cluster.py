@@ -80,6 +80,9 @@ def test_three_workers_give_one_estimate_per_frame(take, workers):
         assert sum(a.evaluations for a in r.answers) == 120 * 9
     assert np.mean(result.errors) < 60.0, result.errors
     assert summary["frames_with_missing_worker"] == 0 and summary["late_answers"] == 0
+    # every chosen answer was scored again here, and honest workers' claims held up
+    assert summary["rescored"] == take.frame_count and summary["fitness_mismatches"] == 0
+    assert summary["answers_outside_limits"] == 0 and summary["unusable"] == {}
     # each worker shared bests with the others, and none of them was dropped as bad
     for endpoint, info in summary["per_worker"].items():
         ex = info["worker"]["exchange"]

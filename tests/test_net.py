@@ -251,3 +251,25 @@ def test_keys_and_bind_rules(tmp_path):
         check_bind("tcp://0.0.0.0:5601", None, None, insecure=False)
     with pytest.raises(KeyFileError, match="--key needs --allow"):
         check_bind("tcp://127.0.0.1:5601", keys, None, insecure=False)
+
+
+def test_as_received_is_the_observation_a_worker_decodes(four_cameras):
+    """The coordinator re-scores answers on ``as_received(obs)``: it must equal the decoded one exactly."""
+    from swarmcap.vision.observation import Observation
+    from swarmcap.vision.preprocess import pack_bits_fast
+
+    rng = np.random.default_rng(3)
+    cams = four_cameras.scaled(0.25)
+    W, H = cams[0].size
+    sil = (rng.random((4, H, W)) < 0.3).astype(np.uint8)
+    edt = (rng.random((4, H, W)) * 20).astype(np.float32)
+    obs = Observation(silhouette=sil, silhouette_bits=pack_bits_fast(sil),
+                      silhouette_area=np.count_nonzero(sil.reshape(4, -1), axis=1).astype(np.int64),
+                      edge_distance=edt, cameras=cams, scale=0.25)
+    data, bufs = compact.encode_observation(obs, 12.0, "zlib")
+    got = compact.decode_observation(data, bufs, four_cameras, 12.0)
+    mine = compact.as_received(obs, 12.0)
+    assert np.array_equal(mine.edge_distance, got.edge_distance) and mine.edge_distance.dtype == np.float32
+    assert np.array_equal(mine.silhouette, got.silhouette)
+    assert np.array_equal(mine.silhouette_bits, got.silhouette_bits)
+    assert np.array_equal(mine.silhouette_area, got.silhouette_area)
