@@ -63,12 +63,29 @@ def _keys(args: argparse.Namespace) -> int:
     return 0
 
 
+def _without_landmarks(config, take):
+    """Settings for sub-swarms on workers: the compact observation they receive carries
+    silhouettes and edges, not landmarks, so f3 is left out (masks stay in the silhouettes)."""
+    from ..track.whole_take import for_take
+
+    config = for_take(config, take)
+    ev = config.evidence
+    if not ev.keypoints:
+        return config
+    kind = "masks" if ev.masks else "background"
+    logging.getLogger("swarmcap").warning("on workers the landmarks are not used (evidence %s instead of %s): the "
+                                          "observation sent to them holds silhouettes and edges", kind, ev.kind)
+    return config.with_(evidence=replace(ev, kind=kind))
+
+
 def _track(args: argparse.Namespace) -> int:
     from ..world.take import load_take
     from ..track.whole_take import TrackRun
 
     config = tracker_config_from_args(args)
     take = load_take(args.take, calibration=args.calibration)
+    if args.workers or args.local_workers:
+        config = _without_landmarks(config, take)
     extra = {}
     if args.calibration:
         extra["calibration"] = str(Path(args.calibration).resolve())
