@@ -286,7 +286,7 @@ def test_demo_prints_accuracy_and_speed_and_draws(tmp_path, capsys):
     assert any(p.startswith("overlay_") for p in pictures)
     assert {"parsec_overlay_0000.png", "parsec_overlay_0001.png"} <= set(pictures)   # the real PARSEC frames
     assert "PARSEC sequenceB" in out
-    assert "Pose2Sim balancing trial" in out and "started by search" in out and "re-initialisations" in out
+    assert "Pose2Sim balancing trial" in out and "started by landmarks" in out and "re-initialisations" in out
     assert "real_overlay_0000.png" in pictures                                   # the real videos, from nothing
     import cv2
 

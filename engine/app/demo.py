@@ -69,8 +69,9 @@ def run_demo(out: Path, frames: int | None = None, seed: int = 0, take_frames: i
         print(f"  frame {i}: f(x) {a:.3f} at the start pose, {b:.3f} tracked; {c:.1%} of limb points on the masks")
     from .real_pictures import real_pictures
 
-    print("Pose2Sim balancing trial (real, 4 videos at 60 fps, no plate, no start pose): learning the background, "
-          "finding the person, tracking with RAPSO 300x20 at 272x480", flush=True)
+    print("Pose2Sim balancing trial (real, 4 videos at 60 fps, no plate, no start pose; the default evidence, the "
+          "person's masks and landmarks): learning the background, finding the person, tracking with RAPSO 300x20 "
+          "at 272x480", flush=True)
     r = real_pictures(out / "real", pictures, _png, seed=seed, frames=real_frames)
     ms = r["ms"]
     print(f"  {r['frames']} frames, started by {r['start']}; 12 limb joints against Pose2Sim's markerless reference "
