@@ -59,6 +59,8 @@ def _track_process(take: str, out: str, frames: int, scale: float, args, serial:
         cmd += ["--evidence", evidence]
     if init:
         cmd += ["--init", init]
+    if getattr(args, "config", None):
+        cmd += ["--config", args.config]
     shutil.rmtree(out, ignore_errors=True)
     t0 = time.perf_counter()
     done = subprocess.run(cmd, capture_output=True, text=True, env=os.environ.copy())
@@ -164,7 +166,8 @@ def _recording(args, work: str) -> int:
                     vals = [s_[key] for s_ in summaries if s_.get(key) is not None]
                     return float(np.median(vals)) if vals else None
 
-                rows.append({"recording": folder.name, "evidence": evidence, "scale": scale, "pipeline": mode,
+                rows.append({"recording": folder.name, "evidence": evidence, "config": args.config, "scale": scale,
+                             "pipeline": mode,
                              "repeats": args.repeats, "algorithm": args.algorithm, "particles": args.particles,
                              "iterations": args.iterations, "summary_wall_ms": float(np.median(walls)),
                              "summary_wall_ms_runs": walls, "summary_read_ms": med("read"),
@@ -198,6 +201,7 @@ def main(argv: list[str] | None = None) -> int:
                                       "swarmcap script), as a baseline in the same run")
     p.add_argument("--recording", help="end to end: a recording folder (e.g. the bundled Pose2Sim trial) "
                                         "instead of a lab take")
+    p.add_argument("--config", help="end to end: a TOML of tracker settings for every run")
     p.add_argument("--evidence", default="background",
                    help="end to end on --recording: comma-separated --evidence settings (default background)")
     p.add_argument("--repeats", type=int, default=2, help="passes over the frames")

@@ -266,6 +266,24 @@ def t_person(r: Results, prefix: str) -> str:
                 r, prefix, "person.json", command="python -m swarmcap.bench.person --json bench/results/person.json"))
 
 
+def t_frame_recording(r: Results, prefix: str) -> str:
+    """The real trial end to end with each evidence setting, the same run (and with refresh = 2)."""
+    rows = []
+    files = ["frame_e2e_evidence.json", "frame_e2e_evidence_refresh2.json"]
+    for name in files:
+        for x in r(name)["rows"]:
+            setting = x["evidence"] + ((" (baseline of the refresh = 2 run)" if x["evidence"] == "background"
+                                        else " (refresh = 2)") if x.get("config") else "")
+            rows.append([setting, x["pipeline"], f"{x['summary_wall_ms']:.1f}", f"{x['summary_read_ms']:.1f}",
+                         f"{x['summary_observation_ms']:.1f}", f"{x['summary_optimisation_ms']:.1f}"])
+    return (table(["evidence", "pipeline", "wall ms/frame", "read", "observation + person", "optimisation"], rows)
+            + "\n\nMedians over the 100 frames of one whole `swarmcap track` process each (from the reference start, "
+              "RAPSO 300x20 at 1/4 scale); each file's rows ran one after the other in one run.\n"
+            + source(r, prefix, *files, command="python -m swarmcap.bench.frame --end-to-end --recording "
+                     "engine/data/pose2sim_balancing --evidence background,all --repeats 1 --scales 4 "
+                     "[--config bench/results/refresh2.toml] --json FILE"))
+
+
 def t_kernels_f3(r: Results, prefix: str) -> str:
     """The fitness with and without the landmark term f3, the same run."""
     ev = {(x["resolution"], str(x["w3"])): x for x in r("kernels_f3.json")["rows"] if x["stage"] == "evaluate"}
@@ -507,7 +525,8 @@ def t_headline(r: Results, prefix: str) -> str:
 TABLES: dict[str, Callable[[Results, str], str]] = {
     "headline": t_headline, "takes": t_takes, "accuracy": t_accuracy, "accuracy_rapso": t_accuracy_rapso,
     "rapso_readings": t_rapso_readings, "swarms": t_swarms, "edge_tuning": t_edge_tuning, "arms_band": t_arms_band,
-    "real": t_real, "real_joints": t_real_joints, "person": t_person, "kernels_f3": t_kernels_f3, "parsec": t_parsec, "parsec_tracked": t_parsec_tracked, "kernels": t_kernels, "frame_e2e": t_frame_e2e, "frame_e2e_loaded": t_frame_e2e_loaded, "cpu": t_cpu,
+    "real": t_real, "real_joints": t_real_joints, "person": t_person, "kernels_f3": t_kernels_f3,
+    "frame_recording": t_frame_recording, "parsec": t_parsec, "parsec_tracked": t_parsec_tracked, "kernels": t_kernels, "frame_e2e": t_frame_e2e, "frame_e2e_loaded": t_frame_e2e_loaded, "cpu": t_cpu,
     "cluster_speed": t_cluster_speed, "cluster_accuracy": t_cluster_accuracy, "cluster_model": t_cluster_model,
     "iou": t_iou,
 }
