@@ -323,44 +323,48 @@ class Tracker:
         ``(best, fitness, evaluations, recovery)`` with recovery "", "kept", "adopted" or
         "swapped" (the limb-swap check of every frame first)."""
         recovery = ""
-        if self.monitor.config.enabled and getattr(obs, "keypoints", None) is not None:
-            found = self._landmark_recovery(obs, best, best_fitness)
+        if not self.monitor.config.enabled:
+            return best, best_fitness, evaluations, recovery
+        terms = None
+        if getattr(obs, "keypoints", None) is not None:
+            _, terms = self.fitness.evaluate(obs, best[None], terms=True)
+            found = self._landmark_recovery(obs, best, best_fitness, terms.keypoint[0])
             if found is not None:
                 self.monitor.reset()
                 return found[0], found[1], evaluations + 1, "adopted"
-        # the landmarks tell left from right themselves: the swap check is for silhouettes alone
-        if self.monitor.config.enabled and self.monitor.config.swaps and getattr(obs, "keypoints", None) is None:
+        elif self.monitor.config.swaps:
+            # the landmarks tell left from right themselves: the swap check is for silhouettes alone
             best, best_fitness, spent, which = self.check_swaps(obs, best, best_fitness)
             evaluations += spent
             recovery = "swapped" if which else ""
-        if self.monitor.config.enabled:
+        if terms is None:
             _, terms = self.fitness.evaluate(obs, best[None], terms=True)
-            self._best_terms = (obs, best.copy(), terms)
-            if self.monitor.should_search(best_fitness, terms.coverage[0]):
-                found = self.search(obs, around=best, body=self.body)
-                recovery = recovery or "kept"
-                if found is not None:
-                    evaluations += found.evaluations
-                    if found.best.fitness < best_fitness:
-                        best, best_fitness, recovery = found.best.pose.copy(), found.best.fitness, "adopted"
-                        self.monitor.reset()
-                log.info("frame %d: fit degraded; searched for the person: %s", self.frame, recovery)
+        self._best_terms = (obs, best.copy(), terms)
+        if self.monitor.should_search(best_fitness, terms.coverage[0]):
+            found = self.search(obs, around=best, body=self.body)
+            recovery = recovery or "kept"
+            if found is not None:
+                evaluations += found.evaluations
+                if found.best.fitness < best_fitness:
+                    best, best_fitness, recovery = found.best.pose.copy(), found.best.fitness, "adopted"
+                    self.monitor.reset()
+            log.info("frame %d: fit degraded; searched for the person: %s", self.frame, recovery)
         return best, best_fitness, evaluations, recovery
 
-    def _landmark_recovery(self, obs, best: np.ndarray, best_fitness: float):
-        """When the model and the landmarks disagree (f3's per-view agreement under
-        ``[evidence] disagree`` on average), the pose fitted to this frame's triangulated
-        landmarks, if it fits better: ``(pose, fitness)``, else None."""
-        _, terms = self.fitness.evaluate(obs, best[None], terms=True)
-        k = terms.keypoint[0]
-        k = k[np.isfinite(k)]
+    def _landmark_recovery(self, obs, best: np.ndarray, best_fitness: float, agreement: np.ndarray):
+        """When the model and the landmarks disagree (the estimate's per-view agreement
+        ``(V,)``, f3's term, under ``[evidence] disagree`` on average), the pose fitted to this
+        frame's triangulated landmarks, if it fits better: ``(pose, fitness)``, else None."""
+        k = agreement[np.isfinite(agreement)]
         if len(k) < 2 or float(np.mean(k)) >= self.config.evidence.disagree:
             return None
         from ..world.ik import inverse_kinematics
         from ..world.triangulate import triangulate
 
-        tri = triangulate(obs.cameras, obs.keypoints.astype(np.float64), obs.keypoint_weight, max_error_px=12.0)
-        from .landmark_start import joints_from_keypoints
+        from .landmark_start import MAX_ERROR_PX, joints_from_keypoints
+
+        tri = triangulate(obs.cameras, obs.keypoints.astype(np.float64), obs.keypoint_weight,
+                          max_error_px=MAX_ERROR_PX)
 
         joints = joints_from_keypoints(tri.points, self.fitness.keypoint_map)
         if np.isfinite(joints[:, 0]).sum() < 6:

@@ -97,8 +97,8 @@ class EvidenceConfig:
 
     @property
     def learned(self) -> bool:
-        """Whether the person models run at all."""
-        return self.kind != "background"
+        """Whether the person models run at all (``"auto"`` only once ``resolved``)."""
+        return self.masks or self.keypoints
 
 
 def grow_kernel(config: EvidenceConfig, long_side: int) -> np.ndarray | None:
@@ -114,7 +114,7 @@ def fuse(person: np.ndarray, subtracted: np.ndarray | None, config: EvidenceConf
          kernel: np.ndarray | None, out: np.ndarray) -> None:
     """Write into ``out`` ``(H, W)`` uint8 0/1 the silhouette of one view from the person's
     mask ``person`` ``(H, W)`` float in [0, 1] and the subtraction ``subtracted`` ``(H, W)``
-    uint8 0/1 (None without a plate), by ``config.fusion``."""
+    uint8 0/1 (None without a plate; it may be ``out`` itself), by ``config.fusion``."""
     if person.shape != out.shape:
         raise ValueError(f"person mask is {person.shape} but the view is {out.shape}")
     core = (person > config.threshold).astype(np.uint8)

@@ -314,11 +314,9 @@ class Preprocessor:
             cv2.resize(mask, view.size, dst=view.mask, interpolation=cv2.INTER_AREA)
             cv2.threshold(view.mask, 127, 1, cv2.THRESH_BINARY, dst=sil)
         elif person is not None:
-            subtracted = None
             if view.bg is not None:
-                self._subtract(small, view, sil)
-                subtracted = sil.copy()
-            fuse(person, subtracted, self.evidence, self._grow, sil)
+                self._subtract(small, view, sil)       # fused in place
+            fuse(person, sil if view.bg is not None else None, self.evidence, self._grow, sil)
         elif view.bg is not None:
             self._subtract(small, view, sil)
         else:
