@@ -100,6 +100,8 @@ def _track(args: argparse.Namespace) -> int:
         take.body = load_body(args.body)
         extra["body"] = str(Path(args.body).resolve())
     out = Path(args.out)
+    if not (args.workers or args.local_workers) and _several_people(args, take, config):
+        return _track_people(args, take, config, out, extra)
     from ..track.smoothing import Smoothing
 
     run = TrackRun(out, take, config, frames=args.frames, extra_settings=extra, smoothing=Smoothing.parse(args.smooth),
@@ -143,6 +145,54 @@ def _track(args: argparse.Namespace) -> int:
         print(f"wrote {out / 'poses.csv'}, {out / 'summary.json'} and {out / 'cluster.csv'}")
     else:
         print(f"wrote {out / 'poses.csv'} and {out / 'summary.json'}")
+    return 0
+
+
+def _several_people(args: argparse.Namespace, take, config) -> bool:
+    """Whether to track several people: ``--people N`` (N > 1), or ``[people] count = 0`` and
+    more than one found (``swarmcap.track.people_run.count_people``)."""
+    from ..track.people_run import count_people
+
+    if args.people is not None:
+        if args.people < 1:
+            raise ValueError(f"--people must be 1 or more, got {args.people}")
+        config_people = args.people
+    else:
+        config_people = config.people.count
+    if config_people == 1:
+        return False
+    if config_people > 1:
+        return True
+    n, how = count_people(take, config, progress=not args.quiet)
+    print(f"{n} {'person' if n == 1 else 'people'} found ({how['source']})", flush=True)
+    for view in how.get("unexplained_views", []):
+        print(f"note: foreground in {view} that no person explains (someone seen by too few cameras to be tracked)")
+    return n > 1
+
+
+def _track_people(args: argparse.Namespace, take, config, out: Path, extra: dict) -> int:
+    """``swarmcap track`` with several people (``swarmcap.track.people_run``)."""
+    from dataclasses import replace
+
+    from ..track.people_folder import write_people_run
+    from ..track.people_run import track_people
+
+    if args.people is not None:
+        config = config.with_(people=replace(config.people, count=args.people, max=max(config.people.max, args.people)))
+    result = track_people(take, config, frames=args.frames, progress=not args.quiet, device=args.device)
+    write_people_run(out, take, config, result, frames=args.frames, extra_settings=extra)
+    summary = result.summary()
+    print(f"{len(summary['people'])} people over {result.frames} frames, "
+          f"{_ms(summary['ms_per_frame']['wall'])} ms/frame end to end")
+    for p in summary["people"]:
+        line = f"person {p['id']}: frames {p['first_frame']}-{p['last_frame']}, {p['height_mm']:.0f} mm tall"
+        err = p.get("error")
+        if err and err.get("mean_mm") is not None:
+            line += f", joint error {err['mean_mm']:.1f} ± {err['std_mm']:.1f} mm (worst frame {err['max_mm']:.1f})"
+        print(line)
+    if summary["identity_swaps"] is not None:
+        print(f"identity swaps: {summary['identity_swaps']}")
+    print(f"wrote {out / 'poses.csv'}, {out / 'summary.json'} and a folder per person ({out / 'person0'}, ...)")
     return 0
 
 
@@ -228,6 +278,8 @@ def _track_arguments(t: argparse.ArgumentParser) -> None:
     t.add_argument("--connect-timeout", type=float, dest="connect_timeout",
                    help="seconds to wait for a silent worker before it counts as unusable (default 30; a worker that "
                         "refuses our key is known at once); with no usable worker the command exits with code 3")
+    t.add_argument("--people", type=int, help="people to track (default: [people] count, 0 = find them in the "
+                                              "visual hull, at most [people] max)")
     t.add_argument("--smooth", default="none", help="smoothing of poses.csv: none (default: the raw estimates) or "
                                                     "butterworth:CUTOFF_HZ (zero-phase, order 4, at the take's fps)")
     t.add_argument("--max-gap", type=int, help="in poses.csv, fill gaps of untracked frames up to this many frames "

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -70,10 +71,24 @@ def _margin(config: TrackerConfig, size: tuple[int, int]) -> int:
     return max(1, int(round(config.background.margin_px * max(size) / 1920.0)))
 
 
+#: the last plates learned, by recording and settings: counting the people and then
+#: tracking one learns them once (they are deterministic)
+_LEARNED: dict = {}
+
+
 def learn_plates(take: Take, config: TrackerConfig, progress: bool = False):
     """Plates from frames sampled over the whole recording: the median, then the hull
     passes. Returns the samples, the plates, the last pass' person masks ``(K, V, H, W)``
     (None without hull passes) and the report."""
+    key = (str(Path(take.path).resolve()), take.frame_count, tuple(take.cameras.names), config.scale,
+           config.background, config.preprocess)
+    if key not in _LEARNED:
+        _LEARNED.clear()
+        _LEARNED[key] = _learn_plates(take, config, progress)
+    return _LEARNED[key]
+
+
+def _learn_plates(take: Take, config: TrackerConfig, progress: bool = False):
     bcfg = config.background
     count = take.frame_count
     frames = np.unique(np.round(np.linspace(0, count - 1, min(bcfg.samples, count))))

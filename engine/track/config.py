@@ -72,12 +72,13 @@ def _section_classes() -> dict[str, type]:
     from ..vision.evidence import EvidenceConfig
     from ..vision.preprocess import PreprocessConfig
     from .auto_init import InitConfig
+    from .find_people import PeopleConfig
     from .quality import WarningsConfig
     from .recovery import RecoveryConfig
 
     return {"preprocess": PreprocessConfig, "background": BackgroundConfig, "init": InitConfig,
             "recovery": RecoveryConfig, "cluster": ClusterConfig, "warnings": WarningsConfig,
-            "evidence": EvidenceConfig}
+            "evidence": EvidenceConfig, "people": PeopleConfig}
 
 
 def _section(name: str, table: Mapping[str, Any]):
@@ -87,7 +88,7 @@ def _section(name: str, table: Mapping[str, Any]):
     return cls(**values)
 
 
-SECTIONS = ("preprocess", "background", "init", "recovery", "cluster", "warnings", "evidence")
+SECTIONS = ("preprocess", "background", "init", "recovery", "cluster", "warnings", "evidence", "people")
 
 
 #: SwarmConfig fields that the [tracker] table owns.
@@ -183,6 +184,7 @@ class TrackerConfig:
     cluster: Any = field(default_factory=lambda: _section("cluster", _defaults().get("cluster", {})))
     warnings: Any = field(default_factory=lambda: _section("warnings", _defaults().get("warnings", {})))
     evidence: Any = field(default_factory=lambda: _section("evidence", _defaults().get("evidence", {})))
+    people: Any = field(default_factory=lambda: _section("people", _defaults().get("people", {})))
 
     def __post_init__(self) -> None:
         # f3's exponent is [evidence] w3 where landmarks are used and 0 (the kernels built

@@ -1,0 +1,176 @@
+"""Finding everyone in a frame: the person-sized blobs of the visual hull.
+
+From one frame's silhouettes (every person's foreground, ``(V, H, W)``):
+
+1. The hull (``swarmcap.vision.carving.VoxelGrid``): a voxel counts when every camera that
+   sees it puts it on the silhouette (all but one when that finds nobody), and at least
+   all but one camera do; so someone seen by fewer cameras (a bystander at the edge of two
+   views) makes no blob.
+2. Its 6-connected blobs, each a candidate person when it holds at least ``min_volume``
+   litres and stands at least ``min_height`` mm tall (small blobs are noise or the ghosts
+   that the silhouettes of two people carve between them).
+3. Two people who stand close share one blob. Their trunks do not: the blob's voxels in
+   the trunk band (``trunk_band`` of its height, under the arms held out at the shoulders)
+   are split into 2D floor-plane components, eroded until they come apart; a blob with two
+   or more trunks is cut between them, each voxel going to the nearest trunk.
+
+The foreground that no blob explains, in views where it is larger than a person would be
+at ``min_area`` of the image, is reported per view (``PeopleScan.unexplained``): someone
+seen by too few cameras to be tracked.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from ..vision.carving import VoxelGrid
+from .auto_init import PersonHull
+
+
+
+@dataclass(frozen=True)
+class PeopleConfig:
+    """The ``[people]`` settings.
+
+    count: people to track; 0 finds them (at most ``max``); 1 is the single-person
+    tracker. max: the most people tracked at once. min_volume: smallest hull blob taken for
+    a person (litres); min_height: its smallest height (mm). trunk_band: the fraction of a
+    blob's height (from its bottom) that holds the trunks when two people share a blob, and
+    trunk_gap the least distance (mm) between two trunks' centres (an arm swung out of the
+    band is nearer).
+    rescan: frames between looks for people who enter (0: never); leave: frames in a row
+    without a hull blob under a person before their track ends. min_area: share of a view
+    that unexplained foreground must cover to be reported.
+    """
+
+    count: int = 0
+    max: int = 4
+    voxel: float = 60.0
+    min_volume: float = 40.0
+    min_height: float = 1000.0
+    trunk_band: tuple[float, float] = (0.55, 0.72)
+    trunk_gap: float = 350.0
+    rescan: int = 10
+    leave: int = 5
+    min_area: float = 0.002
+
+    def __post_init__(self) -> None:
+        if self.count < 0 or self.max < 1:
+            raise ValueError(f"people: count must be >= 0 and max >= 1, got count {self.count}, max {self.max}")
+        if self.count > self.max:
+            raise ValueError(f"people: count ({self.count}) is over max ({self.max})")
+        if min(self.voxel, self.min_volume, self.min_height, self.trunk_gap) <= 0:
+            raise ValueError("people: voxel, min_volume, min_height and trunk_gap must be > 0")
+        lo, hi = self.trunk_band
+        if not 0 <= lo < hi <= 1:
+            raise ValueError(f"people: trunk_band must be two fractions 0 <= lo < hi <= 1, got {self.trunk_band!r}")
+        if self.rescan < 0 or self.leave < 1:
+            raise ValueError("people: rescan must be >= 0 and leave >= 1")
+
+
+@dataclass(frozen=True)
+class PeopleScan:
+    """What one frame's hull holds: the person blobs (largest first), and per view ``(V,)``
+    the share of the image under foreground that no blob explains (0 where none is larger
+    than ``min_area``)."""
+
+    hulls: list[PersonHull]
+    unexplained: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def count(self) -> int:
+        return len(self.hulls)
+
+
+def _trunk_labels(points: np.ndarray, voxel: float, band: tuple[float, float], gap: float) -> tuple[np.ndarray, int]:
+    """Per voxel of one blob ``(M, 3)``: the index of its nearest trunk, and the number of
+    trunks found (1 when the blob has one)."""
+    z0, z1 = points[:, 2].min(), points[:, 2].max()
+    h = z1 - z0
+    sel = (points[:, 2] >= z0 + band[0] * h) & (points[:, 2] <= z0 + band[1] * h)
+    if sel.sum() < 4:
+        return np.zeros(len(points), int), 1
+    xy = points[sel, :2]
+    lo = xy.min(axis=0)
+    ij = np.round((xy - lo) / voxel).astype(int)
+    grid = np.zeros(tuple(ij.max(axis=0) + 3), np.uint8)
+    grid[ij[:, 0] + 1, ij[:, 1] + 1] = 1
+    # a person's trunk is at least ~200 mm across: erode by up to 2 voxels until they part
+    labels, n = ndimage.label(grid)
+    for _ in range(2):
+        if n >= 2:
+            break
+        grid = ndimage.binary_erosion(grid).astype(np.uint8)
+        labels, n = ndimage.label(grid)
+    if n < 2:
+        return np.zeros(len(points), int), 1
+    sizes = ndimage.sum_labels(grid, labels, np.arange(1, n + 1))
+    # a trunk slice holds at least 40 % of the largest one's cells, and lies ``gap`` from the others
+    order = [k + 1 for k in np.argsort(-sizes) if sizes[k] >= 0.4 * sizes.max()]
+    centres: list[np.ndarray] = []
+    for k in order:
+        c = (np.argwhere(labels == k).mean(axis=0) - 1) * voxel + lo
+        if all(np.linalg.norm(c - o) >= gap for o in centres):
+            centres.append(c)
+    if len(centres) < 2:
+        return np.zeros(len(points), int), 1
+    centres = np.array(centres)
+    d = np.linalg.norm(points[:, None, :2] - centres[None], axis=2)
+    return np.argmin(d, axis=1), len(centres)
+
+
+def find_people(grid: VoxelGrid, silhouettes: np.ndarray, config: PeopleConfig) -> PeopleScan:
+    """The people of one frame's silhouettes ``(V, H, W)`` (non-zero = foreground), found
+    as described in the module docstring; blobs larger first, at most ``config.max``."""
+    sil = np.asarray(silhouettes)
+    hulls: list[PersonHull] = []
+    # strict carving first (every camera that sees a voxel): the ghosts between people are
+    # smaller; all but one camera when that finds nobody (a hole in one view's silhouette)
+    for misses in (0, 1):
+        labels, n = ndimage.label(grid.occupancy(sil, misses=misses))
+        flat = labels.reshape(-1)
+        for k in range(1, n + 1):
+            pts = grid.centres[flat == k]
+            if len(pts) * grid.voxel ** 3 / 1e6 < config.min_volume:
+                continue
+            owner, trunks = _trunk_labels(pts, grid.voxel, config.trunk_band, config.trunk_gap)
+            for t in range(trunks):
+                part = PersonHull(pts[owner == t], grid.voxel, misses)
+                if part.volume_litres >= config.min_volume and part.height + grid.voxel >= config.min_height:
+                    hulls.append(part)
+        if hulls:
+            break
+    hulls.sort(key=lambda h: -len(h.points))
+    hulls = hulls[: config.max]
+    return PeopleScan(hulls, unexplained_share(grid, sil, hulls, config.min_area))
+
+
+def hull_mask(grid: VoxelGrid, hulls: list[PersonHull]) -> np.ndarray:
+    """``(X, Y, Z)`` bool: the voxels of the given blobs."""
+    occ = np.zeros(len(grid.centres), bool)
+    if hulls:
+        pts = np.concatenate([h.points for h in hulls])
+        lower = grid.centres.min(axis=0)
+        ijk = np.round((pts - lower) / grid.voxel).astype(int)
+        occ[np.ravel_multi_index(ijk.T, grid.shape)] = True
+    return occ.reshape(grid.shape)
+
+
+def unexplained_share(grid: VoxelGrid, silhouettes: np.ndarray, hulls: list[PersonHull],
+                      min_area: float) -> np.ndarray:
+    """Per view ``(V,)``: the share of the image in foreground components that the blobs'
+    projection does not touch, counting only components over ``min_area`` of the image."""
+    cover = grid.cover(hull_mask(grid, hulls), margin_px=2)
+    out = np.zeros(len(silhouettes))
+    for v, s in enumerate(silhouettes):
+        fg = (np.asarray(s) > 0).astype(np.uint8)
+        n, lab, stats, _ = cv2.connectedComponentsWithStats(fg, connectivity=8)
+        if n <= 1:
+            continue
+        touched = np.unique(lab[cover[v] & (fg > 0)])
+        free = [c for c in range(1, n) if c not in touched and stats[c, cv2.CC_STAT_AREA] >= min_area * fg.size]
+        out[v] = sum(stats[c, cv2.CC_STAT_AREA] for c in free) / fg.size
+    return out

@@ -1,0 +1,404 @@
+"""Tracking everyone in a take: find the people, start each, track them together, score.
+
+``track_people`` is the library call behind ``swarmcap track --people``:
+
+1. **Plates** as for one person (``swarmcap.track.bootstrap.learn_plates``) when the take
+   brings none.
+2. **Who is there.** The take's own start joints when it has one per person (the lab's
+   ``init.csv`` and ``people/person<k>/init.csv``); otherwise the people of frame 0's hull
+   (``swarmcap.track.find_people``), each started on their own blob: from their landmarks
+   with the learned evidence, else by the heading search, with a body scaled to the blob.
+   ``[people] count`` (``--people N``) keeps the N largest.
+3. **Tracking together** (``swarmcap.track.people_tracker.PeopleTracker``). Every
+   ``[people] rescan`` frames the hull is looked at again: a blob that no tracked person
+   explains starts a new track (a new id), and a person without a blob under them for
+   ``[people] leave`` looks in a row ends theirs.
+4. **Identity** against ground truth where the take has it for every person: per frame the
+   tracks are matched to the true people (least total joint error); a track whose match
+   changes from the frame before counts one identity swap.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..vision.carving import VoxelGrid
+from ..world.body import Body, default_body, fit_body
+from ..world.joints_csv import read_joints_csv
+from ..world.pose import JOINT_INDEX, JOINT_NAMES, LAYOUT
+from ..world.take import Take
+from .config import TrackerConfig
+from .find_people import PeopleScan, find_people, hull_mask
+from .metrics import frame_errors, summarize
+from .people_tracker import PeopleTracker, body_masks
+from .tracker import FrameEstimate
+
+log = logging.getLogger(__name__)
+
+#: a track and a hull blob belong together when their floor positions are this close (mm)
+MATCH_MM = 600.0
+#: a blob whose projection lies this much on tracked bodies in every view is a ghost
+GHOST_SHARE = 0.6
+
+
+@dataclass
+class PersonResult:
+    """One person's track: ``frames`` ``(T,)`` of the take where they were tracked, poses
+    ``(T, D)``, joints ``(T, 15, 3)`` mm, fitness ``(T,)``, ms per frame, how they started."""
+
+    id: int
+    body: Body
+    start: dict
+    frames: list = field(default_factory=list)
+    estimates: list = field(default_factory=list)
+
+    def add(self, est: FrameEstimate) -> None:
+        self.frames.append(int(est.frame))
+        self.estimates.append(est)
+
+    @property
+    def poses(self) -> np.ndarray:
+        return np.array([e.pose for e in self.estimates]).reshape(-1, LAYOUT.size)
+
+    @property
+    def joints(self) -> np.ndarray:
+        return np.array([e.joints for e in self.estimates]).reshape(-1, len(JOINT_NAMES), 3)
+
+    @property
+    def fitness(self) -> np.ndarray:
+        return np.array([e.fitness for e in self.estimates], float)
+
+    def column(self, name: str) -> np.ndarray:
+        return np.array([getattr(e, name) for e in self.estimates], float)
+
+
+@dataclass
+class PeopleResult:
+    """Every person's track, the frames' wall time ``(T,)`` ms, the frame count, what the
+    hull scans reported, and (with ground truth for everyone) the identity check."""
+
+    people: list[PersonResult]
+    frames: int
+    wall_ms: np.ndarray
+    scans: list[dict] = field(default_factory=list)
+    identity: dict | None = None
+
+    def summary(self) -> dict:
+        out = {"frames": self.frames, "people": [], "ms_per_frame": {
+            "wall": float(np.median(self.wall_ms)) if len(self.wall_ms) else None,
+            "wall_mean": float(np.mean(self.wall_ms)) if len(self.wall_ms) else None,
+            "statistic": "median over frames (wall_mean: mean)",
+            "meaning": "wall: every person of one frame, end to end"}}
+        for p in self.people:
+            entry = {"id": p.id, "first_frame": p.frames[0] if p.frames else None,
+                     "last_frame": p.frames[-1] if p.frames else None, "frames": len(p.frames),
+                     "height_mm": float(p.body.height), "fitness_mean": float(p.fitness.mean()) if p.frames else None,
+                     "start": p.start}
+            if self.identity is not None and str(p.id) in self.identity["per_person"]:
+                entry["error"] = self.identity["per_person"][str(p.id)]
+            out["people"].append(entry)
+        out["identity_swaps"] = None if self.identity is None else self.identity["swaps"]
+        if self.identity is not None:
+            out["identity"] = {k: v for k, v in self.identity.items() if k != "per_person"}
+        out["scans"] = self.scans
+        return out
+
+
+# ---------------------------------------------------------------- starts
+
+def people_inits(take: Take) -> list[np.ndarray]:
+    """Start joints ``(15, 3)`` mm of each person the take names: its ``init.csv`` and the
+    lab's ``people/person<k>/init.csv``; [] without them."""
+    if take.init is None:
+        return []
+    from .bootstrap import start_joints
+
+    out = [start_joints(take)]
+    folder = Path(take.path) / "people"
+    while (path := folder / f"person{len(out)}" / "init.csv").exists():
+        track = read_joints_csv(path)
+        out.append(track.as_model_joints()[0])
+    return out
+
+
+def _hull_observation(observation, grid: VoxelGrid, scan: PeopleScan, k: int, margin_px: int = 3):
+    """``observation`` with its silhouette cut to blob ``k``'s projection, less the other
+    blobs' (the person alone, for their start)."""
+    from ..vision.observation import Observation
+
+    own = grid.cover(hull_mask(grid, [scan.hulls[k]]), margin_px=margin_px)
+    others = grid.cover(hull_mask(grid, [h for j, h in enumerate(scan.hulls) if j != k]), margin_px=0)
+    sil = observation.silhouette.astype(bool) & own & ~(others & ~grid.cover(hull_mask(grid, [scan.hulls[k]])))
+    return Observation.from_arrays(sil, observation.edge_distance, observation.cameras, observation.scale,
+                                   observation.keypoints, observation.keypoint_weight)
+
+
+def start_on_hull(tracker, images, observation, grid: VoxelGrid, scan: PeopleScan, k: int):
+    """``(body, pose, report)`` of the person on blob ``k``: from their landmarks when the
+    tracker has learned evidence, else the heading search; None when neither finds them."""
+    obs = _hull_observation(observation, grid, scan, k)
+    hull = scan.hulls[k]
+    where = {"hull_centre_mm": [float(v) for v in hull.centre], "hull_height_mm": float(hull.height),
+             "hull_litres": float(hull.volume_litres)}
+    if tracker.person is not None:
+        from .landmark_start import landmark_start
+
+        found = landmark_start(tracker, images, obs, None)
+        if not isinstance(found, str):
+            return found.body, found.pose, {**found.report, **where}
+        log.info("person on blob %d: no start from the landmarks (%s); searching", k, found)
+    found = tracker.search(obs, body=None)
+    if found is None:
+        return None
+    return found.body, found.best.pose, {"method": "search", "fitness": float(found.best.fitness), **where}
+
+
+def count_people(take: Take, config: TrackerConfig, progress: bool = False) -> tuple[int, dict]:
+    """How many people to track in ``take`` when ``[people] count`` is 0: one per start
+    in the take (the lab's ``people/person<k>/init.csv``), else the people of frame 0's hull
+    through the learned (or given) plates, at most ``[people] max``. Returns the number and
+    what it was read from."""
+    from .bootstrap import learn_plates, needs_plates
+    from .whole_take import for_take
+    from ..vision.preprocess import Preprocessor
+
+    config = for_take(config, take)
+    pcfg = config.people
+    inits = people_inits(take)
+    if inits:
+        return min(len(inits), pcfg.max), {"source": "start joints", "people": len(inits)}
+    plates = learn_plates(take, config, progress)[1] if needs_plates(take) else take.backgrounds()
+    with Preprocessor(take.cameras, scale=config.scale, backgrounds=plates, config=config.preprocess,
+                      evidence=config.evidence) as pre:
+        obs = pre.observe(take.images(0, scale=config.scale), take.masks(0))
+    grid = VoxelGrid.around_cameras(obs.cameras, voxel=pcfg.voxel)
+    scan = find_people(grid, obs.silhouette, pcfg)
+    seen = [cam.name for cam, u in zip(take.cameras, scan.unexplained) if u > 0]
+    if seen:
+        log.info("%s: foreground in %s that no hull blob explains: someone seen by too few cameras to be tracked",
+                 take.path, ", ".join(seen))
+    return max(1, scan.count), {"source": "frame 0's visual hull", "people": scan.count,
+                                "unexplained_views": seen}
+
+
+# ---------------------------------------------------------------- identity
+
+def identity_check(people: list[PersonResult], truth: list[np.ndarray], frames: int) -> dict:
+    """Tracks against ground truth ``[P]`` of ``(T, 15, 3)`` mm: per frame the assignment of
+    tracks to true people of least total mean joint error; each track's error against the
+    person it was first matched to, and the swaps (a track's match changing)."""
+    from scipy.optimize import linear_sum_assignment
+
+    index = {p.id: {f: i for i, f in enumerate(p.frames)} for p in people}
+    joints = {p.id: p.joints for p in people}
+    first: dict[int, int] = {}
+    last: dict[int, int] = {}
+    swaps, swap_frames = 0, []
+    errors: dict[int, list] = {p.id: [] for p in people}
+    for f in range(frames):
+        ids = [p.id for p in people if f in index[p.id]]
+        if not ids:
+            continue
+        cost = np.array([[np.nanmean(frame_errors(joints[i][index[i][f]][None], t[f][None]))
+                          if f < len(t) else np.inf for t in truth] for i in ids])
+        cost = np.where(np.isfinite(cost), cost, 1e9)
+        rows, cols = linear_sum_assignment(cost)
+        for r, c in zip(rows, cols):
+            i = ids[r]
+            first.setdefault(i, int(c))
+            if i in last and last[i] != c:
+                swaps += 1
+                swap_frames.append(f)
+            last[i] = int(c)
+            t = truth[first[i]]
+            errors[i].append(float(frame_errors(joints[i][index[i][f]][None], t[f][None])[0]) if f < len(t) else np.nan)
+    per = {str(i): {**summarize(np.array(e)), "truth_person": first.get(i)} for i, e in errors.items()}
+    return {"swaps": swaps, "swap_frames": swap_frames, "per_person": per,
+            "matched": {str(i): first.get(i) for i in errors}}
+
+
+# ---------------------------------------------------------------- the run
+
+def _near(track_xy: np.ndarray, hulls) -> int | None:
+    if not hulls:
+        return None
+    d = [float(np.linalg.norm(h.centre[:2] - track_xy)) for h in hulls]
+    k = int(np.argmin(d))
+    return k if d[k] < MATCH_MM else None
+
+
+def track_people(take: Take, config: TrackerConfig | None = None, frames: int | None = None,
+                 progress: bool = False, device: str | None = None, on_frame=None) -> PeopleResult:
+    """Track everyone in ``frames`` frames of ``take`` (see the module docstring).
+    ``on_frame(frame, {id: FrameEstimate})`` is called after every frame."""
+    from .bootstrap import learn_plates, needs_plates
+    from .whole_take import for_take
+
+    config = for_take(config or TrackerConfig(), take)
+    pcfg = config.people
+    count = take.frame_count if frames is None else min(int(frames), take.frame_count)
+    plates = None
+    if needs_plates(take):
+        _, plates, _, _ = learn_plates(take, config, progress)
+    else:
+        plates = take.backgrounds()
+    people = PeopleTracker(take.cameras, config, backgrounds=plates, device=device)
+    results: dict[int, PersonResult] = {}
+    scans: list[dict] = []
+    grid = VoxelGrid.around_cameras(take.cameras.scaled(config.scale), voxel=pcfg.voxel)
+    inits = people_inits(take)
+    want = pcfg.count or pcfg.max
+
+    def scan_frame(images, obs) -> PeopleScan:
+        return find_people(grid, obs.silhouette, pcfg)
+
+    def observe(images):
+        any_tracker = next(iter(people.trackers.values()), None)
+        if any_tracker is None:
+            from ..vision.preprocess import Preprocessor
+
+            pre = Preprocessor(take.cameras, scale=config.scale, backgrounds=plates, config=config.preprocess,
+                               evidence=config.evidence)
+            try:
+                return pre.observe(images, take.masks(0))
+            finally:
+                pre.close()
+        return any_tracker.preprocessor.observe(images, None)
+
+    def new_person(images, obs, scan, k, frame) -> bool:
+        pid = max(results, default=-1) + 1
+        probe = people.add(pid, default_body(), LAYOUT.rest, frame=frame)
+        started = start_on_hull(probe, images, obs, grid, scan, k)
+        if started is None:
+            people.remove(pid)
+            return False
+        body, pose, report = started
+        probe.set_body(body)
+        probe.start(pose=pose, frame=frame)
+        results[pid] = PersonResult(pid, body, {**report, "frame": frame})
+        log.info("frame %d: person %d found (%s), %.0f mm tall", frame, pid, report.get("method"), body.height)
+        return True
+
+    images0 = take.images(0, scale=config.scale)
+    people.start(0)
+    if inits:
+        for pid, joints in enumerate(inits[:want]):
+            named = {n: joints[i] for i, n in enumerate(JOINT_NAMES) if np.all(np.isfinite(joints[i]))}
+            body = fit_body(named).rounded()
+            from ..world.ik import inverse_kinematics
+
+            people.add(pid, body, inverse_kinematics(joints, body), frame=0)
+            results[pid] = PersonResult(pid, body, {"method": "start joints", "frame": 0})
+    else:
+        obs0 = observe(images0)
+        scan = scan_frame(images0, obs0)
+        scans.append({"frame": 0, "blobs": scan.count, "unexplained": [float(u) for u in scan.unexplained]})
+        for k in range(min(scan.count, want)):
+            new_person(images0, obs0, scan, k, 0)
+    census = Census(pcfg)
+    wall = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=count, unit="frame", desc=f"{len(results)} people, {take.path.name}")
+    try:
+        for f in range(count):
+            t0 = time.perf_counter()
+            images = images0 if f == 0 else take.images(f, scale=config.scale)
+            if not pcfg.count and census.due(f):
+                obs = observe(images)
+                scan = scan_frame(images, obs)
+                start, left = census.look(people, scan, grid, obs, f)
+                for pid in left:
+                    log.info("frame %d: person %d left (no hull blob near them %d looks in a row)", f, pid, pcfg.leave)
+                    people.remove(pid)
+                entered = [max(results) for k in start if len(people.ids) < pcfg.max and new_person(images, obs, scan, k, f)]
+                scans.append({"frame": f, "blobs": scan.count, "unexplained": [float(u) for u in scan.unexplained],
+                              "entered": entered, "left": left})
+            ests = people.step(images, take.masks(f))
+            for pid, est in ests.items():
+                results[pid].add(est)
+            wall.append((time.perf_counter() - t0) * 1e3)
+            if on_frame is not None:
+                on_frame(f, ests)
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+        people.close()
+    out = PeopleResult([results[k] for k in sorted(results)], count, np.array(wall), scans)
+    if len(take.people_truth) >= 1:
+        truth = [t.as_model_joints() for t in take.people_truth] if take.people_truth else []
+        out.identity = identity_check(out.people, truth, count)
+    elif take.ground_truth is not None:
+        out.identity = identity_check(out.people, [take.ground_truth.as_model_joints()], count)
+    return out
+
+
+class Census:
+    """Who enters and who leaves, from the hull looked at every ``[people] rescan`` frames.
+
+    A blob that no track is near (``MATCH_MM``) and that the tracked bodies do not explain
+    (a ghost that their silhouettes carve between them lies on them in every view) is a
+    candidate; it is looked at again on the next frames and becomes a person after
+    ``CONFIRM`` looks in a row. A track with no blob near it for ``[people] leave`` looks
+    in a row ends.
+    """
+
+    CONFIRM = 3
+
+    def __init__(self, config):
+        self.config = config
+        self.missed: dict[int, int] = {}
+        self.pending: list[tuple[np.ndarray, int]] = []
+
+    def due(self, frame: int) -> bool:
+        return bool(self.config.rescan) and frame > 0 and (bool(self.pending) or frame % self.config.rescan == 0)
+
+    def look(self, people: PeopleTracker, scan: PeopleScan, grid: VoxelGrid, obs, frame: int) -> tuple[list[int], list[int]]:
+        """The blobs (indices into ``scan.hulls``) to start people on, and the ids that left."""
+        used, left = set(), []
+        for pid in list(people.ids):
+            k = _near(np.asarray(people.trackers[pid].center()[:2], float), scan.hulls)
+            if k is None:
+                self.missed[pid] = self.missed.get(pid, 0) + 1
+                if self.missed[pid] >= self.config.leave:
+                    left.append(pid)
+            else:
+                self.missed[pid] = 0
+                used.add(k)
+        free = [k for k in range(scan.count) if k not in used and not self._ghost(people, scan, grid, obs, k)]
+        pending, start = [], []
+        for k in free:
+            xy = scan.hulls[k].centre[:2]
+            seen = max((n for p, n in self.pending if np.linalg.norm(p - xy) < MATCH_MM), default=0) + 1
+            if seen >= self.CONFIRM:
+                start.append(k)
+            else:
+                pending.append((xy, seen))
+        self.pending = pending
+        return start, left
+
+    @staticmethod
+    def _ghost(people: PeopleTracker, scan: PeopleScan, grid: VoxelGrid, obs, k: int) -> bool:
+        if not people.ids:
+            return False
+        import cv2
+
+        cams = obs.cameras
+        grow = max(2, int(round(4 * cams[0].size[0] / 480)))
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow + 1, 2 * grow + 1))
+        covered = np.zeros(obs.silhouette.shape, bool)
+        for pid in people.ids:
+            tr = people.trackers[pid]
+            covered |= body_masks(cams, tr.center(), tr.body)
+        covered = np.stack([cv2.dilate(c.astype(np.uint8), kernel) > 0 for c in covered])
+        cover = grid.cover(hull_mask(grid, [scan.hulls[k]]))
+        on = [(c & covered[v]).sum() / max(c.sum(), 1) for v, c in enumerate(cover)]
+        return min(on) > GHOST_SHARE

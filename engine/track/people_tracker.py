@@ -1,0 +1,177 @@
+"""Tracking several people at once: one swarm per person, the views explained jointly.
+
+    people = swarmcap.track.PeopleTracker(cameras, config, backgrounds=plates)
+    people.add(0, body0, pose=pose0)
+    people.add(1, body1, pose=pose1)
+    estimates = people.step(images)           # {person id: FrameEstimate}
+
+Each person has their own ``Tracker`` (swarm, body, fitness kernels, learned evidence from
+crops around their own pose, recovery). Per frame the people are optimised one after
+another, each against an observation made for them from the frame's foreground and the
+others' bodies, rasterised at their latest estimates (this frame's for those already
+done, the prediction for the others) in depth order per view:
+
+- where someone **nearer the camera** covers a pixel, the pixel is hidden: it counts
+  neither for nor against this person's model (``Observation.with_hidden``), so a person
+  behind another is not pulled towards the one in front;
+- where someone **farther away** covers a pixel that this person's prediction does not,
+  the pixel is theirs and leaves this person's silhouette;
+- the landmarks in the fitness are this person's own (from their crops).
+
+The others' bodies are fixed while one person's swarm searches, so they are rasterised
+once per person rather than once per particle: the same scores as drawing every body in
+the kernels for every particle, at a fraction of the cost.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import replace
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+from ..world.body import Body
+from ..world.cameras import CameraGroup
+from ..world.kinematics import forward_kinematics
+from ..world.pose import JOINT_INDEX
+from .config import TrackerConfig
+from .tracker import FrameEstimate, Tracker
+
+log = logging.getLogger(__name__)
+
+
+def body_masks(cameras: CameraGroup, pose: np.ndarray, body: Body) -> np.ndarray:
+    """The model's silhouettes ``(V, H, W)`` bool in ``cameras`` (the working scale)."""
+    from ..fitness.oracle import render_silhouettes
+
+    return render_silhouettes(cameras, pose, body) > 0
+
+
+def view_depths(cameras: CameraGroup, pose: np.ndarray, body: Body) -> np.ndarray:
+    """Distance ``(V,)`` mm of the body's pelvis from each camera along its axis."""
+    pelvis = forward_kinematics(pose, body).joints[0, JOINT_INDEX["pelvis"]]
+    return np.array([float(c.to_camera(pelvis[None])[0, 2]) for c in cameras])
+
+
+def explain(observation, person: int, masks: dict[int, np.ndarray], depths: dict[int, np.ndarray],
+            grow_px: int = 2):
+    """``observation`` for ``person`` with the others' bodies ``masks`` (id -> ``(V, H, W)``
+    bool, the person's own prediction among them) in the depth order ``depths`` (id -> ``(V,)``
+    mm): pixels of nearer people hidden, pixels of farther people (outside this person's
+    grown prediction) taken out of the silhouette. The observation itself when alone."""
+    others = [j for j in masks if j != person]
+    if not others:
+        return observation
+    V, H, W = observation.silhouette.shape
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow_px + 1, 2 * grow_px + 1))
+    own = np.stack([cv2.dilate(m.astype(np.uint8), kernel) > 0 for m in masks[person]])
+    hidden = np.zeros((V, H, W), bool)
+    claimed = np.zeros((V, H, W), bool)
+    for j in others:
+        for v in range(V):
+            if depths[j][v] < depths[person][v]:
+                hidden[v] |= cv2.dilate(masks[j][v].astype(np.uint8), kernel) > 0
+            else:
+                claimed[v] |= masks[j][v] & ~own[v]
+    from ..vision.observation import Observation
+
+    sil = observation.silhouette.astype(bool) & ~claimed
+    if not hasattr(Observation, "with_hidden"):
+        sil &= ~hidden
+    out = Observation.from_arrays(sil, observation.edge_distance, observation.cameras, observation.scale,
+                                  observation.keypoints, observation.keypoint_weight)
+    return out.with_hidden(hidden) if hasattr(out, "with_hidden") else out
+
+
+class PeopleTracker:
+    """Track several people in synchronised views (see the module docstring).
+
+    cameras: full-size ``CameraGroup``; config: ``TrackerConfig`` (every person's swarm,
+    fitness and evidence settings); backgrounds: per-camera plates; always_foreground:
+    per-camera masks of pixels the plates never saw; device: the OpenCL device.
+    """
+
+    def __init__(self, cameras: CameraGroup, config: TrackerConfig | None = None,
+                 backgrounds: Sequence[np.ndarray] | None = None, device: str | None = None,
+                 always_foreground: Sequence[np.ndarray] | None = None):
+        config = (config or TrackerConfig()).for_recording(backgrounds is not None)
+        if hasattr(config.fitness, "occlusion"):
+            config = config.with_(fitness=replace(config.fitness, occlusion=True))
+        self.config = config
+        self.cameras = cameras
+        self._backgrounds, self._device, self._always = backgrounds, device, always_foreground
+        self.trackers: dict[int, Tracker] = {}
+        self.frame = 0
+
+    @property
+    def ids(self) -> list[int]:
+        return sorted(self.trackers)
+
+    def add(self, person: int, body: Body, pose: np.ndarray, frame: int | None = None,
+            previous: np.ndarray | None = None) -> Tracker:
+        """Start tracking ``person`` (a new id) with ``body`` from ``pose`` ``(D,)`` before
+        ``frame`` (default: the next frame)."""
+        if person in self.trackers:
+            raise ValueError(f"person {person} is tracked already")
+        seed = self.config.seed + 7919 * int(person)      # each swarm its own random stream
+        t = Tracker(self.cameras, body, self.config.with_(seed=seed), backgrounds=self._backgrounds,
+                    device=self._device, always_foreground=self._always)
+        t.start(pose=pose, frame=self.frame if frame is None else frame, previous=previous)
+        self.trackers[person] = t
+        return t
+
+    def remove(self, person: int) -> None:
+        """End ``person``'s track."""
+        self.trackers.pop(person).close()
+
+    def start(self, frame: int) -> None:
+        """Set the next frame's index (before any ``add``)."""
+        self.frame = int(frame)
+
+    def _observations(self, images, masks):
+        """Per person the frame's observation before the others are explained away (with
+        learned evidence each their own: masks and landmarks from their crops; otherwise one,
+        shared)."""
+        ids = self.ids
+        first = self.trackers[ids[0]]
+        if first.person is None:
+            obs = first.preprocessor.observe(images, masks)
+            return {i: obs for i in ids}
+        return {i: self.trackers[i].observe(images, masks, frame=self.frame) for i in ids}
+
+    def step(self, images: Sequence[np.ndarray], masks: Sequence[np.ndarray] | None = None) -> dict[int, FrameEstimate]:
+        """Estimate every tracked person's pose in one synchronised frame; ``{id: FrameEstimate}``."""
+        if not self.trackers:
+            self.frame += 1
+            return {}
+        t0 = time.perf_counter()
+        observed = self._observations(images, masks)
+        obs_ms = (time.perf_counter() - t0) * 1e3 / len(observed)
+        cams = next(iter(observed.values())).cameras
+        poses = {i: self.trackers[i].center() for i in self.ids}
+        drawn = {i: body_masks(cams, poses[i], self.trackers[i].body) for i in self.ids}
+        depths = {i: view_depths(cams, poses[i], self.trackers[i].body) for i in self.ids}
+        out: dict[int, FrameEstimate] = {}
+        for i in self.ids:
+            t1 = time.perf_counter()
+            obs = explain(observed[i], i, drawn, depths)
+            est = self.trackers[i].step_observation(obs, observation_ms=obs_ms + (time.perf_counter() - t1) * 1e3)
+            tr = self.trackers[i]
+            drawn[i] = body_masks(cams, est.pose, tr.body)
+            depths[i] = view_depths(cams, est.pose, tr.body)
+            out[i] = est
+        self.frame += 1
+        return out
+
+    def close(self) -> None:
+        for t in self.trackers.values():
+            t.close()
+        self.trackers.clear()
+
+    def __enter__(self) -> "PeopleTracker":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
