@@ -9,14 +9,16 @@ From one frame's silhouettes (every person's foreground, ``(V, H, W)``):
 2. Its 6-connected blobs, each a candidate person when it holds at least ``min_volume``
    litres and stands at least ``min_height`` mm tall (small blobs are noise or the ghosts
    that the silhouettes of two people carve between them).
-3. Two people who stand close share one blob. Their trunks do not: the blob's voxels in
-   the trunk band (``trunk_band`` of its height, under the arms held out at the shoulders)
-   are split into 2D floor-plane components, eroded until they come apart; a blob with two
-   or more trunks is cut between them, each voxel going to the nearest trunk.
+3. Two people who stand close share one blob. Their heads do not, nor (less often, since
+   the cameras see less between them) their trunks: the blob's voxels in the head band
+   (``head_band`` of its height), else in the trunk band (``trunk_band``, under arms held
+   out at the shoulders), are split into 2D floor-plane components, eroded until they come
+   apart; a blob with two or more that lie ``trunk_gap`` apart is cut between them, each
+   voxel going to the nearest.
 
-The foreground that no blob explains, in views where it is larger than a person would be
-at ``min_area`` of the image, is reported per view (``PeopleScan.unexplained``): someone
-seen by too few cameras to be tracked.
+The foreground outside every blob's projection, in pieces over ``min_area`` of the image,
+is reported per view (``PeopleScan.unexplained``): someone seen by too few cameras to be
+tracked (or a shadow the plates do not know).
 """
 from __future__ import annotations
 
@@ -37,8 +39,9 @@ class PeopleConfig:
 
     count: people to track; 0 finds them (at most ``max``); 1 is the single-person
     tracker. max: the most people tracked at once. min_volume: smallest hull blob taken for
-    a person (litres); min_height: its smallest height (mm). trunk_band: the fraction of a
-    blob's height (from its bottom) that holds the trunks when two people share a blob, and
+    a person (litres); min_height: its smallest height (mm). head_band, trunk_band: the
+    fractions of a blob's height (from its bottom) that hold the heads and the trunks when
+    two people share a blob, and
     trunk_gap the least distance (mm) between two trunks' centres (an arm swung out of the
     band is nearer).
     rescan: frames between looks for people who enter (0: never); leave: frames in a row
@@ -51,6 +54,7 @@ class PeopleConfig:
     voxel: float = 60.0
     min_volume: float = 40.0
     min_height: float = 1000.0
+    head_band: tuple[float, float] = (0.86, 0.97)
     trunk_band: tuple[float, float] = (0.55, 0.72)
     trunk_gap: float = 350.0
     rescan: int = 10
@@ -64,9 +68,10 @@ class PeopleConfig:
             raise ValueError(f"people: count ({self.count}) is over max ({self.max})")
         if min(self.voxel, self.min_volume, self.min_height, self.trunk_gap) <= 0:
             raise ValueError("people: voxel, min_volume, min_height and trunk_gap must be > 0")
-        lo, hi = self.trunk_band
-        if not 0 <= lo < hi <= 1:
-            raise ValueError(f"people: trunk_band must be two fractions 0 <= lo < hi <= 1, got {self.trunk_band!r}")
+        for name in ("head_band", "trunk_band"):
+            lo, hi = getattr(self, name)
+            if not 0 <= lo < hi <= 1:
+                raise ValueError(f"people: {name} must be two fractions 0 <= lo < hi <= 1, got {getattr(self, name)!r}")
         if self.rescan < 0 or self.leave < 1:
             raise ValueError("people: rescan must be >= 0 and leave >= 1")
 
@@ -136,7 +141,9 @@ def find_people(grid: VoxelGrid, silhouettes: np.ndarray, config: PeopleConfig) 
             pts = grid.centres[flat == k]
             if len(pts) * grid.voxel ** 3 / 1e6 < config.min_volume:
                 continue
-            owner, trunks = _trunk_labels(pts, grid.voxel, config.trunk_band, config.trunk_gap)
+            owner, trunks = _trunk_labels(pts, grid.voxel, config.head_band, config.trunk_gap)
+            if trunks == 1:
+                owner, trunks = _trunk_labels(pts, grid.voxel, config.trunk_band, config.trunk_gap)
             for t in range(trunks):
                 part = PersonHull(pts[owner == t], grid.voxel, misses)
                 if part.volume_litres >= config.min_volume and part.height + grid.voxel >= config.min_height:
@@ -161,16 +168,16 @@ def hull_mask(grid: VoxelGrid, hulls: list[PersonHull]) -> np.ndarray:
 
 def unexplained_share(grid: VoxelGrid, silhouettes: np.ndarray, hulls: list[PersonHull],
                       min_area: float) -> np.ndarray:
-    """Per view ``(V,)``: the share of the image in foreground components that the blobs'
-    projection does not touch, counting only components over ``min_area`` of the image."""
+    """Per view ``(V,)``: the share of the image that is foreground outside the blobs'
+    projection, counting only connected pieces over ``min_area`` of the image (opened by
+    one pixel first, so that the rims of the people do not add up)."""
     cover = grid.cover(hull_mask(grid, hulls), margin_px=2)
     out = np.zeros(len(silhouettes))
+    kernel = np.ones((3, 3), np.uint8)
     for v, s in enumerate(silhouettes):
-        fg = (np.asarray(s) > 0).astype(np.uint8)
-        n, lab, stats, _ = cv2.connectedComponentsWithStats(fg, connectivity=8)
-        if n <= 1:
-            continue
-        touched = np.unique(lab[cover[v] & (fg > 0)])
-        free = [c for c in range(1, n) if c not in touched and stats[c, cv2.CC_STAT_AREA] >= min_area * fg.size]
-        out[v] = sum(stats[c, cv2.CC_STAT_AREA] for c in free) / fg.size
+        free = ((np.asarray(s) > 0) & ~cover[v]).astype(np.uint8)
+        free = cv2.morphologyEx(free, cv2.MORPH_OPEN, kernel)
+        n, _, stats, _ = cv2.connectedComponentsWithStats(free, connectivity=8)
+        areas = stats[1:, cv2.CC_STAT_AREA]
+        out[v] = areas[areas >= min_area * free.size].sum() / free.size
     return out

@@ -1,0 +1,237 @@
+"""Several people: finding them in the hull, explaining the views jointly, identity, the run folder."""
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarmcap.fitness.oracle import render_silhouettes
+from swarmcap.lab.synth import make_take
+from swarmcap.mocap import bundled
+from swarmcap.track.config import TrackerConfig
+from swarmcap.track.find_people import PeopleConfig, find_people
+from swarmcap.track.people_run import Census, PersonResult, identity_check, track_people
+from swarmcap.track.people_tracker import explain
+from swarmcap.vision.carving import VoxelGrid
+from swarmcap.vision.observation import Observation
+from swarmcap.vision.preprocess import Preprocessor
+from swarmcap.world.body import default_body
+from swarmcap.world.kinematics import rest_pose
+from swarmcap.world.take import load_take
+
+CMU = bundled("cmu_02_01/02_01.amc")
+FRAMES = 5
+
+
+@pytest.fixture(scope="module")
+def pair_dir(tmp_path_factory) -> Path:
+    """Five frames around the crossing of two people, 480x270."""
+    out = tmp_path_factory.mktemp("people") / "pair"
+    return make_take(CMU, out, frames=FRAMES, path="straight", scale=0.25, seed=2, progress=False, people=2)
+
+
+@pytest.fixture(scope="module")
+def pair(pair_dir):
+    return load_take(pair_dir)
+
+
+def _silhouettes(take, i):
+    with Preprocessor(take.cameras, scale=1.0, backgrounds=take.backgrounds()) as pre:
+        return pre.observe(take.images(i, scale=1.0))
+
+
+def test_finds_both_people_where_they_stand(pair):
+    obs = _silhouettes(pair, 0)
+    grid = VoxelGrid.around_cameras(obs.cameras, voxel=60)
+    scan = find_people(grid, obs.silhouette, PeopleConfig())
+    assert scan.count == 2
+    truth = np.array([t.as_model_joints()[0, 0, :2] for t in pair.people_truth])
+    found = np.array([h.centre[:2] for h in scan.hulls])
+    d = np.linalg.norm(found[:, None] - truth[None], axis=2)
+    assert sorted(np.argmin(d, axis=1)) == [0, 1] and d.min(axis=1).max() < 150
+    assert all(1400 < h.height < 2000 for h in scan.hulls)
+
+
+def test_someone_in_two_views_is_reported_not_tracked(pair):
+    obs = _silhouettes(pair, 0)
+    import cv2
+
+    grow = np.ones((7, 7), np.uint8)             # the mask's rim and the person's shadow go too
+    truth_masks = [cv2.dilate(m.astype(np.uint8), grow) > 0 for m in _person_masks(pair, 1, 0)]
+    sil = obs.silhouette.copy()
+    for v in (0, 1):                       # person 1 vanishes from two of the four views
+        sil[v][truth_masks[v]] = 0
+    grid = VoxelGrid.around_cameras(obs.cameras, voxel=60)
+    scan = find_people(grid, sil, PeopleConfig())
+    assert scan.count == 1
+    p0 = pair.people_truth[0].as_model_joints()[0, 0, :2]
+    assert np.linalg.norm(scan.hulls[0].centre[:2] - p0) < 150
+    # person 1 in the other two views is explained by nobody (in the first two, only their
+    # shadow on the floor is left)
+    u = scan.unexplained
+    assert min(u[2], u[3]) > 2 * max(u[0], u[1]) and min(u[2], u[3]) > 0.01
+
+
+def _person_masks(take, person, i):
+    import cv2
+
+    folder = Path(take.path) / ("truth_masks" if person == 0 else f"people/person{person}/truth_masks")
+    return [cv2.imread(str(folder / c.name / f"{i:06d}.png"), cv2.IMREAD_GRAYSCALE) > 0 for c in take.cameras]
+
+
+def _two_close(four_cameras, gap):
+    body = default_body()
+    a, b = rest_pose(default_body()), rest_pose(default_body())
+    a[:3] = (-gap / 2, 0, a[2])
+    b[:3] = (gap / 2, 0, b[2])
+    cams = four_cameras
+    sil = render_silhouettes(cams, a, body) | render_silhouettes(cams, b, body)
+    return cams, sil
+
+
+def test_two_people_in_one_blob_are_split_at_their_trunks(four_cameras):
+    cams, sil = _two_close(four_cameras, 480.0)
+    grid = VoxelGrid.around_cameras(cams, voxel=40)
+    split = find_people(grid, sil, PeopleConfig(voxel=40))
+    assert split.count == 2
+    xs = sorted(h.centre[0] for h in split.hulls)
+    assert xs[0] < -100 and xs[1] > 100
+    # without the trunk test (a gap wider than the room) they stay one blob
+    merged = find_people(grid, sil, PeopleConfig(voxel=40, trunk_gap=10000.0))
+    assert merged.count == 1
+
+
+def test_one_person_with_arms_out_is_not_split(four_cameras):
+    body = default_body()
+    pose = rest_pose(default_body())
+    from swarmcap.world.pose import LAYOUT
+
+    for name in ("shoulder_l_abd", "shoulder_r_abd"):        # arms held out to the sides
+        pose[LAYOUT.names.index(name)] = 1.4
+    sil = render_silhouettes(four_cameras, pose, body)
+    grid = VoxelGrid.around_cameras(four_cameras, voxel=40)
+    assert find_people(grid, sil, PeopleConfig(voxel=40)).count == 1
+
+
+def _obs(sil):
+    from swarmcap.world.cameras import Camera, CameraGroup
+
+    V, H, W = sil.shape
+    cams = CameraGroup(Camera.looking_at(f"c{v}", (W, H), (3000, 0, 1500), (0, 0, 1000), 300.0) for v in range(V))
+    return Observation.from_arrays(sil, np.ones(sil.shape, np.float32), cams, 1.0)
+
+
+def test_explain_hides_nearer_people_and_hands_farther_ones_pixels_over():
+    H, W = 40, 60
+    fg = np.zeros((2, H, W), bool)
+    fg[:, 10:30, 10:50] = True
+    me = np.zeros((2, H, W), bool)
+    me[:, 10:30, 10:30] = True
+    other = np.zeros((2, H, W), bool)
+    other[:, 10:30, 25:50] = True
+    obs = _obs(fg)
+    # view 0: the other is nearer (hides me where they overlap); view 1: farther (their pixels leave mine)
+    depths = {0: np.array([3000.0, 3000.0]), 1: np.array([2000.0, 4000.0])}
+    out = explain(obs, 0, {0: me, 1: other}, depths, grow_px=0)
+    sil = out.silhouette.astype(bool)
+    if getattr(out, "care_bits", None) is not None:
+        care = _unpack(out.care_bits, W, H)
+        assert not care[0][other[0]].any() and care[0][~other[0]].all()     # hidden where the nearer one is
+        assert care[1].all()                                                 # nothing hidden behind
+    assert not sil[0][other[0]].any()
+    # view 1: the farther person's own pixels are theirs; where they overlap my prediction, mine
+    assert not sil[1][other[1] & ~me[1]].any() and sil[1][me[1]].all()
+    # alone: the observation itself
+    assert explain(obs, 0, {0: me}, {0: depths[0]}) is obs
+
+
+def _unpack(bits, W, H):
+    V, words, rows = bits.shape
+    out = np.zeros((V, H, W), bool)
+    for x in range(W):
+        out[:, :, x] = (bits[:, x // 32, :H] >> (x % 32)) & 1
+    return out
+
+
+def _track(frames, joints):
+    p = PersonResult(0, default_body(), {})
+    from swarmcap.track.tracker import FrameEstimate
+
+    for f, J in zip(frames, joints):
+        p.add(FrameEstimate(frame=f, pose=rest_pose(default_body()), joints=J, fitness=0.1, observation_ms=0, optimisation_ms=0,
+                            evaluations=0))
+    return p
+
+
+def test_identity_check_counts_a_swap():
+    T = 10
+    a = np.zeros((T, 15, 3))
+    b = np.zeros((T, 15, 3))
+    b[..., 0] = 2000.0
+    t0, t1 = _track(range(T), a + 5), _track(range(T), b + 5)
+    t1.id = 1
+    clean = identity_check([t0, t1], [a, b], T)
+    assert clean["swaps"] == 0 and clean["per_person"]["0"]["mean_mm"] < 10
+    # from frame 6 the tracks follow each other's person
+    sa, sb = a.copy(), b.copy()
+    sa[6:], sb[6:] = b[6:], a[6:]
+    s0, s1 = _track(range(T), sa), _track(range(T), sb)
+    s1.id = 1
+    swapped = identity_check([s0, s1], [a, b], T)
+    assert swapped["swaps"] == 2 and swapped["swap_frames"] == [6, 6]
+    assert swapped["per_person"]["0"]["max_mm"] > 1000
+
+
+def test_census_confirms_a_newcomer_after_three_looks_and_ends_a_leaver():
+    from swarmcap.track.auto_init import PersonHull
+
+    class People:                      # no one tracked yet
+        ids: list = []
+
+    census = Census(PeopleConfig(rescan=5, leave=2))
+    hull = PersonHull(np.array([[1000.0, 0, 100], [1000.0, 0, 1700]]), 60.0, 0)
+    from swarmcap.track.find_people import PeopleScan
+
+    scan = PeopleScan([hull], np.zeros(4))
+    got = [census.look(People(), scan, None, None, f)[0] for f in (5, 6, 7)]
+    assert got == [[], [], [0]]
+    assert census.due(8) is False and census.due(10) is True
+
+
+def test_two_people_tracked_together(pair_dir):
+    take = load_take(pair_dir)
+    cfg = TrackerConfig().with_(scale=1.0, particles=120, iterations=8)
+    res = track_people(take, cfg, frames=FRAMES)
+    assert [p.id for p in res.people] == [0, 1]
+    assert all(len(p.frames) == FRAMES for p in res.people)
+    assert res.identity["swaps"] == 0
+    for pid in ("0", "1"):
+        err = res.identity["per_person"][pid]
+        assert err["truth_person"] == int(pid) and err["mean_mm"] < 45
+    again = track_people(take, cfg, frames=FRAMES)
+    assert all(np.array_equal(a.poses, b.poses) for a, b in zip(res.people, again.people))
+
+
+def test_track_command_writes_a_folder_per_person(pair_dir, tmp_path):
+    from swarmcap.app.cli import main
+    from swarmcap.export.run import load_run
+
+    out = tmp_path / "run"
+    assert main(["track", str(pair_dir), "--out", str(out), "--frames", "2", "--scale", "1", "--particles", "60",
+                 "--iterations", "4", "--quiet"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert [p["id"] for p in summary["people"]] == [0, 1] and summary["identity_swaps"] == 0
+    assert len({p["colour"] for p in summary["people"]}) == 2
+    rows = (out / "poses.csv").read_text().splitlines()
+    assert rows[0] == "frame,person,joint,x,y,z"
+    assert {r.split(",")[1] for r in rows[1:]} == {"0", "1"} and len(rows) == 1 + 2 * 2 * 15
+    for k in (0, 1):
+        run = load_run(out / f"person{k}")
+        assert run.joints.shape == (2, 15, 3) and run.poses is not None
+    one = tmp_path / "one"
+    assert main(["track", str(pair_dir), "--out", str(one), "--frames", "2", "--scale", "1", "--particles", "60",
+                 "--iterations", "4", "--people", "1", "--quiet"]) == 0
+    assert not (one / "person0").exists() and "people" not in json.loads((one / "summary.json").read_text())
