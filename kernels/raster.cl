@@ -28,6 +28,13 @@
  * kp:    (V, 16, 4) float  per view and keypoint: target u, v (px), weight w >= 0, 0.
  *        The point is projected like the spheres (project.h) with radius tol, so
  *        sigma_j = f_mean * tol / z_cam; a point with z_cam - tol < near counts 0.
+ * With SC_OCCLUSION (defined by the host only for a fitness built with occlusion on,
+ * so that the fitness without it compiles to the same code as before) one more:
+ * care:  (V, words, rows16) uint  care bits, laid out like sil: 1 = the pixel counts,
+ *        0 = hidden by someone in front.  Then the model area is popcount(model & care)
+ *        and the edge term the mean over the visible samples only (a sample is hidden
+ *        when the pixel nearest to it, round(x), round(y), is; samples off the image
+ *        stay visible and count 0), 0 when no sample is visible.
  */
 #include "common.h"
 #include "project.h"
@@ -46,6 +53,13 @@
 #define SC_TERMS 4
 #define SC_KP_PARAMS
 #define SC_KP_ARGS
+#endif
+#ifdef SC_OCCLUSION
+#define SC_OCC_PARAMS , __global const uint *care
+#define SC_OCC_ARGS , care
+#else
+#define SC_OCC_PARAMS
+#define SC_OCC_ARGS
 #endif
 
 #if defined(__clang__) && !defined(SC_PORTABLE)
@@ -178,6 +192,27 @@ SC_INLINE SC_TARGET float16 sc_edge16(__global const float *D, int W, int H, flo
     return (on != (int16)0 && e > z) ? e : z;
 }
 
+#ifdef SC_OCCLUSION
+/* Lanes of 16 samples at (x, y) that count in the edge term: live, and off the image
+ * or on a pixel whose care bit is set (the pixel nearest to the sample).  C: the
+ * view's care bits [word][row], rows padded to rows16.  Scalar lookups. */
+SC_INLINE SC_TARGET int16 sc_visible16(__global const uint *C, int W, int H, int rows16, float16 x, float16 y,
+                                       int16 live) {
+    const float16 Wm = (float16)((float)(W - 1)), Hm = (float16)((float)(H - 1)), z = (float16)0.0f;
+    const int16 on = (x >= z) & (y >= z) & (x <= Wm) & (y <= Hm);
+    const float16 h = (float16)0.5f;
+    const float16 xc = x > z ? (x < Wm ? x : Wm) : z, yc = y > z ? (y < Hm ? y : Hm) : z;
+    int16 xi = SC_TO_INT16(xc + h), yi = SC_TO_INT16(yc + h);
+    xi = xi < (int16)(W - 1) ? xi : (int16)(W - 1);
+    yi = yi < (int16)(H - 1) ? yi : (int16)(H - 1);
+    __attribute__((aligned(64))) int ix[16], iy[16], bit[16];
+    *(int16 *)ix = xi; *(int16 *)iy = yi;
+    for (int l = 0; l < 16; ++l) bit[l] = (int)((C[(size_t)(ix[l] >> 5) * rows16 + iy[l]] >> (ix[l] & 31)) & 1u);
+    const int16 seen = *(int16 *)bit != (int16)0;
+    return live & (seen | !on);
+}
+#endif
+
 /* bits [0, n) set, n in [0, 32] */
 SC_INLINE SC_TARGET uint16 sc_low_bits(int16 n) {
     uint16 m = ((uint16)1u << as_uint16(n)) - (uint16)1u;
@@ -220,7 +255,8 @@ void sc_score_one(__global const float *points, __constant float *cams, __global
                   __global const float *edt, __constant float *ring,
                   __global float *terms, __local uint *band,
                   const int gid, const int n, const int views, const int W, const int H,
-                  const int words, const int rows16, const float inv_dmax, const float near SC_KP_PARAMS)
+                  const int words, const int rows16, const float inv_dmax, const float near SC_KP_PARAMS
+                  SC_OCC_PARAMS)
 {
     /* view-major order: neighbouring work-items share one view's images in cache */
     const int v = gid / n, p = gid - v * n;
@@ -388,6 +424,10 @@ void sc_score_one(__global const float *points, __constant float *cams, __global
 
     /* ---- edge samples, cone by cone, 16 samples at a time */
     float16 esum = zero;
+#ifdef SC_OCCLUSION
+    __global const uint *C = care + (size_t)v * words * rows16;
+    int16 ecount = (int16)0;
+#endif
     const float inv_s = 1.0f / (float)SC_SAMPLES;
 #ifndef SC_NO_EDGE
     for (int k = 0; k < SC_PARTS; ++k) {
@@ -409,7 +449,13 @@ void sc_score_one(__global const float *points, __constant float *cams, __global
                 px = SC_F16(cx1[k]) + SC_F16(cr1[k]) * *(float16 *)rx;
                 py = SC_F16(cy1[k]) + SC_F16(cr1[k]) * *(float16 *)ryy;
             }
+#ifdef SC_OCCLUSION
+            const int16 seen = sc_visible16(C, W, H, rows16, px, py, live);
+            esum += seen ? sc_edge16(D, W, H, px, py, inv_dmax, live) : zero;
+            ecount -= seen;       /* true lanes are -1 */
+#else
             esum += sc_edge16(D, W, H, px, py, inv_dmax, live);
+#endif
         }
     }
 #endif
@@ -496,10 +542,17 @@ void sc_score_one(__global const float *points, __constant float *cams, __global
             for (int w = 0; w < nw; ++w) {
                 __local const uint *M = band + w * SC_BAND;
                 __global const uint *S = sil + ((size_t)(v * words + w0 + w)) * rows16 + yb;
+#ifdef SC_OCCLUSION
+                __global const uint *K = care + ((size_t)(v * words + w0 + w)) * rows16 + yb;
+#endif
                 for (int r = r0; r < r1; r += 16) {
                     const uint16 m = *(__local const uint16 *)(M + r);
                     const uint16 sv = *(__global const uint16 *)(S + r);
+#ifdef SC_OCCLUSION
+                    ca += sc_popcount16(m & *(__global const uint16 *)(K + r));
+#else
                     ca += sc_popcount16(m);
+#endif
                     ci += sc_popcount16(m & sv);
                 }
             }
@@ -508,7 +561,14 @@ void sc_score_one(__global const float *points, __constant float *cams, __global
     }
     out[0] = (float)area;
     out[1] = (float)inter;
+#ifdef SC_OCCLUSION
+    {
+        const int seen = (int)sc_hsum16u(as_uint16(ecount));
+        out[2] = seen > 0 ? sc_hsum16f(esum) / (float)seen : 0.0f;
+    }
+#else
     out[2] = sc_hsum16f(esum) / (float)(2 * SC_PARTS * SC_SAMPLES);
+#endif
     out[3] = 1.0f;
 }
 
@@ -516,10 +576,11 @@ __kernel void score(__global const float *points, __constant float *cams, __glob
                     __global const float *edt, __constant float *ring,
                     __global float *terms, __local uint *band,
                     const int n, const int views, const int W, const int H,
-                    const int words, const int rows16, const float inv_dmax, const float near SC_KP_PARAMS)
+                    const int words, const int rows16, const float inv_dmax, const float near SC_KP_PARAMS
+                    SC_OCC_PARAMS)
 {
     const int gid = get_global_id(0);
     if (gid >= n * views) return;
     sc_score_one(points, cams, sil, edt, ring, terms, band, gid, n, views, W, H, words, rows16, inv_dmax, near
-                 SC_KP_ARGS);
+                 SC_KP_ARGS SC_OCC_ARGS);
 }

@@ -47,6 +47,21 @@ built without the keypoint code and the scores are those of ``1 - f1**w1 * f2**w
 ``data/keypoints.toml``. A view in which any end sphere is behind or too near the camera
 (``z_cam - r < near_mm``, default 100 mm) gets ``o_v = c_v = e_v = k_v = 0`` (worst case).
 
+Occlusion (several people tracked at once; ``FitnessConfig.occlusion``): each person's
+swarm is scored against an observation made for that person (``Observation.with_hidden``),
+in which the pixels hidden by someone standing in front of them have care bit 0 and are
+not in the silhouette. Hidden pixels count neither for nor against the model:
+
+- ``A_m,v`` counts only covered pixels that are cared for (not hidden); ``I_v`` and
+  ``A_s,v`` are as above, of the silhouette without its hidden pixels;
+- ``e_v`` is the mean over the visible samples only: a sample is hidden when the pixel
+  whose centre is nearest to it (``round(x), round(y)``) is hidden; samples off the image
+  stay visible (and contribute 0); ``e_v = 0`` when every sample is hidden.
+
+``o_v``, ``c_v``, f1, f2, f3 and f follow from these as above. A fitness built without
+occlusion has none of this code and refuses an observation with care bits; one built with
+it scores an observation without care bits exactly as one built without.
+
 The projected disc of a sphere (centre X, radius r mm) has its centre at the OpenCV
 projection of X (pinhole, k1 k2 p1 p2 k3, as ``cv2.projectPoints``) and radius
 ``f * r / z_cam``, f the mean focal length of the scaled camera.
@@ -106,7 +121,11 @@ class FitnessConfig:
     map (``data/keypoints.toml``); d_max: edge distance (px, at the
     observation's scale) at which a sample stops counting; samples: points per tangent
     segment; near_mm: spheres closer than this to the camera plane (mm) spoil the view;
-    band_rows: rows rasterised at a time (multiple of 16).
+    band_rows: rows rasterised at a time (multiple of 16);
+    occlusion: score against the observation's care bits (``Observation.care_bits``,
+    several people hiding each other; see the module docstring): the kernels are built
+    with the occlusion code, else without it (and scores are those of a fitness that
+    has none). Set by multi-person tracking, not in a settings file.
     """
 
     w1: float = 1.0
@@ -117,6 +136,7 @@ class FitnessConfig:
     samples: int = 8
     near_mm: float = 100.0
     band_rows: int = 64
+    occlusion: bool = False
 
     def __post_init__(self) -> None:
         for name in ("w1", "w2", "w3"):
@@ -141,6 +161,8 @@ class FitnessConfig:
             raise ValueError(f"FitnessConfig.near_mm must be > 0 mm, got {self.near_mm!r}")
         if not (isinstance(self.band_rows, int) and self.band_rows >= 16 and self.band_rows % 16 == 0):
             raise ValueError(f"FitnessConfig.band_rows must be a positive multiple of 16, got {self.band_rows!r}")
+        if not isinstance(self.occlusion, bool):
+            raise ValueError(f"FitnessConfig.occlusion must be true or false, got {self.occlusion!r}")
 
 
 @dataclass(frozen=True)
@@ -280,7 +302,8 @@ class Fitness:
     default body), ``device`` see ``swarmcap.fitness.opencl.select_device``; ``build_options``
     extra OpenCL compiler options (e.g. ``("-cl-std=CL1.2",)``); ``keypoint_map`` the model
     keypoints of f3 (None: ``swarmcap.vision.keypoints.KEYPOINTS``). With ``config.w3 > 0``
-    the scoring kernel is built with the keypoint code (``-DSC_KEYPOINTS=J``), else without.
+    the scoring kernel is built with the keypoint code (``-DSC_KEYPOINTS=J``), else without;
+    with ``config.occlusion`` with the care-bit code (``-DSC_OCCLUSION``), else without.
     All kernels are built and compiled (warm-up) here; ``evaluate`` only uploads and launches.
     """
 
@@ -310,6 +333,9 @@ class Fitness:
                    f"-DSC_SAMPLES={self.config.samples}") + ocl.cpu_build_options(self.device) + tuple(build_options)
         if self._keypoints:
             options += (f"-DSC_KEYPOINTS={J}",)
+        self._occlusion = self.config.occlusion
+        if self._occlusion:
+            options += ("-DSC_OCCLUSION",)
         self.build_options = options
         built = ocl.get_program(self.context, ("kinematics", "project", "raster"), options)
         # own Kernel objects (their arguments are per instance), made once
@@ -380,10 +406,12 @@ class Fitness:
                                self._terms_buf, cl.LocalMemory(self._words * self.config.band_rows * 4),
                                np.int32(0), np.int32(V), np.int32(self._width), np.int32(self._height),
                                np.int32(self._words), np.int32(self._rows16), np.float32(1.0 / self.config.d_max),
-                               np.float32(self.config.near_mm), *((self._kmap_buf, self._kp_buf) if self._keypoints else ()))
+                               np.float32(self.config.near_mm), *((self._kmap_buf, self._kp_buf) if self._keypoints else ()),
+                               *((self._care_buf,) if self._occlusion else ()))
 
     def set_observation(self, observation: Observation) -> None:
-        """Upload one frame's silhouettes, edge distances and scaled cameras (once per frame)."""
+        """Upload one frame's silhouettes, edge distances and scaled cameras (once per frame);
+        with ``config.occlusion`` its care bits too (all ones when it has none)."""
         if not isinstance(observation, Observation):
             raise TypeError(f"observation must be a swarmcap Observation, got {type(observation).__name__}")
         cams = scaled_cameras(self.cameras, observation)
@@ -396,11 +424,20 @@ class Fitness:
         edt = np.asarray(observation.edge_distance)
         if edt.shape != (V, h, w):
             raise ValueError(f"observation.edge_distance must be (V, H, W) = {(V, h, w)}, got {edt.shape}")
+        if observation.care_bits is not None and not self._occlusion:
+            raise ValueError("the observation has hidden pixels (care_bits) but this Fitness was built without "
+                             "occlusion: build it with FitnessConfig(occlusion=True)")
         rows16 = _round_up(h, 16)
         sil = np.zeros((V, words, rows16), dtype=np.uint32)
         sil[:, :, :h] = bits
         mf = cl.mem_flags
         self._sil_buf = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=sil)
+        if self._occlusion:
+            # care bits padded like the silhouette's; all ones (every pixel counts) without any
+            care = np.full((V, words, rows16), 0xFFFFFFFF, dtype=np.uint32)
+            if observation.care_bits is not None:
+                care[:, :, :h] = observation.care_bits
+            self._care_buf = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=care)
         # padded by 16 floats: the rasteriser may read D[i], D[i + 1] as one 64-bit load
         flat = np.zeros(V * h * w + 16, dtype=np.float32)
         flat[:V * h * w] = np.asarray(edt, dtype=np.float32).ravel()

@@ -7,7 +7,9 @@ float64: cones from ``swarmcap.world.kinematics.forward_kinematics``, disc centr
 tangent points" (a point-in-convex-polygon test by cross products), edge samples at
 the same points with the same bilinear lookup. The keypoint term f3 from the named
 joints of ``forward_kinematics`` (not the kernels' sphere indices), projected by
-``cv2.projectPoints``, depths from the camera's own transform.
+``cv2.projectPoints``, depths from the camera's own transform. With ``config.occlusion``
+the unpacked care mask ``Observation.care`` ``(V, H, W)`` masks the model raster for the
+model area, and edge samples on hidden pixels (nearest pixel centre) leave the edge mean.
 """
 from __future__ import annotations
 
@@ -130,6 +132,17 @@ def edge_contribution(dt: np.ndarray, pts: np.ndarray, d_max: float) -> np.ndarr
     return np.where(on, np.maximum(0.0, 1.0 - d / d_max), 0.0)
 
 
+def visible_points(care: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """``(M,)`` bool: points ``(M, 2)`` off the image or nearest to a pixel centre whose
+    care ``(H, W)`` is non-zero (ties at half pixels go to the higher index)."""
+    H, W = care.shape
+    x, y = pts[:, 0], pts[:, 1]
+    on = (x >= 0) & (y >= 0) & (x <= W - 1) & (y <= H - 1)
+    xi = np.clip(np.floor(np.where(on, x, 0.0) + 0.5), 0, W - 1).astype(int)
+    yi = np.clip(np.floor(np.where(on, y, 0.0) + 0.5), 0, H - 1).astype(int)
+    return ~on | (care[yi, xi] != 0)
+
+
 def keypoint_points(joints: np.ndarray, keypoint_map) -> np.ndarray:
     """Model keypoints ``(N, J, 3)`` mm from named joints ``(N, 15, 3)``: joint + offset (toward - joint)."""
     a = joints[:, [JOINT_INDEX[j] for j in keypoint_map.joints]]
@@ -180,16 +193,21 @@ def oracle_terms(observation, cameras: CameraGroup, poses: np.ndarray, body: Bod
     A = np.zeros((n, V)); I = np.zeros((n, V)); E = np.zeros((n, V))
     valid = front.all(axis=2)
     sil = observation.silhouette != 0
+    occlusion = bool(getattr(config, "occlusion", False))
+    care = observation.care if occlusion else None
+    care = np.ones((V, H, W), bool) if care is None else care != 0
     for i in range(n):
         for v in range(V):
             if not valid[i, v]:
                 continue
             m = model_mask(centres[i, v], radii[i, v], (H, W))
-            A[i, v] = m.sum()
+            A[i, v] = (m & care[v]).sum()
             I[i, v] = (m & sil[v]).sum()
             pts = np.concatenate([edge_points(centres[i, v, 2 * k], radii[i, v, 2 * k], centres[i, v, 2 * k + 1],
                                               radii[i, v, 2 * k + 1], config.samples) for k in range(11)])
-            E[i, v] = edge_contribution(observation.edge_distance[v].astype(np.float64), pts, config.d_max).mean()
+            e = edge_contribution(observation.edge_distance[v].astype(np.float64), pts, config.d_max)
+            seen = visible_points(care[v], pts)
+            E[i, v] = e[seen].sum() / seen.sum() if seen.any() else 0.0
     As = np.broadcast_to(np.asarray(observation.silhouette_area, float), (n, V))
     o = np.where(valid, I / np.maximum(A, 1), 0.0)
     c = np.where(valid, I / np.maximum(As, 1), 0.0)

@@ -13,7 +13,12 @@ An ``Observation`` holds, for V views at one image scale:
 - ``scale``: image scale against the cameras' full size (0.25 for 1/4);
 - ``keypoints``: optional ``(V, J, 2)`` float32, 2D targets of the J model keypoints
   (``swarmcap.vision.keypoints``) in pixels at this scale, and ``keypoint_weight``
-  ``(V, J)`` float32 >= 0 (0 = missing); both None when the frame has no keypoints.
+  ``(V, J)`` float32 >= 0 (0 = missing); both None when the frame has no keypoints;
+- ``care_bits``: optional ``(V, W32, H)`` uint32 packed like ``silhouette_bits``: 1 where a
+  pixel counts, 0 where it is hidden by someone standing in front of the person this
+  observation is made for (several people tracked at once); None: every pixel counts.
+  ``care`` is the same unpacked, ``(V, H, W)`` uint8. The silhouette never includes a
+  hidden pixel. ``with_hidden(hidden)`` makes such an observation.
 """
 from __future__ import annotations
 
@@ -39,6 +44,16 @@ def pack_bits(silhouette: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(as_u32.transpose(0, 2, 1).astype(np.uint32))
 
 
+def unpack_bits(bits: np.ndarray, width: int) -> np.ndarray:
+    """``(V, W32, H)`` uint32 packed as by ``pack_bits`` back to ``(V, H, W)`` uint8 0/1."""
+    b = np.asarray(bits)
+    if b.ndim != 3 or b.shape[1] != (width + 31) // 32:
+        raise ValueError(f"bits must have shape (V, ceil({width}/32), H), got {b.shape}")
+    v, words, h = b.shape
+    as_bytes = np.ascontiguousarray(b.transpose(0, 2, 1).astype("<u4")).view(np.uint8)   # (V, H, words * 4)
+    return np.unpackbits(as_bytes, axis=-1, bitorder="little")[:, :, :width]
+
+
 @dataclass(frozen=True, eq=False)
 class Observation:
     silhouette: np.ndarray
@@ -49,8 +64,10 @@ class Observation:
     scale: float
     keypoints: np.ndarray | None = None
     keypoint_weight: np.ndarray | None = None
+    care_bits: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        self._check_care()
         kp, w = self.keypoints, self.keypoint_weight
         if kp is None and w is None:
             return
@@ -72,6 +89,62 @@ class Observation:
         kp = np.where((w > 0)[..., None], kp, 0.0).astype(np.float32)
         object.__setattr__(self, "keypoints", kp)
         object.__setattr__(self, "keypoint_weight", w)
+
+    def _check_care(self) -> None:
+        if self.care_bits is None:
+            return
+        care = np.asarray(self.care_bits)
+        want = np.shape(self.silhouette_bits)
+        if care.shape != want:
+            raise ValueError(f"Observation.care_bits must be (V, W32, H) = {want} like silhouette_bits, "
+                             f"got {care.shape}")
+        if care.dtype != np.uint32:
+            raise ValueError(f"Observation.care_bits must be uint32 (packed like silhouette_bits), got {care.dtype}")
+        if np.any(np.asarray(self.silhouette_bits, dtype=np.uint32) & ~care):
+            raise ValueError("Observation: the silhouette includes pixels whose care bit is 0 (hidden); "
+                             "use with_hidden(), which takes them out of the silhouette")
+        object.__setattr__(self, "care_bits", np.ascontiguousarray(care))
+
+    @property
+    def care(self) -> np.ndarray | None:
+        """``(V, H, W)`` uint8, 1 where a pixel counts and 0 where it is hidden; None
+        without care bits (every pixel counts)."""
+        if self.care_bits is None:
+            return None
+        cached = self.__dict__.get("_care")
+        if cached is None:
+            cached = unpack_bits(self.care_bits, self.silhouette.shape[2])
+            object.__setattr__(self, "_care", cached)
+        return cached
+
+    def with_hidden(self, hidden: np.ndarray | None) -> "Observation":
+        """This observation for a person of whom the pixels ``hidden`` ``(V, H, W)`` bool
+        (True = someone stands in front of them in that view) are not seen: a new object
+        whose silhouette is ``silhouette & ~hidden`` (bits and area recomputed) and whose
+        care bits are those of ``~hidden``. Pixels already hidden stay hidden (the care
+        bits are and-ed). ``None`` or no True pixel: an equal observation (the same arrays;
+        ``care_bits`` None when this one had none), which scores as with all pixels cared for.
+        """
+        if hidden is None:
+            return replace(self)
+        hid = np.asarray(hidden)
+        want = tuple(self.silhouette.shape)
+        if hid.shape != want:
+            raise ValueError(f"hidden must be (V, H, W) = {want} like the silhouette, got {hid.shape}")
+        if hid.dtype != np.bool_:
+            if not (np.issubdtype(hid.dtype, np.integer) and ((hid == 0) | (hid == 1)).all()):
+                raise ValueError(f"hidden must be bool (True = hidden) or 0/1 integers, got dtype {hid.dtype}")
+            hid = hid != 0
+        if not hid.any():
+            return replace(self)
+        sil = (np.asarray(self.silhouette) != 0) & ~hid
+        care = pack_bits(~hid)
+        if self.care_bits is not None:
+            care &= self.care_bits
+        sil8 = sil.astype(np.uint8)
+        return replace(self, silhouette=sil8, silhouette_bits=pack_bits(sil8),
+                       silhouette_area=sil8.reshape(sil8.shape[0], -1).sum(axis=1).astype(np.int64),
+                       care_bits=care)
 
     def with_keypoints(self, keypoints: np.ndarray | None, keypoint_weight: np.ndarray | None) -> "Observation":
         """This observation with keypoints ``(V, J, 2)`` px (at this scale) and weights ``(V, J)``
