@@ -563,8 +563,11 @@ void sc_score_one(__global const float *points, __constant float *cams, __global
     out[1] = (float)inter;
 #ifdef SC_OCCLUSION
     {
-        const int seen = (int)sc_hsum16u(as_uint16(ecount));
-        out[2] = seen > 0 ? sc_hsum16f(esum) / (float)seen : 0.0f;
+        /* every sample seen: the very division of the build without occlusion (with
+         * -cl-fast-relaxed-math a constant divisor may become a multiplication) */
+        const int seen = (int)sc_hsum16u(as_uint16(ecount)), all = 2 * SC_PARTS * SC_SAMPLES;
+        const float es = sc_hsum16f(esum);
+        out[2] = seen == all ? es / (float)(2 * SC_PARTS * SC_SAMPLES) : seen > 0 ? es / (float)seen : 0.0f;
     }
 #else
     out[2] = sc_hsum16f(esum) / (float)(2 * SC_PARTS * SC_SAMPLES);

@@ -240,6 +240,9 @@ class TrackerConfig:
         if "w3" in data.get("fitness", {}):
             raise ValueError(f"{source}: [fitness] w3 is set by [evidence] w3 (used where kind is \"keypoints\" "
                              f"or \"all\")")
+        if "occlusion" in data.get("fitness", {}):
+            raise ValueError(f"{source}: [fitness] occlusion is not a setting; it is on where people are tracked "
+                             f"together and the pixels of one hidden by another leave that one's fitness")
         try:
             check_keys(tracker, field_names(cls) - {"sigma", "fitness", "swarm", *SECTIONS}, "[tracker] keys")
             check_keys(data, {"tracker", "sigma", "fitness", "swarm", *SECTIONS}, "tables")
