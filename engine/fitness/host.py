@@ -125,7 +125,7 @@ class FitnessConfig:
     occlusion: score against the observation's care bits (``Observation.care_bits``,
     several people hiding each other; see the module docstring): the kernels are built
     with the occlusion code, else without it (and scores are those of a fitness that
-    has none). Set by multi-person tracking, not in a settings file.
+    has none). Not a settings-file key: ``[fitness] occlusion`` is refused there.
     """
 
     w1: float = 1.0
@@ -161,8 +161,9 @@ class FitnessConfig:
             raise ValueError(f"FitnessConfig.near_mm must be > 0 mm, got {self.near_mm!r}")
         if not (isinstance(self.band_rows, int) and self.band_rows >= 16 and self.band_rows % 16 == 0):
             raise ValueError(f"FitnessConfig.band_rows must be a positive multiple of 16, got {self.band_rows!r}")
-        if not isinstance(self.occlusion, bool):
+        if not isinstance(self.occlusion, (bool, np.bool_)):
             raise ValueError(f"FitnessConfig.occlusion must be true or false, got {self.occlusion!r}")
+        object.__setattr__(self, "occlusion", bool(self.occlusion))
 
 
 @dataclass(frozen=True)
