@@ -215,6 +215,20 @@ class LabRenderer:
         return images, visible, whole
 
 
+def _alone(renderer: "LabRenderer", placed: np.ndarray, k: int, fps: float):
+    """The renderer of person ``k`` of ``renderer``'s scene by themselves, and their joints."""
+    if not 0 <= k < renderer.people:
+        raise ValueError(f"alone must be one of the scene's people, 0..{renderer.people - 1}, got {k}")
+    if k == 0:
+        joints, shape = placed, renderer.subject
+    else:
+        c = renderer.companions[k - 1]
+        joints, shape = c["companion"].joints, c["shape"]
+    alone = LabRenderer(joints, renderer.cameras, renderer.scale, shape, renderer.noise, renderer.seed,
+                        renderer.room, fps=fps)
+    return alone, joints
+
+
 def _load(motion, skeleton=None, markers=None):
     if hasattr(motion, "joints") and hasattr(motion, "fps"):
         return motion
@@ -382,7 +396,8 @@ class _VideoWriter:
 def make_take(motion, out_dir, frames: int | None = None, path: str = "straight", scale: float = 1.0,
               subject: str | SubjectShape = "average", noise: str | float | NoiseConfig = "medium", seed: int = 0,
               progress: bool = True, skeleton=None, markers=None, overwrite: bool = False,
-              room: Room = Room(), image_format: str = "png", codec: str = "h264", people: int = 1) -> Path:
+              room: Room = Room(), image_format: str = "png", codec: str = "h264", people: int = 1,
+              alone: int | None = None) -> Path:
     """Render a lab take of ``motion`` into ``out_dir`` and return its path.
 
     frames: the first N frames at 25 fps (default all). path: "straight" or "diagonal".
@@ -393,6 +408,8 @@ def make_take(motion, out_dir, frames: int | None = None, path: str = "straight"
     mp4's, "h264" or "mpeg4". people: more than 1 adds companions (``swarmcap.lab.people``);
     person 0's files stay as with one person (``truth_masks/`` holds where person 0 is
     seen), and person k's ground truth, start joints and masks go to ``people/person<k>/``.
+    alone: with ``people`` > 1, render only person ``alone`` of that scene (same placement,
+    textures and noise) as a one-person take: what that person's tracking gives alone.
     """
     from tqdm import tqdm
 
@@ -408,6 +425,8 @@ def make_take(motion, out_dir, frames: int | None = None, path: str = "straight"
         raise FileExistsError(f"{out} exists; pass overwrite=True (--overwrite) to replace it")
     renderer, placed, placement, source = prepare_lab(motion, frames, path, scale, subject, noise, seed,
                                                       skeleton, markers, room, people=people)
+    if alone is not None:
+        renderer, placed = _alone(renderer, placed, int(alone), fps=FPS)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
     try:
@@ -450,6 +469,9 @@ def make_take(motion, out_dir, frames: int | None = None, path: str = "straight"
             "noise_config": asdict(renderer.noise),
             "light": {"direction": [float(v) for v in LIGHT_DIR]},
         }
+        if alone is not None:
+            meta["alone"] = int(alone)
+            meta["scene_people"] = int(people)
         if renderer.people > 1:
             meta["people"] = renderer.people
             for k, c in enumerate(renderer.companions, start=1):
@@ -511,6 +533,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--people", type=int, default=1,
                    help="people in the lab (1-3): person 1 walks the OpenSim walk across the path, person 2 "
                         "stands beside it moving the arms (CMU 49_19)")
+    p.add_argument("--alone", type=int, default=None, metavar="K",
+                   help="with --people N: render only person K of that scene (same placement and noise), "
+                        "as a one-person take")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--overwrite", action="store_true", help="replace an existing take folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -524,7 +549,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         out = make_take(args.motion, args.out, frames=args.frames, path=args.path, scale=args.size,
                         subject=args.subject, noise=args.noise, seed=args.seed, progress=not args.quiet,
                         skeleton=args.skeleton, markers=args.markers, overwrite=args.overwrite,
-                        image_format=args.format, codec=args.codec, people=args.people)
+                        image_format=args.format, codec=args.codec, people=args.people, alone=args.alone)
     except (ValueError, FileExistsError, FileNotFoundError) as exc:
         print(f"swarmcap synth: error: {exc}", file=__import__("sys").stderr)
         return 2

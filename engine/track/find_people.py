@@ -16,6 +16,9 @@ From one frame's silhouettes (every person's foreground, ``(V, H, W)``):
    apart; a blob with two or more that lie ``trunk_gap`` apart is cut between them, each
    voxel going to the nearest.
 
+4. A blob whose projection lies on the larger blobs' projections in every view is a ghost
+   (the silhouettes of two people carve such blobs where their rays cross) and is dropped.
+
 The foreground outside every blob's projection, in pieces over ``min_area`` of the image,
 is reported per view (``PeopleScan.unexplained``): someone seen by too few cameras to be
 tracked (or a shadow the plates do not know).
@@ -44,7 +47,8 @@ class PeopleConfig:
     two people share a blob, and
     trunk_gap the least distance (mm) between two trunks' centres (an arm swung out of the
     band is nearer).
-    rescan: frames between looks for people who enter (0: never); leave: frames in a row
+    grow_px: the others' bodies are grown by this many pixels (of a 480-px-wide view) where
+    they hide or claim pixels of a person's view. rescan: frames between looks for people who enter (0: never); leave: frames in a row
     without a hull blob under a person before their track ends. min_area: share of a view
     that unexplained foreground must cover to be reported.
     """
@@ -57,6 +61,7 @@ class PeopleConfig:
     head_band: tuple[float, float] = (0.86, 0.97)
     trunk_band: tuple[float, float] = (0.55, 0.72)
     trunk_gap: float = 350.0
+    grow_px: float = 4.0
     rescan: int = 10
     leave: int = 5
     min_area: float = 0.002
@@ -72,8 +77,8 @@ class PeopleConfig:
             lo, hi = getattr(self, name)
             if not 0 <= lo < hi <= 1:
                 raise ValueError(f"people: {name} must be two fractions 0 <= lo < hi <= 1, got {getattr(self, name)!r}")
-        if self.rescan < 0 or self.leave < 1:
-            raise ValueError("people: rescan must be >= 0 and leave >= 1")
+        if self.grow_px < 0 or self.rescan < 0 or self.leave < 1:
+            raise ValueError("people: grow_px and rescan must be >= 0 and leave >= 1")
 
 
 @dataclass(frozen=True)
@@ -151,8 +156,29 @@ def find_people(grid: VoxelGrid, silhouettes: np.ndarray, config: PeopleConfig) 
         if hulls:
             break
     hulls.sort(key=lambda h: -len(h.points))
-    hulls = hulls[: config.max]
+    hulls = without_ghosts(grid, hulls)[: config.max]
     return PeopleScan(hulls, unexplained_share(grid, sil, hulls, config.min_area))
+
+
+#: a blob whose projection lies this much on larger blobs' in every view is a ghost
+GHOST_SHARE = 0.7
+
+
+def without_ghosts(grid: VoxelGrid, hulls: list[PersonHull]) -> list[PersonHull]:
+    """``hulls`` (largest first) less the ghosts: the silhouettes of two people carve
+    phantom blobs where the rays through them cross, and each such blob projects onto the
+    real people's silhouettes in every view; a real person adds foreground in some view."""
+    kept: list[PersonHull] = []
+    union = None
+    for h in hulls:
+        cover = grid.cover(hull_mask(grid, [h]))
+        if union is not None:
+            on = [(c & u).sum() / max(c.sum(), 1) for c, u in zip(cover, union)]
+            if min(on) > GHOST_SHARE:
+                continue
+        kept.append(h)
+        union = cover if union is None else union | cover
+    return kept
 
 
 def hull_mask(grid: VoxelGrid, hulls: list[PersonHull]) -> np.ndarray:

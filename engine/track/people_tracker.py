@@ -78,11 +78,9 @@ def explain(observation, person: int, masks: dict[int, np.ndarray], depths: dict
     from ..vision.observation import Observation
 
     sil = observation.silhouette.astype(bool) & ~claimed
-    if not hasattr(Observation, "with_hidden"):
-        sil &= ~hidden
     out = Observation.from_arrays(sil, observation.edge_distance, observation.cameras, observation.scale,
                                   observation.keypoints, observation.keypoint_weight)
-    return out.with_hidden(hidden) if hasattr(out, "with_hidden") else out
+    return out.with_hidden(hidden)
 
 
 class PeopleTracker:
@@ -97,9 +95,7 @@ class PeopleTracker:
                  backgrounds: Sequence[np.ndarray] | None = None, device: str | None = None,
                  always_foreground: Sequence[np.ndarray] | None = None):
         config = (config or TrackerConfig()).for_recording(backgrounds is not None)
-        if hasattr(config.fitness, "occlusion"):
-            config = config.with_(fitness=replace(config.fitness, occlusion=True))
-        self.config = config
+        self.config = config.with_(fitness=replace(config.fitness, occlusion=True))
         self.cameras = cameras
         self._backgrounds, self._device, self._always = backgrounds, device, always_foreground
         self.trackers: dict[int, Tracker] = {}
@@ -154,9 +150,11 @@ class PeopleTracker:
         drawn = {i: body_masks(cams, poses[i], self.trackers[i].body) for i in self.ids}
         depths = {i: view_depths(cams, poses[i], self.trackers[i].body) for i in self.ids}
         out: dict[int, FrameEstimate] = {}
+        # the others' bodies are models: grown a little, they hide what the real people cover
+        grow = max(1, int(round(self.config.people.grow_px * cams[0].size[0] / 480.0)))
         for i in self.ids:
             t1 = time.perf_counter()
-            obs = explain(observed[i], i, drawn, depths)
+            obs = explain(observed[i], i, drawn, depths, grow_px=grow)
             est = self.trackers[i].step_observation(obs, observation_ms=obs_ms + (time.perf_counter() - t1) * 1e3)
             tr = self.trackers[i]
             drawn[i] = body_masks(cams, est.pose, tr.body)

@@ -1,0 +1,147 @@
+"""Several people in the lab: accuracy per person against each tracked alone, identity, cost.
+
+    python -m swarmcap.bench.people --seeds 3 --json bench/results/people.json
+
+The takes (``PEOPLE_TAKES``) are rendered once into ``--cache`` at 480x270 and tracked
+there at full size (the working resolution of the standard lab takes); each is the CMU
+02_01 walk with companions (``swarmcap.lab.people``): person 1 walks the OpenSim walk
+across the path and passes in front of person 0 in two views, person 2 stands beside the
+path moving the arms. For each take and seed:
+
+- every person's mean joint error and worst frame, tracked together
+  (``swarmcap.track.people_run.track_people``, each started from their ``init.csv``);
+- the identity swaps (tracks matched to the true people per frame);
+- each person's error **alone**: the same scene rendered with that person only
+  (``make_take(alone=k)``: same placement, textures and noise), tracked by the
+  one-person tracker with the same seed;
+
+and on the three-person take, the wall ms per frame with 1, 2 and 3 of its people
+tracked, in the same run (the cost against the number of people).
+"""
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from .common import metadata, print_table, write_json
+
+
+@dataclass(frozen=True)
+class PeopleTake:
+    people: int
+    path: str
+    seed: int
+    chosen: tuple[str, ...]
+    frames: int = 60
+    motion: str = "cmu_02_01/02_01.amc"
+
+
+#: what was chosen looking at a take's errors; empty = held out
+PEOPLE_TAKES = {
+    "pair_straight": PeopleTake(2, "straight", 3, ("occluder growth grow_px", "head and trunk bands")),
+    "pair_diagonal": PeopleTake(2, "diagonal", 5, ()),
+    "trio_straight": PeopleTake(3, "straight", 4, ()),
+}
+
+
+def render(name: str, cache: Path, alone: int | None = None) -> Path:
+    from swarmcap.lab.synth import make_take
+    from swarmcap.mocap import bundled
+
+    spec = PEOPLE_TAKES[name]
+    out = cache / (name if alone is None else f"{name}_alone{alone}")
+    if not (out / "meta.toml").exists():
+        make_take(bundled(spec.motion), out, frames=spec.frames, path=spec.path, scale=0.25, seed=spec.seed,
+                  progress=False, overwrite=True, people=spec.people, alone=alone)
+    return out
+
+
+def _config(seed: int, count: int = 0):
+    from swarmcap.track.config import TrackerConfig
+
+    cfg = TrackerConfig().with_(scale=1.0, seed=seed)
+    return cfg.with_(people=replace(cfg.people, count=count, max=max(cfg.people.max, count)))
+
+
+def together(name: str, cache: Path, seed: int, count: int = 0) -> dict:
+    from swarmcap.track.people_run import track_people
+    from swarmcap.world.take import load_take
+
+    take = load_take(render(name, cache))
+    t0 = time.perf_counter()
+    res = track_people(take, _config(seed, count))
+    wall = time.perf_counter() - t0
+    ident = res.identity
+    people = {}
+    for p in res.people:
+        e = ident["per_person"][str(p.id)]
+        people[p.id] = {"mean_mm": e["mean_mm"], "max_mm": e["max_mm"], "frames": len(p.frames),
+                        "truth_person": e["truth_person"]}
+    return {"people": people, "swaps": ident["swaps"], "tracks": len(res.people),
+            "ms_per_frame": float(np.median(res.wall_ms)), "ms_per_frame_mean": float(np.mean(res.wall_ms)),
+            "wall_s": wall}
+
+
+def alone(name: str, cache: Path, k: int, seed: int) -> dict:
+    from swarmcap.track.config import TrackerConfig
+    from swarmcap.track.whole_take import track_take
+    from swarmcap.world.take import load_take
+
+    take = load_take(render(name, cache, alone=k))
+    r = track_take(take, TrackerConfig().with_(scale=1.0, seed=seed))
+    e = r.summary()["error"]
+    return {"mean_mm": e["mean_mm"], "max_mm": e["max_mm"], "ms_per_frame": float(np.nanmedian(r.wall_ms))}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m swarmcap.bench.people", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--takes", default=",".join(PEOPLE_TAKES))
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--cache", default="runs/people_takes")
+    ap.add_argument("--no-cost", action="store_true", help="skip the 1/2/3-people cost runs")
+    ap.add_argument("--json")
+    args = ap.parse_args(argv)
+    cache = Path(args.cache)
+    names = [n.strip() for n in args.takes.split(",") if n.strip()]
+    rows = []
+    for name in names:
+        spec = PEOPLE_TAKES[name]
+        for seed in range(args.seeds):
+            got = together(name, cache, seed)
+            for pid, p in got["people"].items():
+                solo = alone(name, cache, p["truth_person"], seed) if p["truth_person"] is not None else {}
+                rows.append({"kind": "accuracy", "take": name, "seed": seed, "person": pid, "people": spec.people,
+                             "held_out": not spec.chosen, "chosen": list(spec.chosen), **p,
+                             "swaps": got["swaps"], "tracks": got["tracks"], "ms_per_frame": got["ms_per_frame"],
+                             "alone_mean_mm": solo.get("mean_mm"), "alone_max_mm": solo.get("max_mm"),
+                             "gap_mm": (p["mean_mm"] - solo["mean_mm"]) if solo.get("mean_mm") is not None
+                             and p["mean_mm"] is not None else None})
+                print(f"{name} seed {seed} person {pid}: {p['mean_mm']:.1f} mm (worst {p['max_mm']:.1f}), alone "
+                      f"{solo.get('mean_mm', float('nan')):.1f}; swaps {got['swaps']}; "
+                      f"{got['ms_per_frame']:.0f} ms/frame", flush=True)
+    if not args.no_cost and "trio_straight" in PEOPLE_TAKES:
+        for count in (1, 2, 3):
+            got = together("trio_straight", cache, 0, count=count)
+            rows.append({"kind": "cost", "take": "trio_straight", "seed": 0, "people": count,
+                         "ms_per_frame": got["ms_per_frame"], "ms_per_frame_mean": got["ms_per_frame_mean"],
+                         "ms_per_person": got["ms_per_frame"] / count, "swaps": got["swaps"]})
+            print(f"cost: {count} people {got['ms_per_frame']:.0f} ms/frame", flush=True)
+    acc = [r for r in rows if r["kind"] == "accuracy"]
+    print_table(acc, [("take", "take", ""), ("seed", "seed", "d"), ("person", "person", "d"),
+                      ("mean_mm", "together mm", ".1f"), ("alone_mean_mm", "alone mm", ".1f"),
+                      ("gap_mm", "gap", "+.1f"), ("max_mm", "worst", ".1f"), ("swaps", "swaps", "d")])
+    if args.json:
+        meta = {**metadata(), "seeds": args.seeds, "settings": "RAPSO 300x20 (defaults), 480x270 takes at full size",
+                "takes": {n: {"people": PEOPLE_TAKES[n].people, "path": PEOPLE_TAKES[n].path,
+                              "seed": PEOPLE_TAKES[n].seed, "frames": PEOPLE_TAKES[n].frames,
+                              "chosen": list(PEOPLE_TAKES[n].chosen)} for n in names}}
+        write_json(args.json, rows, meta, "people")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
