@@ -10,6 +10,11 @@
 
 ``load_run`` reads what is there. Only ``poses.csv`` is required; exports that need
 pose vectors (BVH, joint angles) say so when ``checkpoint.npz`` is missing.
+
+A run of several people (``swarmcap.world.people_run``) holds all of them in the top
+``poses.csv`` (with its ``person`` column) and one such folder per person,
+``person<k>/``, listed in the top ``summary.json``'s ``people``. ``load_people`` reads
+every person of either kind of folder; ``load_run`` reads one (``person=k``).
 """
 from __future__ import annotations
 
@@ -24,8 +29,9 @@ import numpy as np
 
 from ..track.smoothing import DEFAULT_MAX_GAP, Smoothing, fill_gaps, missing_runs, smooth_poses
 from ..world.body import Body, load_body
-from ..world.joints_csv import read_joints_csv
+from ..world.joints_csv import read_joints_csv, read_people_csv
 from ..world.kinematics import forward_kinematics
+from ..world.people_run import PEOPLE_KEY, person_colour, person_folder
 from ..world.pose import JOINT_NAMES, LAYOUT
 
 log = logging.getLogger(__name__)
@@ -195,15 +201,132 @@ def _checkpoint(path: Path, frames: int) -> dict | None:
     return {k: v[:frames] for k, v in data.items()}
 
 
-def load_run(path: str | os.PathLike, fps: float | None = None) -> Run:
-    """Read a run folder (see the module's docstring); ``fps`` overrides the recorded rate."""
+@dataclass(frozen=True)
+class Person:
+    """One person of a run: ``id`` (0, 1, ...), their ``run``, ``colour`` ``#rrggbb`` and
+    ``folder`` (``person<k>``, or ``.`` for a single-person run folder)."""
+
+    id: int
+    run: Run
+    colour: str
+    folder: str = "."
+
+    def with_run(self, run: Run) -> "Person":
+        return Person(self.id, run, self.colour, self.folder)
+
+
+def people_entries(run_dir: Path, summary: dict) -> list[dict] | None:
+    """The checked ``people`` entries of a multi-person run's summary, or None for a
+    single-person run (no ``people`` key, or one entry with folder ``.``)."""
+    people = summary.get(PEOPLE_KEY)
+    where = run_dir / "summary.json"
+    if people is None:
+        return None
+    if not isinstance(people, list) or not people:
+        raise RunError(f"{where}: {PEOPLE_KEY!r} must be a non-empty list of people, got {people!r}")
+    out, seen = [], set()
+    for i, entry in enumerate(people):
+        if not isinstance(entry, dict):
+            raise RunError(f"{where}: {PEOPLE_KEY}[{i}] must be an object, got {entry!r}")
+        pid = entry.get("id", 0 if len(people) == 1 else None)
+        if isinstance(pid, bool) or not isinstance(pid, int) or pid < 0:
+            raise RunError(f"{where}: {PEOPLE_KEY}[{i}].id must be a non-negative integer, got {pid!r}")
+        if pid in seen:
+            raise RunError(f"{where}: {PEOPLE_KEY}[{i}].id {pid} appears twice")
+        seen.add(pid)
+        folder = entry.get("folder", person_folder(pid))
+        if not isinstance(folder, str) or not folder or Path(folder).is_absolute() or ".." in Path(folder).parts:
+            raise RunError(f"{where}: {PEOPLE_KEY}[{i}].folder must name a folder inside the run, got {folder!r}")
+        colour = entry.get("colour", person_colour(pid))
+        if not (isinstance(colour, str) and len(colour) == 7 and colour[0] == "#"):
+            raise RunError(f"{where}: {PEOPLE_KEY}[{i}].colour must be #rrggbb, got {colour!r}")
+        out.append({**entry, "id": pid, "folder": folder, "colour": colour})
+    if len(out) == 1 and out[0]["folder"] == ".":
+        return None
+    if any(e["folder"] == "." for e in out):
+        raise RunError(f"{where}: folder '.' is only for a run of one person")
+    return out
+
+
+def _single_person(summary: dict) -> tuple[int, str]:
+    """Id and colour of a single-person run: its one ``people`` entry's, else its
+    ``person`` key (a ``person<k>/`` folder of a multi-person run), else 0."""
+    listed = summary.get(PEOPLE_KEY)
+    if listed:
+        return listed[0]["id"] if "id" in listed[0] else 0, listed[0].get("colour", person_colour(listed[0].get("id", 0)))
+    pid = summary.get("person", 0)
+    pid = pid if isinstance(pid, int) and not isinstance(pid, bool) and pid >= 0 else 0
+    colour = summary.get("colour")
+    return pid, colour if isinstance(colour, str) and len(colour) == 7 and colour[0] == "#" else person_colour(pid)
+
+
+def _run_dir(path: str | os.PathLike) -> Path:
     run_dir = Path(path)
     if not run_dir.is_dir():
         raise RunError(f"{run_dir}: not a run folder (made by swarmcap track --out)")
+    return run_dir
+
+
+def load_people(path: str | os.PathLike, fps: float | None = None) -> list[Person]:
+    """Every person of a run folder, by id: the persons of a multi-person run (their
+    ``person<k>/`` folders), or the one person (id 0, or the single entry's) of a
+    single-person run. ``fps`` overrides the recorded rate."""
+    run_dir = _run_dir(path)
+    summary = _read_summary(run_dir / "summary.json")
+    entries = people_entries(run_dir, summary)
+    if entries is None:
+        pid, colour = _single_person(summary)
+        return [Person(pid, _one_run(run_dir, fps), colour, ".")]
+    people = []
+    for e in sorted(entries, key=lambda e: e["id"]):
+        folder = run_dir / e["folder"]
+        if not folder.is_dir():
+            raise RunError(f"{run_dir / 'summary.json'}: person {e['id']}'s folder {folder} is missing")
+        people.append(Person(e["id"], _one_run(folder, fps), e["colour"], e["folder"]))
+    top = run_dir / "poses.csv"
+    if top.exists():
+        try:
+            ids = sorted(read_people_csv(top))
+        except ValueError as exc:
+            raise RunError(str(exc)) from None
+        listed = sorted(e["id"] for e in entries)
+        if not set(ids) <= set(listed):
+            raise RunError(f"{top}: person ids {', '.join(map(str, ids))} but {run_dir / 'summary.json'} lists "
+                           f"{', '.join(map(str, listed))}")
+    return people
+
+
+def load_run(path: str | os.PathLike, fps: float | None = None, person: int | None = None) -> Run:
+    """Read a run folder of one person (see the module's docstring); ``fps`` overrides the
+    recorded rate. A multi-person run folder needs ``person=k`` (or its ``person<k>/``
+    folder as ``path``); without, ``RunError`` names the person folders."""
+    run_dir = _run_dir(path)
+    summary = _read_summary(run_dir / "summary.json")
+    entries = people_entries(run_dir, summary)
+    if entries is None:
+        if person is not None:
+            pid, _ = _single_person(summary)
+            if int(person) != pid:
+                raise RunError(f"{run_dir}: a run of one person (id {pid}); there is no person {person}")
+        return _one_run(run_dir, fps)
+    folders = {e["id"]: e["folder"] for e in entries}
+    if person is None:
+        listing = ", ".join(str(run_dir / f) for f in folders.values())
+        raise RunError(f"{run_dir}: a run of {len(folders)} people; read one of {listing} "
+                       f"(or pass --person with one of ids {', '.join(map(str, sorted(folders)))})")
+    if int(person) not in folders:
+        raise RunError(f"{run_dir}: no person {person}; its people are ids {', '.join(map(str, sorted(folders)))}")
+    return _one_run(run_dir / folders[int(person)], fps)
+
+
+def _one_run(run_dir: Path, fps: float | None) -> Run:
     csv = run_dir / "poses.csv"
     if not csv.exists():
         raise RunError(f"{csv}: missing (a run folder holds the poses.csv that swarmcap track writes)")
-    track = read_joints_csv(csv)
+    try:
+        track = read_joints_csv(csv)
+    except ValueError as exc:
+        raise RunError(str(exc)) from None
     unknown = [n for n in track.names if n not in JOINT_NAMES]
     if unknown:
         raise RunError(f"{csv}: unknown joint names {', '.join(unknown)}; expected {', '.join(JOINT_NAMES)}")
@@ -220,8 +343,8 @@ def load_run(path: str | os.PathLike, fps: float | None = None) -> Run:
               max_gap=int(summary.get("max_gap", DEFAULT_MAX_GAP)))
     ck = _checkpoint(run_dir / "checkpoint.npz", last + 1)
     if ck is not None:
-        if first != 0:
-            raise RunError(f"{csv}: starts at frame {first} but checkpoint.npz starts at frame 0")
+        # the checkpoint's rows are frames 0..; poses.csv starts where the person was first tracked
+        ck = {k: v[first:] for k, v in ck.items()}
         poses = ck["poses"]
         run.poses = np.where(np.all(np.isfinite(poses), axis=1, keepdims=True), poses, np.nan)
         run.fitness, run.observation_ms, run.optimisation_ms = ck["fitness"], ck["observation_ms"], ck["optimisation_ms"]

@@ -1,0 +1,170 @@
+"""A run folder of several people: the layout, the person colours, and the writer.
+
+A multi-person run folder holds
+
+- ``poses.csv``: every person's joints, ``frame,person,joint,x,y,z`` (mm, ``joints_csv``);
+- ``person<k>/`` for each person id ``k``: a complete single-person run folder
+  (``poses.csv``, ``checkpoint.npz``, ``summary.json``, ``body.toml``) as
+  ``swarmcap.export.run`` reads it; its checkpoint rows are frames 0.., NaN where the
+  person was not tracked (before they entered, after they left);
+- ``summary.json``: the run's settings and ``"people": [{"id", "folder", "first_frame",
+  "last_frame", "frames", "colour"}, ...]`` and ``"identity_swaps"`` (an int, or null
+  when unknown).
+
+A single-person run folder has no ``people`` key (or a list of one entry with folder
+``"."``). ``write_people_run`` writes the layout; readers are in ``swarmcap.export.run``.
+"""
+from __future__ import annotations
+
+import io
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from .atomic import write_bytes_atomic, write_text_atomic
+from .body import Body
+from .joints_csv import joints_csv_text, people_csv_text
+from .pose import JOINT_NAMES, LAYOUT
+
+#: The summary key listing the people of a multi-person run folder.
+PEOPLE_KEY = "people"
+#: The summary key counting the frames where two tracked people's identities swapped.
+SWAPS_KEY = "identity_swaps"
+#: Person colours, "#rrggbb": the Okabe-Ito palette (distinct under the common colour-vision
+#: deficiencies) without its black; person k wears entry k modulo its length.
+PERSON_COLOURS: tuple[str, ...] = ("#0072B2", "#E69F00", "#009E73", "#CC79A7", "#56B4E9", "#D55E00", "#F0E442")
+
+
+def person_folder(person: int) -> str:
+    """The folder name of person ``person``'s run inside a multi-person run: ``person<k>``."""
+    return f"person{int(person)}"
+
+
+def person_colour(person: int) -> str:
+    """Person ``person``'s colour as ``#rrggbb`` (``PERSON_COLOURS``)."""
+    return PERSON_COLOURS[int(person) % len(PERSON_COLOURS)]
+
+
+def colour_bgr(colour: str) -> tuple[int, int, int]:
+    """``#rrggbb`` as an OpenCV (B, G, R) tuple of 0..255; ``ValueError`` naming a malformed one."""
+    text = str(colour)
+    if len(text) != 7 or text[0] != "#":
+        raise ValueError(f"colour must be #rrggbb, got {colour!r}")
+    try:
+        r, g, b = (int(text[i:i + 2], 16) for i in (1, 3, 5))
+    except ValueError:
+        raise ValueError(f"colour must be #rrggbb, got {colour!r}") from None
+    return b, g, r
+
+
+@dataclass(frozen=True)
+class PersonResult:
+    """One person's results for ``write_people_run``.
+
+    id: the person id (0, 1, ...). frames: ``(T,)`` take frame indices, ascending, >= 0.
+    joints: ``(T, 15, 3)`` mm, NaN where untracked. poses: ``(T, 27)`` pose vectors (mm,
+    radians) or None (then no ``checkpoint.npz`` is written). body: the person's body or
+    None. fitness, observation_ms, optimisation_ms: ``(T,)`` or None (NaN in the
+    checkpoint). summary: extra keys for the person's ``summary.json``.
+    """
+
+    id: int
+    frames: np.ndarray
+    joints: np.ndarray
+    poses: np.ndarray | None = None
+    body: Body | None = None
+    fitness: np.ndarray | None = None
+    observation_ms: np.ndarray | None = None
+    optimisation_ms: np.ndarray | None = None
+    summary: Mapping = field(default_factory=dict)
+
+    def checked(self) -> "PersonResult":
+        if isinstance(self.id, bool) or not isinstance(self.id, (int, np.integer)) or self.id < 0:
+            raise ValueError(f"person id must be a non-negative integer, got {self.id!r}")
+        frames = np.asarray(self.frames)
+        T = len(frames)
+        if frames.ndim != 1 or T == 0 or not np.issubdtype(frames.dtype, np.integer):
+            raise ValueError(f"person {self.id}: frames must be (T,) integers, T >= 1, got {frames.shape} "
+                             f"{frames.dtype}")
+        if frames[0] < 0 or np.any(np.diff(frames) <= 0):
+            raise ValueError(f"person {self.id}: frames must be ascending take frame indices >= 0")
+        if np.shape(self.joints) != (T, len(JOINT_NAMES), 3):
+            raise ValueError(f"person {self.id}: joints must have shape ({T}, {len(JOINT_NAMES)}, 3), "
+                             f"got {np.shape(self.joints)}")
+        if self.poses is not None and np.shape(self.poses) != (T, LAYOUT.size):
+            raise ValueError(f"person {self.id}: poses must have shape ({T}, {LAYOUT.size}), got {np.shape(self.poses)}")
+        for name in ("fitness", "observation_ms", "optimisation_ms"):
+            v = getattr(self, name)
+            if v is not None and np.shape(v) != (T,):
+                raise ValueError(f"person {self.id}: {name} must have shape ({T},), got {np.shape(v)}")
+        return self
+
+
+def _checkpoint_bytes(p: PersonResult) -> bytes:
+    """The single-person checkpoint: rows are frames 0..last, NaN where ``p`` has none."""
+    n = int(p.frames[-1]) + 1
+    rows = np.asarray(p.frames)
+
+    def column(values, width=None):
+        shape = (n,) if width is None else (n, *width)
+        out = np.full(shape, np.nan)
+        if values is not None:
+            out[rows] = values
+        return out
+
+    buf = io.BytesIO()
+    np.savez(buf, key=np.array(f"people-run person {p.id}"), poses=column(p.poses, (LAYOUT.size,)),
+             joints=column(p.joints, (len(JOINT_NAMES), 3)), fitness=column(p.fitness),
+             observation_ms=column(p.observation_ms), optimisation_ms=column(p.optimisation_ms))
+    return buf.getvalue()
+
+
+def people_entry(p: PersonResult) -> dict:
+    """The person's entry in the top ``summary.json``'s ``people`` list."""
+    tracked = np.all(np.isfinite(np.asarray(p.joints, float)), axis=(1, 2))
+    return {"id": int(p.id), "folder": person_folder(p.id), "first_frame": int(p.frames[0]),
+            "last_frame": int(p.frames[-1]), "frames": int(tracked.sum()), "colour": person_colour(p.id)}
+
+
+def write_people_run(out: str | os.PathLike, people: Sequence[PersonResult], summary: Mapping | None = None,
+                     identity_swaps: int | None = None) -> Path:
+    """Write a multi-person run folder (see the module docstring) into ``out``; returns it.
+
+    summary: the run's keys (settings, ``take``, ``fps``, ``smoothing``, ...), copied into
+    the top and every person's ``summary.json``. Every file is written atomically, the
+    top ``summary.json`` last, so a reader never sees people whose folders are unwritten.
+    """
+    people = [p.checked() for p in people]
+    if not people:
+        raise ValueError("write_people_run needs at least one person")
+    ids = [int(p.id) for p in people]
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"person ids must be distinct, got {ids}")
+    if identity_swaps is not None and (isinstance(identity_swaps, bool) or int(identity_swaps) != identity_swaps
+                                       or identity_swaps < 0):
+        raise ValueError(f"identity_swaps must be a non-negative integer or None, got {identity_swaps!r}")
+    base = dict(summary or {})
+    base.pop(PEOPLE_KEY, None)
+    out = Path(out)
+    people = sorted(people, key=lambda p: p.id)
+    for p in people:
+        folder = out / person_folder(p.id)
+        folder.mkdir(parents=True, exist_ok=True)
+        if p.poses is not None:
+            write_bytes_atomic(folder / "checkpoint.npz", _checkpoint_bytes(p))
+        write_text_atomic(folder / "poses.csv", joints_csv_text(p.joints, JOINT_NAMES, p.frames, person=p.id))
+        if p.body is not None:
+            p.body.save(folder / "body.toml")
+        entry = people_entry(p)
+        own = {**base, **dict(p.summary), "person": entry["id"], "first_frame": entry["first_frame"],
+               "last_frame": entry["last_frame"], "frames": entry["frames"], "colour": entry["colour"]}
+        write_text_atomic(folder / "summary.json", json.dumps(own, indent=2) + "\n")
+    write_text_atomic(out / "poses.csv", people_csv_text({p.id: (p.joints, p.frames) for p in people}))
+    top = {**base, PEOPLE_KEY: [people_entry(p) for p in people],
+           SWAPS_KEY: None if identity_swaps is None else int(identity_swaps)}
+    write_text_atomic(out / "summary.json", json.dumps(top, indent=2) + "\n")
+    return out
