@@ -9,7 +9,9 @@ with one record per frame::
      "fitness": 0.17, "ms": {"observation": 16.1, "optimisation": 44.5},
      "filled": ["pelvis", ...] (joints interpolated across a gap), "missing": [...]}
 
-Values that are unknown are ``null``. CSV: ``frame,time_s``, then the 27 degrees of
+Values that are unknown are ``null``. A run of several people gives one file with
+``"people": [{"id", "colour", "first_frame", "last_frame"}, ...]`` and one record per
+frame and person, each with ``"person": k``, ordered by frame then person. CSV: ``frame,time_s``, then the 27 degrees of
 freedom named as in ``pose_layout.toml`` (root_x/y/z in mm, every angle in degrees),
 then ``filled`` (1 when the frame was interpolated across a gap).
 """
@@ -30,12 +32,13 @@ def _num(v) -> float | None:
     return v if math.isfinite(v) else None
 
 
-def json_text(run: Run) -> str:
+def _records(run: Run, person: int | None = None) -> list[dict]:
     missing = run.missing()
     filled = run.filled if run.filled is not None else np.zeros_like(missing)
     frames = []
     for t, f in enumerate(run.frames):
-        rec = {"frame": int(f), "time_s": round(float(run.times[t]), 9),
+        rec = {"frame": int(f), **({} if person is None else {"person": int(person)}),
+               "time_s": round(float(run.times[t]), 9),
                "pose": None if run.poses is None else [_num(v) for v in run.poses[t]],
                "joints": {n: (None if missing[t, j] else [round(float(v), 4) for v in run.joints[t, j]])
                           for j, n in enumerate(JOINT_NAMES)},
@@ -45,13 +48,30 @@ def json_text(run: Run) -> str:
                "filled": [n for j, n in enumerate(JOINT_NAMES) if filled[t, j]],
                "missing": [n for j, n in enumerate(JOINT_NAMES) if missing[t, j]]}
         frames.append(rec)
-    doc = {"format": "swarmcap-run", "version": 1,
-           "units": {"joints": "mm, world frame, Z up, floor at z = 0", "pose": "root_x/y/z mm, angles radians",
-                     "ms": "milliseconds per frame"},
-           "fps": run.fps, "smoothing": run.smoothing.describe(run.fps), "max_gap_frames": run.max_gap,
-           "take": run.summary.get("take"), "pose_names": list(LAYOUT.names), "joint_names": list(JOINT_NAMES),
-           "frames": frames}
-    return json.dumps(doc, indent=1) + "\n"
+    return frames
+
+
+def _header(run: Run) -> dict:
+    return {"format": "swarmcap-run", "version": 1,
+            "units": {"joints": "mm, world frame, Z up, floor at z = 0", "pose": "root_x/y/z mm, angles radians",
+                      "ms": "milliseconds per frame"},
+            "fps": run.fps, "smoothing": run.smoothing.describe(run.fps), "max_gap_frames": run.max_gap,
+            "take": run.summary.get("take"), "pose_names": list(LAYOUT.names), "joint_names": list(JOINT_NAMES)}
+
+
+def json_text(run: Run) -> str:
+    return json.dumps({**_header(run), "frames": _records(run)}, indent=1) + "\n"
+
+
+def json_people_text(people) -> str:
+    """One JSON document of several people (``swarmcap.export.run.Person``): see the module doc."""
+    if not people:
+        raise RunError("a JSON file of people needs at least one person")
+    records = [r for p in people for r in _records(p.run, p.id)]
+    records.sort(key=lambda r: (r["frame"], r["person"]))
+    listed = [{"id": int(p.id), "colour": p.colour, "first_frame": int(p.run.frames[0]),
+               "last_frame": int(p.run.frames[-1])} for p in people]
+    return json.dumps({**_header(people[0].run), "people": listed, "frames": records}, indent=1) + "\n"
 
 
 def angles_csv_text(run: Run) -> str:
