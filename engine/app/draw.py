@@ -33,24 +33,37 @@ def _hull(c1, r1, c2, r2) -> np.ndarray:
 
 
 def overlay(images: Sequence[np.ndarray], cameras: CameraGroup, body: Body, pose: np.ndarray,
-            alpha: float = 0.45) -> list[np.ndarray]:
-    """The cone model of ``pose`` drawn over each camera's image (same sizes as the cameras)."""
-    k = forward_kinematics(pose, body)
-    ends = k.cones[0].reshape(-1, 3)
+            alpha: float = 0.45, colour: tuple[int, int, int] | None = None) -> list[np.ndarray]:
+    """The cone model of ``pose`` drawn over each camera's image (same sizes as the cameras);
+    parts in ``PART_COLOURS``, or all in ``colour`` (BGR) when given."""
+    return overlay_models(images, cameras, [(body, pose, colour)], alpha)
+
+
+def overlay_models(images: Sequence[np.ndarray], cameras: CameraGroup,
+                   models: Sequence[tuple[Body, np.ndarray, tuple[int, int, int] | None]],
+                   alpha: float = 0.45) -> list[np.ndarray]:
+    """Several cone models drawn over each camera's image, the parts of all of them from far
+    to near: ``models`` as ``(body, pose (27,), colour BGR or None for PART_COLOURS)``."""
+    parts = []          # (ends (P, 2, 3) mm, radii (P, 2) mm, colours)
+    for body, pose, colour in models:
+        k = forward_kinematics(pose, body)
+        cols = [PART_COLOURS[n] if colour is None else tuple(int(c) for c in colour) for n in PART_NAMES]
+        parts.append((k.cones[0].reshape(-1, 3), k.radii, cols))
     out = []
     for cam, img in zip(cameras, images):
         canvas = img.copy() if img.ndim == 3 else cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
         layer = canvas.copy()
-        uv = cam.project(ends).reshape(-1, 2, 2)
-        depth = cam.to_camera(ends)[:, 2].reshape(-1, 2)
         f = float(np.mean(np.diag(cam.matrix)[:2]))
-        order = np.argsort(-depth.mean(axis=1))   # far parts first
-        for p in order:
-            if np.any(depth[p] <= 1):
+        drawn = []
+        for ends, radii, cols in parts:
+            uv = cam.project(ends).reshape(-1, 2, 2)
+            depth = cam.to_camera(ends)[:, 2].reshape(-1, 2)
+            drawn += [(float(depth[p].mean()), uv[p], depth[p], radii[p], cols[p]) for p in range(len(cols))]
+        for _, uv, depth, radii, colour in sorted(drawn, key=lambda d: -d[0]):   # far parts first
+            if np.any(depth <= 1):
                 continue
-            r = f * k.radii[p] / depth[p]
-            hull = _hull(uv[p, 0], r[0], uv[p, 1], r[1])
-            colour = PART_COLOURS[PART_NAMES[p]]
+            r = f * radii / depth
+            hull = _hull(uv[0], r[0], uv[1], r[1])
             cv2.fillConvexPoly(layer, np.round(hull * 16).astype(np.int32), colour, cv2.LINE_AA, shift=4)
             cv2.polylines(canvas, [np.round(hull * 16).astype(np.int32)], True, colour, 1, cv2.LINE_AA, shift=4)
         out.append(cv2.addWeighted(layer, alpha, canvas, 1 - alpha, 0))
