@@ -4,6 +4,8 @@
 ``ankle_distance``: the distance between the two ankles (mm), estimate and truth (the
 gait's step pattern); ``fitness``: the best particle's fitness per frame (0 is a perfect
 fit); ``ms_per_frame``: observation and optimisation time per frame (ms, stacked).
+``people_plots``: the same for a run of several people, one line per person in the
+person's colour (``swarmcap.world.people_run.PERSON_COLOURS``).
 """
 from __future__ import annotations
 
@@ -121,4 +123,53 @@ def run_plots(run, truth: np.ndarray | None) -> Mapping[str, bytes]:
         out["fitness"] = fitness(f, run.fitness)
     if run.observation_ms is not None:
         out["ms_per_frame"] = ms_per_frame(f, run.observation_ms, run.optimisation_ms)
+    return out
+
+
+def _per_person(title: str, ylabel: str, lines, truth_lines=(), bottom_zero: bool = True) -> bytes:
+    """One line per person: ``lines`` as ``(label, colour, frames, values)``; ``truth_lines``
+    the same, drawn dashed."""
+    fig, ax = _figure()
+    for label, colour, frames, values in lines:
+        ax.plot(frames, values, label=label, color=colour, linewidth=1.8)
+    for label, colour, frames, values in truth_lines:
+        ax.plot(frames, values, label=label, color=colour, linestyle="--", linewidth=1.2)
+    _style(ax, title, "frame", ylabel)
+    if bottom_zero:
+        ax.set_ylim(bottom=0)
+    ax.legend(fontsize=8)
+    return _png(fig)
+
+
+def people_plots(people, truths: Mapping | None = None) -> Mapping[str, bytes]:
+    """The plots of several people (``swarmcap.export.run.Person``), by file stem.
+    ``truths``: id -> ``(truth person, (T, 15, 3) mm on the person's frames)`` or None."""
+    from ..track.metrics import frame_errors
+
+    truths = truths or {}
+    out: dict[str, bytes] = {}
+    with_truth = [(p, truths[p.id]) for p in people if truths.get(p.id) is not None]
+    if with_truth:
+        out["error_per_person"] = _per_person(
+            "Mean joint error against the ground truth", "error [mm]",
+            [(f"person {p.id} (truth {k}, mean {np.nanmean(frame_errors(p.run.joints, t)):.1f} mm)", p.colour,
+              p.run.frames, frame_errors(p.run.joints, t)) for p, (k, t) in with_truth])
+    ia, ib = JOINT_NAMES.index("ankle_l"), JOINT_NAMES.index("ankle_r")
+
+    def ankles(j):
+        return np.linalg.norm(j[:, ia] - j[:, ib], axis=1)
+
+    out["ankle_distance"] = _per_person(
+        "Distance between the ankles (dashed: ground truth)", "[mm]",
+        [(f"person {p.id}", p.colour, p.run.frames, ankles(p.run.joints)) for p in people],
+        [(f"truth of person {p.id}", p.colour, p.run.frames, ankles(t)) for p, (_, t) in with_truth])
+    fit = [p for p in people if p.run.fitness is not None]
+    if fit:
+        out["fitness"] = _per_person("Fitness of the best particle (0 is a perfect fit)", "1 - f1^w1 f2^w2",
+                                     [(f"person {p.id}", p.colour, p.run.frames, p.run.fitness) for p in fit])
+    timed = [p for p in people if p.run.observation_ms is not None]
+    if timed:
+        out["ms_per_frame"] = _per_person("Time per frame (observation + optimisation)", "[ms]",
+                                          [(f"person {p.id}", p.colour, p.run.frames,
+                                            p.run.observation_ms + p.run.optimisation_ms) for p in timed])
     return out

@@ -6,6 +6,12 @@ frame range (poor fit, uncertain start, unexplained foreground), the plots (matp
 ``swarmcap.app.plots``), a few overlay frames of the model on all views, and OpenSim's
 inverse-kinematics errors when ``swarmcap opensim`` was run (``--opensim DIR``, default
 ``RUN/opensim`` when it exists).
+
+A run of several people gives one page with a table of the people (each in their colour:
+frames, fitness, joint error against the true person matched to them), the identity
+swaps the tracker counted, per-person warnings, plots with one line per person, the
+overlays with every person's model in their colour, and each person's OpenSim results
+(``RUN/opensim/person<k>/``).
 """
 from __future__ import annotations
 
@@ -168,9 +174,106 @@ def report_html(run: Run, take, opensim: Path | None = None, overlays: int = 4, 
             f"<body>\n{body}\n</body></html>\n")
 
 
+def _swatch(colour: str) -> str:
+    return (f'<span style="display:inline-block;width:1em;height:1em;vertical-align:middle;'
+            f'background:{html.escape(colour)}"></span> {html.escape(colour)}')
+
+
+def _people_table(people, truths: dict) -> str:
+    head = ("person", "colour", "folder", "frames", "tracked", "fitness (mean, worst)", "ms per frame (median)",
+            "joint error [mm]")
+    out = ["<table>", "<tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr>"]
+    for p in people:
+        run = p.run
+        tracked = int(np.all(np.isfinite(run.joints), axis=(1, 2)).sum())
+        fit = (f"{np.nanmean(run.fitness):.3f}, {np.nanmax(run.fitness):.3f}"
+               if run.fitness is not None and np.isfinite(run.fitness).any() else "-")
+        ms = "-"
+        if run.observation_ms is not None and np.isfinite(run.observation_ms + run.optimisation_ms).any():
+            ms = f"{np.nanmedian(run.observation_ms + run.optimisation_ms):.1f}"
+        err = "no ground truth"
+        if truths.get(p.id) is not None:
+            k, t = truths[p.id]
+            e = summarize(frame_errors(run.joints, t))
+            if e["mean_mm"] is not None:
+                err = f"{e['mean_mm']:.1f} ± {e['std_mm']:.1f} (worst {e['max_mm']:.1f}; true person {k})"
+        cells = [f"<td>{p.id}</td>", f"<td>{_swatch(p.colour)}</td>", f"<td>{html.escape(p.folder)}</td>",
+                 f"<td>{run.frames[0]}..{run.frames[-1]}</td>", f'<td class="num">{tracked}</td>',
+                 f'<td class="num">{fit}</td>', f'<td class="num">{ms}</td>', f"<td>{html.escape(err)}</td>"]
+        out.append(f'<tr style="border-left: 6px solid {html.escape(p.colour)}">' + "".join(cells) + "</tr>")
+    out.append("</table>")
+    return "\n".join(out)
+
+
+def report_people_html(people, take, run_dir: Path, opensim: Path | None = None, overlays: int = 4,
+                       progress: bool = True, truth_path: str | None = None) -> str:
+    """The page of a run of several people (``swarmcap.export.run.Person``, processed)."""
+    from tqdm import tqdm
+
+    from .plots import people_plots
+    from .render import columns_for, people_frames, people_picture
+    from .runview import people_truth_of
+
+    truths = people_truth_of(people, take, truth_path)
+    frames = people_frames(people)
+    T = len(frames)
+    picks = sorted({int(round(k * (T - 1) / max(overlays - 1, 1))) for k in range(overlays)}) if take is not None else []
+    bar = tqdm(total=2 + len(picks), unit="part", desc="report", disable=not progress)
+    first = people[0].run
+    summary = _read_top_summary(run_dir)
+    settings = [("run", str(run_dir)), *_settings_rows(first)[1:-1]]
+    swaps = summary.get("identity_swaps")
+    overview = [("people", ", ".join(f"{p.id}" for p in people)),
+                ("frames", f"{T} ({frames[0]}..{frames[-1]}, {T / first.fps:.2f} s)"),
+                ("identity swaps", "not counted" if swaps is None else str(swaps))]
+    parts = [f"<h1>swarmcap run of {len(people)} people</h1><p class=\"sub\">{html.escape(str(run_dir))} &middot; "
+             f"report made {time.strftime('%Y-%m-%d %H:%M')}</p>",
+             '<div class="cols"><div><h2>Settings</h2>' + _table(settings) + "</div>",
+             "<div><h2>Summary</h2>" + _table(overview) + "</div></div>",
+             "<h2>People</h2>" + _people_table(people, truths)]
+    for p in people:
+        section = _warnings_section(p.run.summary.get("warnings"))
+        if section:
+            parts.append(section.replace("<h2>Warnings</h2>", f"<h2>Warnings of person {p.id}</h2>", 1))
+    bar.update(1)
+    plots = people_plots(people, truths)
+    parts.append("<h2>Plots</h2><div class=\"grid\">" +
+                 "".join(f"<div>{_img(png, 'image/png', name)}</div>" for name, png in plots.items()) + "</div>")
+    bar.update(1)
+    if picks:
+        columns = columns_for(take)
+        parts.append("<h2>The models over the views</h2><p>" +
+                     " &nbsp; ".join(f"person {p.id}: {_swatch(p.colour)}" for p in people) + "</p>")
+        for t in picks:
+            pic = people_picture(take, people, int(frames[t]), truths, columns)
+            s = min(1.0, 1240 / pic.shape[1])
+            ok, buf = cv2.imencode(".jpg", cv2.resize(pic, None, fx=s, fy=s, interpolation=cv2.INTER_AREA),
+                                   [cv2.IMWRITE_JPEG_QUALITY, 82])
+            parts.append(f"<p>{_img(buf.tobytes(), 'image/jpeg', f'frame {frames[t]}')}</p>")
+            bar.update(1)
+    if opensim is not None:
+        for p in people:
+            folder = opensim / p.folder
+            if (folder / "opensim.json").exists():
+                parts.append(_opensim_section(folder).replace("<h2>OpenSim</h2>", f"<h2>OpenSim: person {p.id}</h2>", 1))
+    bar.close()
+    body = "\n".join(parts)
+    return (f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+            f"<title>swarmcap run {html.escape(run_dir.name)}</title><style>{CSS}</style></head>"
+            f"<body>\n{body}\n</body></html>\n")
+
+
+def _read_top_summary(run_dir: Path) -> dict:
+    path = run_dir / "summary.json"
+    try:
+        return json.loads(path.read_text()) if path.exists() else {}
+    except (OSError, ValueError):
+        return {}
+
+
 def main(argv: list[str]) -> int:
     from ..export.run import RunError
-    from .export_cmd import add_processing_options, prepared_run
+    from .export_cmd import add_processing_options, is_several, prepared_people
     from .runview import take_of
 
     p = argparse.ArgumentParser(prog="swarmcap report", description=__doc__)
@@ -184,7 +287,10 @@ def main(argv: list[str]) -> int:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_processing_options(p)
     args = p.parse_args(argv)
-    run = prepared_run(args)
+    people = prepared_people(args)
+    run = people[0].run
+    several = is_several(people)
+    run_dir = Path(args.run)
     take = None
     if args.overlays > 0 or run.take_path is not None:
         try:
@@ -193,10 +299,19 @@ def main(argv: list[str]) -> int:
             if args.overlays > 0:
                 raise
             print(f"swarmcap report: note: {exc}; no ground truth")
-    opensim = Path(args.opensim) if args.opensim else run.path / "opensim"
+    opensim = Path(args.opensim) if args.opensim else run_dir / "opensim"
+    out = Path(args.out) if args.out else run_dir / "report.html"
+    if several:
+        found = [p for p in people if (opensim / p.folder / "opensim.json").exists()]
+        if args.opensim and not found:
+            raise RunError(f"{opensim}: no person<k>/opensim.json (made by swarmcap opensim --out)")
+        text = report_people_html(people, take, run_dir, opensim if found else None, overlays=max(0, args.overlays),
+                                  progress=not args.quiet, truth_path=args.truth)
+        write_text_atomic(out, text)
+        print(f"wrote {out} ({len(text) / 1e6:.1f} MB, {len(people)} people, opens offline)")
+        return 0
     if args.opensim and not (opensim / "opensim.json").exists():
         raise RunError(f"{opensim}: no opensim.json (made by swarmcap opensim --out)")
-    out = Path(args.out) if args.out else run.path / "report.html"
     text = report_html(run, take, opensim if (opensim / "opensim.json").exists() else None,
                        overlays=max(0, args.overlays), progress=not args.quiet, truth_path=args.truth)
     write_text_atomic(out, text)

@@ -247,7 +247,7 @@ def run_opensim(run: Run, out: str | os.PathLike, mass_kg: float = 70.0, static_
              "smoothing": run.smoothing.describe(run.fps), "gaps": run.gaps_text() or "none",
              "model": "Pose2Sim Model_Pose2Sim_simple.osim (BSD-3)", **result.summary()}, indent=2) + "\n")
         (work / "ik_model_marker_locations.sto").unlink(missing_ok=True)
-        _move_into_place(work, out)
+        move_into_place(work, out)
         result.out = out
         return result
     except BaseException:
@@ -342,7 +342,7 @@ def _inverse_kinematics(osim, work: Path, scaled: Path, trc: Path, t0: float, t1
         raise RuntimeError(f"OpenSim's InverseKinematicsTool failed on {trc}; its log: {_tail(work / 'opensim.log')}")
 
 
-def _move_into_place(work: Path, out: Path) -> None:
+def move_into_place(work: Path, out: Path) -> None:
     """Replace ``out`` by the finished work folder, with the permissions of a plain new folder."""
     if out.exists():
         shutil.rmtree(out) if out.is_dir() else out.unlink()
