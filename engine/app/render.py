@@ -118,6 +118,9 @@ def people_picture(take: Take, people, frame: int, truths: dict | None, columns:
         if p.run.filled is not None and p.run.filled[t].any():
             text += " (interpolated)"
         pieces.append((text, colour_bgr(p.colour)))
+    wide = sum(cv2.getTextSize(text + "   ", font, size, thick)[0][0] for text, _ in pieces) + int(24 * scale)
+    if wide > bar.shape[1]:          # many people: a smaller font keeps every caption in the bar
+        size *= bar.shape[1] / wide
     x = int(12 * scale)
     for text, colour in pieces:
         cv2.putText(bar, text, (x, int(31 * scale)), font, size, colour, thick, cv2.LINE_AA)
