@@ -269,23 +269,31 @@ def _colour_pixels(img: np.ndarray, colour: str, tol: int = 12) -> int:
 
 
 def test_each_person_is_drawn_in_their_colour(pair):
+    from swarmcap.app.draw import mosaic
     from swarmcap.app.render import columns_for, people_picture
 
     take = load_take(pair["take"])
     people = load_people(pair["run"])
-    frame0 = people_picture(take, people, 0, None, columns_for(take))
-    frame3 = people_picture(take, people, 3, None, columns_for(take))
-    plain = np.vstack([np.zeros((frame3.shape[0] - 2 * take.cameras[0].size[1], frame3.shape[1], 3), np.uint8),
-                       np.vstack([np.hstack(take.images(3)[:2]), np.hstack(take.images(3)[2:])])])
+    H = 2 * take.cameras[0].size[1]                    # the views: 2 x 2 under the caption
+
+    def views(frame):
+        return people_picture(take, people, frame, None, columns_for(take))[-H:]
+
+    plain = mosaic(take.images(3), columns_for(take))
+    counts = {c: _colour_pixels(views(3), c) for c in PERSON_COLOURS[:2]}
     for colour in PERSON_COLOURS[:2]:
-        assert _colour_pixels(frame3, colour) > 40, colour
+        assert counts[colour] > 100, counts
         assert _colour_pixels(plain, colour) < 5, colour       # the colours are the models', not the scene's
-    # person 1 enters at frame 1: at frame 0 only person 0's colour (and no caption for person 1)
-    assert _colour_pixels(frame0, PERSON_COLOURS[0]) > 40
-    assert _colour_pixels(frame0, PERSON_COLOURS[1]) < 5
+    # person 1 enters at frame 1: at frame 0 only person 0's colour
+    assert _colour_pixels(views(0), PERSON_COLOURS[0]) > 100
+    assert _colour_pixels(views(0), PERSON_COLOURS[1]) < 5
 
 
 def test_render_draws_every_person_over_the_whole_take(pair, tmp_path, capsys):
+    from swarmcap.app.draw import mosaic
+    from swarmcap.app.render import columns_for, people_picture
+    from swarmcap.app.runview import people_truth_of
+
     video = tmp_path / "pair.mp4"
     assert main(["render", str(pair["run"]), "--video", str(video), "--quiet"]) == 0
     said = capsys.readouterr().out
@@ -296,10 +304,17 @@ def test_render_draws_every_person_over_the_whole_take(pair, tmp_path, capsys):
         ok, img = cap.read()
         if not ok:
             break
-        frames.append(img)
+        frames.append(img.astype(int))
     assert len(frames) == FRAMES
-    for colour in PERSON_COLOURS[:2]:
-        assert _colour_pixels(frames[3], colour, tol=40) > 20, colour
+    take, people = load_take(pair["take"]), load_people(pair["run"])
+    truths = people_truth_of(people, take)
+    H = 2 * take.cameras[0].size[1]
+    for f in (0, 3, 5):
+        want = people_picture(take, people, f, truths, columns_for(take)).astype(int)
+        assert frames[f].shape == want.shape
+        drawn = np.abs(want[-H:] - mosaic(take.images(f), columns_for(take))).max(axis=2) > 40
+        err = np.abs(frames[f][-H:] - want[-H:]).max(axis=2)
+        assert drawn.sum() > 200 and np.median(err[drawn]) < 30, (f, np.median(err[drawn]))
 
 
 def test_plots_have_a_line_per_person_in_their_colour(pair):
