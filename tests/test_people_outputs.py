@@ -314,7 +314,8 @@ def test_render_draws_every_person_over_the_whole_take(pair, tmp_path, capsys):
         assert frames[f].shape == want.shape
         drawn = np.abs(want[-H:] - mosaic(take.images(f), columns_for(take))).max(axis=2) > 40
         err = np.abs(frames[f][-H:] - want[-H:]).max(axis=2)
-        assert drawn.sum() > 200 and np.median(err[drawn]) < 30, (f, np.median(err[drawn]))
+        # mp4v blurs edges: most drawn pixels come back close (0.9 here; 0.57 with one person left out)
+        assert drawn.sum() > 200 and np.mean(err[drawn] < 40) > 0.8, (f, np.mean(err[drawn] < 40))
 
 
 def test_plots_have_a_line_per_person_in_their_colour(pair):
