@@ -226,7 +226,8 @@ def report_people_html(people, take, run_dir: Path, opensim: Path | None = None,
     overview = [("people", ", ".join(f"{p.id}" for p in people)),
                 ("frames", f"{T} ({frames[0]}..{frames[-1]}, {T / first.fps:.2f} s)"),
                 ("identity swaps", "not counted" if swaps is None else str(swaps))]
-    parts = [f"<h1>swarmcap run of {len(people)} people</h1><p class=\"sub\">{html.escape(str(run_dir))} &middot; "
+    who = "1 person" if len(people) == 1 else f"{len(people)} people"
+    parts = [f"<h1>swarmcap run of {who}</h1><p class=\"sub\">{html.escape(str(run_dir))} &middot; "
              f"report made {time.strftime('%Y-%m-%d %H:%M')}</p>",
              '<div class="cols"><div><h2>Settings</h2>' + _table(settings) + "</div>",
              "<div><h2>Summary</h2>" + _table(overview) + "</div></div>",
@@ -308,7 +309,8 @@ def main(argv: list[str]) -> int:
         text = report_people_html(people, take, run_dir, opensim if found else None, overlays=max(0, args.overlays),
                                   progress=not args.quiet, truth_path=args.truth)
         write_text_atomic(out, text)
-        print(f"wrote {out} ({len(text) / 1e6:.1f} MB, {len(people)} people, opens offline)")
+        print(f"wrote {out} ({len(text) / 1e6:.1f} MB, {len(people)} {'person' if len(people) == 1 else 'people'}, "
+              f"opens offline)")
         return 0
     if args.opensim and not (opensim / "opensim.json").exists():
         raise RunError(f"{opensim}: no opensim.json (made by swarmcap opensim --out)")
