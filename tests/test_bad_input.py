@@ -122,8 +122,18 @@ def case_init_trc_short(tmp):
 
 def case_poses_csv_bad_line(tmp):
     run = _run(tmp)
-    _lines(Path(run) / "poses.csv", lambda ls: ls.__setitem__(4, "0,knee_l,1.0,2.0"))
+    _lines(Path(run) / "poses.csv", lambda ls: ls.__setitem__(4, "0,0,knee_l,1.0,2.0"))
     return ["export", run, "--out", str(tmp / "out.trc")]
+
+
+def case_poses_csv_bad_person(tmp):
+    run = _run(tmp)
+    _lines(Path(run) / "poses.csv", lambda ls: ls.__setitem__(4, "0,first,knee_l,1.0,2.0,3.0"))
+    return ["export", run, "--out", str(tmp / "out.trc")]
+
+
+def case_person_not_in_run(tmp):
+    return ["export", _run(tmp), "--person", "2", "--out", str(tmp / "out.trc")]
 
 
 def case_poses_csv_unknown_joint(tmp):
@@ -206,7 +216,9 @@ CASES = [
     (case_take_without_calibration, 2, "calibration.toml: missing (a take needs calibration.toml and views/"),
     (case_video_unreadable, 2, "a.mp4: cannot open video"),
     (case_init_trc_short, 2, "start.trc: too short for a TRC file (2 lines)"),
-    (case_poses_csv_bad_line, 2, "poses.csv: line 5: expected 5 fields (frame,joint,x,y,z), got 4"),
+    (case_poses_csv_bad_line, 2, "poses.csv: line 5: expected 6 fields (frame,person,joint,x,y,z), got 5"),
+    (case_poses_csv_bad_person, 2, "poses.csv: line 5: person must be a non-negative integer id, got 'first'"),
+    (case_person_not_in_run, 2, "a run of one person (id 0); there is no person 2"),
     (case_poses_csv_unknown_joint, 2, "poses.csv: unknown joint names kneee_l"),
     (case_poses_csv_missing, 2, "poses.csv: missing (a run folder holds the poses.csv that swarmcap track writes)"),
     (case_checkpoint_truncated, 2, "checkpoint.npz: unreadable checkpoint"),

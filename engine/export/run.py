@@ -2,7 +2,8 @@
 
 ``swarmcap track`` (``swarmcap.track.whole_take.TrackRun``) writes into its ``--out``:
 
-- ``poses.csv``: ``frame,joint,x,y,z`` in mm (the user's file; smoothed if ``--smooth``);
+- ``poses.csv``: ``frame,person,joint,x,y,z`` in mm, person 0 (the user's file; smoothed if
+  ``--smooth``; files of the older ``frame,joint,x,y,z`` layout are read as person 0);
 - ``checkpoint.npz``: the tracker's raw per-frame results: pose vectors ``(T, 27)``,
   joints ``(T, 15, 3)`` mm, fitness, observation and optimisation ms;
 - ``summary.json``: settings (the take's path among them), frame rate, smoothing, timings;

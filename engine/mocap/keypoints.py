@@ -124,7 +124,7 @@ def read_keypoints(path: str | os.PathLike, cameras: CameraGroup | None = None) 
     if path.suffix.lower() == ".csv":
         return read_joints_csv(path)
     if path.suffix.lower() != ".trc":
-        raise ValueError(f"{path}: joints must be a .trc of keypoints or a frame,joint,x,y,z .csv")
+        raise ValueError(f"{path}: joints must be a .trc of keypoints or a frame,person,joint,x,y,z (or frame,joint,x,y,z) .csv")
     raw = read_trc(path)
     mapping = model_names(raw.names)
     if len(mapping) < 6:

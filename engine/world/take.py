@@ -8,7 +8,7 @@ A take is a folder::
     masks/<camera>/NNNNNN.png        optional foreground masks (0/255), used instead of
                                      background subtraction
     meta.toml                        optional: fps, ...
-    init.csv, ground_truth.csv       optional joints, header frame,joint,x,y,z (mm)
+    init.csv, ground_truth.csv       optional joints, header frame,person,joint,x,y,z (or frame,joint,x,y,z; mm)
     body.toml                        optional subject dimensions
 
 The PARSEC / Brown layout (``CAM1..4/imageNNNN.bmp``, ``FG1..4``, ``CALIB/CameraK.cal``)
