@@ -207,7 +207,8 @@ def _track_arguments(t: argparse.ArgumentParser) -> None:
     t.add_argument("--frames", type=int, help="track only the first N frames")
     t.add_argument("--config", help="TOML file merged over the default tracker settings")
     t.add_argument("--init", help="start joints instead of the take's init.csv: a joints CSV "
-                                  "(frame,person,joint,x,y,z or frame,joint,x,y,z, mm) or a TRC of keypoints (OpenPose/Pose2Sim names: LHip, RKnee, ...); its first frame is used")
+                                  "(frame,person,joint,x,y,z or frame,joint,x,y,z, mm) or a TRC of keypoints "
+                                  "(OpenPose/Pose2Sim names: LHip, RKnee, ...); its first frame is used")
     t.add_argument("--calibration", help="calibration file to use instead of the one the recording folder holds")
     t.add_argument("--body", help="body.toml of the subject instead of the take's (or one fitted to the start joints)")
     t.add_argument("--device", help="OpenCL device: cpu, gpu or a name substring (default: PoCL CPU)")

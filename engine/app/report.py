@@ -181,7 +181,7 @@ def _swatch(colour: str) -> str:
 
 def _people_table(people, truths: dict) -> str:
     head = ("person", "colour", "folder", "frames", "tracked", "fitness (mean, worst)", "ms per frame (median)",
-            "joint error [mm]")
+            "joint error [mm]", "gaps")
     out = ["<table>", "<tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr>"]
     for p in people:
         run = p.run
@@ -199,7 +199,8 @@ def _people_table(people, truths: dict) -> str:
                 err = f"{e['mean_mm']:.1f} ± {e['std_mm']:.1f} (worst {e['max_mm']:.1f}; true person {k})"
         cells = [f"<td>{p.id}</td>", f"<td>{_swatch(p.colour)}</td>", f"<td>{html.escape(p.folder)}</td>",
                  f"<td>{run.frames[0]}..{run.frames[-1]}</td>", f'<td class="num">{tracked}</td>',
-                 f'<td class="num">{fit}</td>', f'<td class="num">{ms}</td>', f"<td>{html.escape(err)}</td>"]
+                 f'<td class="num">{fit}</td>', f'<td class="num">{ms}</td>', f"<td>{html.escape(err)}</td>",
+                 f"<td>{html.escape(run.gaps_text() or 'none')}</td>"]
         out.append(f'<tr style="border-left: 6px solid {html.escape(p.colour)}">' + "".join(cells) + "</tr>")
     out.append("</table>")
     return "\n".join(out)
