@@ -1,59 +1,28 @@
-"""The run folder of several people, as ``swarmcap track`` writes it.
+"""The run folder of several people, from ``track_people``'s result.
 
-    OUT/poses.csv            frame,person,joint,x,y,z (mm), every person
-    OUT/summary.json         settings, the people (id, frames, colour, folder), identity swaps,
-                             ms per frame, what the hull scans found
-    OUT/person<k>/           person k's own single-person run folder: poses.csv,
-                             checkpoint.npz, summary.json, body.toml
-
-Every command that reads a run (export, report, render, opensim) opens ``person<k>/`` as
-it opens a single-person run. Each file is written atomically.
+The layout is ``swarmcap.world.people_run``'s: ``poses.csv`` with a person column, a
+``summary.json`` listing the people (id, frames, colour, folder, height, error, start) with
+the identity swaps and what the hull scans found, and a single-person run folder
+``person<k>/`` for each (``poses.csv``, ``checkpoint.npz``, ``summary.json``, ``body.toml``),
+which ``export``, ``report``, ``render`` and ``opensim`` open as they open one person's run.
 """
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
 import numpy as np
 
-from ..world.atomic import write_text_atomic
-from ..world.pose import JOINT_NAMES, LAYOUT
+from ..world.people_run import PersonResult as PersonFiles, write_people_run as write_layout
 from ..world.take import Take
 from .config import TrackerConfig
 from .people_run import PeopleResult, PersonResult
-from .whole_take import TrackResult, TrackRun, ground_truth_errors
-
-#: colours of persons 0, 1, 2, ... (Okabe-Ito: told apart with every common colour blindness)
-PERSON_COLOURS = ("#0072B2", "#E69F00", "#009E73", "#CC79A7", "#56B4E9", "#D55E00", "#F0E442", "#000000")
-
-
-def person_colour(person: int) -> str:
-    return PERSON_COLOURS[int(person) % len(PERSON_COLOURS)]
-
-
-def person_folder(person: int) -> str:
-    return f"person{int(person)}"
-
-
-def people_csv_text(people: list[tuple[int, np.ndarray, np.ndarray]]) -> str:
-    """``frame,person,joint,x,y,z`` rows of ``(id, frames (T,), joints (T, 15, 3) mm)``,
-    by frame then person; missing joints are left out."""
-    rows = []
-    for pid, frames, joints in people:
-        for f, J in zip(frames, joints):
-            for name, p in zip(JOINT_NAMES, J):
-                if np.all(np.isfinite(p)):
-                    rows.append((int(f), int(pid), name, p))
-    rows.sort(key=lambda r: (r[0], r[1]))
-    lines = ["frame,person,joint,x,y,z"]
-    lines += [f"{f},{pid},{n},{p[0]:.2f},{p[1]:.2f},{p[2]:.2f}" for f, pid, n, p in rows]
-    return "\n".join(lines) + "\n"
+from .whole_take import TrackResult, _optimisation_counts
 
 
 def person_track_result(take: Take, person: PersonResult, identity: dict | None) -> TrackResult:
-    """One person's ``TrackResult`` (their frames of the take; errors against the true
-    person they were matched to, where the take has ground truth for everyone)."""
+    """One person's ``TrackResult`` over their frames of the take, with errors against the
+    true person they were matched to where the take has ground truth for everyone."""
     frames = np.asarray(person.frames, int)
     est = person.estimates
     V = len(take.cameras)
@@ -67,10 +36,11 @@ def person_track_result(take: Take, person: PersonResult, identity: dict | None)
                     recovery=np.array([e.recovery for e in est], dtype="<U8"), start=person.start,
                     overlap=per_view("overlap"), coverage=per_view("coverage"), agreement=per_view("agreement"))
     matched = None if identity is None else identity["matched"].get(str(person.id))
-    if matched is not None and take.people_truth:
+    truths = take.people_truth or ([take.ground_truth] if take.ground_truth is not None else [])
+    if matched is not None and matched < len(truths):
         from .metrics import frame_errors
 
-        truth = take.people_truth[matched]
+        truth = truths[matched]
         gt = truth.as_model_joints()
         index = {int(f): i for i, f in enumerate(truth.frames)}
         t = np.full_like(r.joints, np.nan)
@@ -78,41 +48,41 @@ def person_track_result(take: Take, person: PersonResult, identity: dict | None)
             if int(f) in index:
                 t[i] = gt[index[int(f)]]
         r.errors = frame_errors(r.joints, t)
-    elif matched is not None:
-        r.errors = ground_truth_errors(take, frames, r.joints)
     return r
 
 
 def write_people_run(out: str | os.PathLike, take: Take, config: TrackerConfig, result: PeopleResult,
                      frames: int | None = None, extra_settings: dict | None = None) -> Path:
     """Write ``result`` into ``out`` (see the module docstring); returns ``out``."""
-    out = Path(out)
-    listed = []
-    csv = []
-    for p in result.people:
-        folder = out / person_folder(p.id)
-        run = TrackRun(folder, take, config, frames, extra_settings={**(extra_settings or {}), "person": p.id})
-        run.body = p.body
-        r = person_track_result(take, p, result.identity)
-        run.save(r, final=True)
-        csv.append((p.id, r.frames, r.joints))
-        listed.append({"id": p.id, "folder": person_folder(p.id), "colour": person_colour(p.id),
-                       "first_frame": int(r.frames[0]) if len(r.frames) else None,
-                       "last_frame": int(r.frames[-1]) if len(r.frames) else None, "frames": int(len(r.frames))})
-    write_text_atomic(out / "poses.csv", people_csv_text(csv))
     summary = result.summary()
-    for entry, folder in zip(summary["people"], listed):
-        entry.update(folder)
+    entries = {e["id"]: e for e in summary.pop("people")}
+    files = []
+    for p in result.people:
+        if not p.frames:
+            continue
+        r = person_track_result(take, p, result.identity)
+        r.assess(config.warnings, take.cameras.names, w3=config.fitness.w3)
+        own = r.summary()
+        own.pop("frames", None)
+        entry = {k: v for k, v in entries[p.id].items() if k in ("height_mm", "fitness_mean", "start", "error")}
+        files.append(PersonFiles(id=p.id, frames=r.frames, joints=r.joints, poses=r.poses, body=p.body,
+                                 fitness=r.fitness, observation_ms=r.observation_ms, optimisation_ms=r.optimisation_ms,
+                                 summary=own, entry=entry))
     tracking = {k: v for k, v in config.to_dict().items() if k != "warnings"}
-    doc = {"take": str(Path(take.path).resolve()), "config": tracking, **(extra_settings or {}),
-           "fps": take.fps, "frames_total": result.frames, "complete": True, **summary}
-    write_text_atomic(out / "summary.json", json.dumps(doc, indent=2, default=_plain) + "\n")
-    return out
+    base = {"take": str(Path(take.path).resolve()), "config": tracking, **(extra_settings or {}),
+            "fps": take.fps, "frames_total": result.frames, "complete": True, **_optimisation_counts(config),
+            **{k: v for k, v in summary.items() if k != "identity_swaps"}}
+    return write_layout(out, files, _plain(base), identity_swaps=summary["identity_swaps"])
 
 
 def _plain(value):
+    """``value`` with numpy scalars and arrays as JSON's numbers and lists."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
     if isinstance(value, np.generic):
         return value.item()
     if isinstance(value, np.ndarray):
         return value.tolist()
-    raise TypeError(f"not JSON: {type(value).__name__}")
+    return value

@@ -69,7 +69,8 @@ class PersonResult:
     joints: ``(T, 15, 3)`` mm, NaN where untracked. poses: ``(T, 27)`` pose vectors (mm,
     radians) or None (then no ``checkpoint.npz`` is written). body: the person's body or
     None. fitness, observation_ms, optimisation_ms: ``(T,)`` or None (NaN in the
-    checkpoint). summary: extra keys for the person's ``summary.json``.
+    checkpoint). summary: extra keys for the person's ``summary.json``; entry: extra keys
+    of their entry in the top one.
     """
 
     id: int
@@ -81,6 +82,8 @@ class PersonResult:
     observation_ms: np.ndarray | None = None
     optimisation_ms: np.ndarray | None = None
     summary: Mapping = field(default_factory=dict)
+    #: extra keys of the person's entry in the top ``summary.json`` (height, error, start, ...)
+    entry: Mapping = field(default_factory=dict)
 
     def checked(self) -> "PersonResult":
         if isinstance(self.id, bool) or not isinstance(self.id, (int, np.integer)) or self.id < 0:
@@ -164,7 +167,7 @@ def write_people_run(out: str | os.PathLike, people: Sequence[PersonResult], sum
                "last_frame": entry["last_frame"], "frames": entry["frames"], "colour": entry["colour"]}
         write_text_atomic(folder / "summary.json", json.dumps(own, indent=2) + "\n")
     write_text_atomic(out / "poses.csv", people_csv_text({p.id: (p.joints, p.frames) for p in people}))
-    top = {**base, PEOPLE_KEY: [people_entry(p) for p in people],
+    top = {**base, PEOPLE_KEY: [{**dict(p.entry), **people_entry(p)} for p in people],
            SWAPS_KEY: None if identity_swaps is None else int(identity_swaps)}
     write_text_atomic(out / "summary.json", json.dumps(top, indent=2) + "\n")
     return out
