@@ -522,13 +522,54 @@ def t_headline(r: Results, prefix: str) -> str:
               "`python -m swarmcap.bench.tables`.")
 
 
+def people_summary(data: dict) -> dict:
+    """Per (take, person) over the seeds: together and alone means, the gap, the worst frame,
+    swaps; and the cost rows by people tracked."""
+    acc: dict = {}
+    for x in data["rows"]:
+        if x["kind"] == "accuracy":
+            acc.setdefault((x["take"], x["person"]), []).append(x)
+    out = {}
+    for key, rows in acc.items():
+        out[key] = {"together": statistics.fmean(x["mean_mm"] for x in rows),
+                    "alone": statistics.fmean(x["alone_mean_mm"] for x in rows),
+                    "worst": max(x["max_mm"] for x in rows), "swaps": sum(x["swaps"] for x in rows),
+                    "seeds": len(rows), "held_out": rows[0]["held_out"], "chosen": rows[0].get("chosen", [])}
+        out[key]["gap"] = out[key]["together"] - out[key]["alone"]
+    cost = {x["people"]: x for x in data["rows"] if x["kind"] == "cost"}
+    return {"accuracy": out, "cost": cost}
+
+
+def t_people(r: Results, prefix: str) -> str:
+    """Several people in the lab: each person tracked together against alone, identity, cost."""
+    data = r("people.json")
+    s = people_summary(data)
+    rows = []
+    for (take, person), v in sorted(s["accuracy"].items()):
+        rows.append([take, person, "held out" if v["held_out"] else "tuned on: " + ", ".join(v["chosen"]),
+                     f"{v['together']:.1f}", f"{v['alone']:.1f}", f"{v['gap']:+.1f}", f"{v['worst']:.0f}",
+                     v["swaps"]])
+    acc = table(["take", "person", "chosen", "together, mm", "alone, mm", "gap", "worst frame, mm",
+                 "identity swaps"], rows)
+    cost = s["cost"]
+    one = cost[1]["ms_per_frame"] if 1 in cost else None
+    crow = [[n, f"{c['ms_per_frame']:.0f}", f"{c['ms_per_person']:.0f}",
+             "-" if one is None else f"{c['ms_per_frame'] / one:.2f}"] for n, c in sorted(cost.items())]
+    seeds = data["metadata"].get("seeds")
+    return (acc + f"\n\nMeans over {seeds} seeds of the mean joint error (15 joints) of each person; \"alone\" is the "
+            "same scene rendered with that person only, tracked by the one-person tracker with the same seed.\n\n"
+            + table(["people tracked (three-person take, seed 0)", "wall ms/frame", "per person", "against one"], crow)
+            + "\n\n" + source(r, prefix, "people.json",
+                              command="python -m swarmcap.bench.people --seeds 3 --json bench/results/people.json"))
+
+
 TABLES: dict[str, Callable[[Results, str], str]] = {
     "headline": t_headline, "takes": t_takes, "accuracy": t_accuracy, "accuracy_rapso": t_accuracy_rapso,
     "rapso_readings": t_rapso_readings, "swarms": t_swarms, "edge_tuning": t_edge_tuning, "arms_band": t_arms_band,
     "real": t_real, "real_joints": t_real_joints, "person": t_person, "kernels_f3": t_kernels_f3,
     "frame_recording": t_frame_recording, "parsec": t_parsec, "parsec_tracked": t_parsec_tracked, "kernels": t_kernels, "frame_e2e": t_frame_e2e, "frame_e2e_loaded": t_frame_e2e_loaded, "cpu": t_cpu,
     "cluster_speed": t_cluster_speed, "cluster_accuracy": t_cluster_accuracy, "cluster_model": t_cluster_model,
-    "iou": t_iou,
+    "iou": t_iou, "people": t_people,
 }
 
 

@@ -70,9 +70,9 @@ def test_someone_in_two_views_is_reported_not_tracked(pair):
     p0 = pair.people_truth[0].as_model_joints()[0, 0, :2]
     assert np.linalg.norm(scan.hulls[0].centre[:2] - p0) < 150
     # person 1 in the other two views is explained by nobody (in the first two, only their
-    # shadow on the floor is left)
+    # shadow on the floor is left, under [people] min_area)
     u = scan.unexplained
-    assert min(u[2], u[3]) > 2 * max(u[0], u[1]) and min(u[2], u[3]) > 0.01
+    assert max(u[2], u[3]) > 0.01 and u[0] == 0 and u[1] == 0
 
 
 def _person_masks(take, person, i):
@@ -93,14 +93,14 @@ def _two_close(four_cameras, gap):
 
 
 def test_two_people_in_one_blob_are_split_at_their_trunks(four_cameras):
-    cams, sil = _two_close(four_cameras, 480.0)
-    grid = VoxelGrid.around_cameras(cams, voxel=40)
-    split = find_people(grid, sil, PeopleConfig(voxel=40))
+    cams, sil = _two_close(four_cameras, 600.0)          # shoulder to shoulder, 600 mm apart
+    grid = VoxelGrid.around_cameras(cams, voxel=60)
+    split = find_people(grid, sil, PeopleConfig())
     assert split.count == 2
     xs = sorted(h.centre[0] for h in split.hulls)
-    assert xs[0] < -100 and xs[1] > 100
-    # without the trunk test (a gap wider than the room) they stay one blob
-    merged = find_people(grid, sil, PeopleConfig(voxel=40, trunk_gap=10000.0))
+    assert abs(xs[0] + 300) < 60 and abs(xs[1] - 300) < 60
+    # without the head and trunk test (a gap wider than the room) they stay one blob
+    merged = find_people(grid, sil, PeopleConfig(trunk_gap=10000.0))
     assert merged.count == 1
 
 
@@ -112,8 +112,8 @@ def test_one_person_with_arms_out_is_not_split(four_cameras):
     for name in ("shoulder_l_abd", "shoulder_r_abd"):        # arms held out to the sides
         pose[LAYOUT.names.index(name)] = 1.4
     sil = render_silhouettes(four_cameras, pose, body)
-    grid = VoxelGrid.around_cameras(four_cameras, voxel=40)
-    assert find_people(grid, sil, PeopleConfig(voxel=40)).count == 1
+    grid = VoxelGrid.around_cameras(four_cameras, voxel=60)
+    assert find_people(grid, sil, PeopleConfig()).count == 1
 
 
 def _obs(sil):

@@ -6,7 +6,9 @@ From one frame's silhouettes (every person's foreground, ``(V, H, W)``):
    sees it puts it on the silhouette (all but one when that finds nobody), and at least
    all but one camera do; so someone seen by fewer cameras (a bystander at the edge of two
    views) makes no blob.
-2. Its 6-connected blobs, each a candidate person when it holds at least ``min_volume``
+2. Its 6-connected blobs (pieces under ``min_volume`` joined to each other and to the
+   nearest blob less than ``join_gap`` away on the floor: holes in the silhouettes cut a
+   person into pieces), each a candidate person when it holds at least ``min_volume``
    litres and stands at least ``min_height`` mm tall (small blobs are noise or the ghosts
    that the silhouettes of two people carve between them).
 3. Two people who stand close share one blob. Their heads do not, nor (less often, since
@@ -46,7 +48,8 @@ class PeopleConfig:
     fractions of a blob's height (from its bottom) that hold the heads and the trunks when
     two people share a blob, and
     trunk_gap the least distance (mm) between two trunks' centres (an arm swung out of the
-    band is nearer).
+    band is nearer). join_gap: pieces of the hull under ``min_volume`` whose floor positions
+    lie nearer than this (mm) to each other or to a blob are one person's.
     grow_px: the others' bodies are grown by this many pixels (of a 480-px-wide view) where
     they hide or claim pixels of a person's view. rescan: frames between looks for people who enter (0: never); leave: frames in a row
     without a hull blob under a person before their track ends. min_area: share of a view
@@ -56,23 +59,24 @@ class PeopleConfig:
     count: int = 0
     max: int = 4
     voxel: float = 60.0
-    min_volume: float = 40.0
+    min_volume: float = 70.0
     min_height: float = 1000.0
     head_band: tuple[float, float] = (0.86, 0.97)
     trunk_band: tuple[float, float] = (0.55, 0.72)
-    trunk_gap: float = 350.0
+    trunk_gap: float = 420.0
+    join_gap: float = 500.0
     grow_px: float = 4.0
     rescan: int = 10
     leave: int = 5
-    min_area: float = 0.002
+    min_area: float = 0.01
 
     def __post_init__(self) -> None:
         if self.count < 0 or self.max < 1:
             raise ValueError(f"people: count must be >= 0 and max >= 1, got count {self.count}, max {self.max}")
         if self.count > self.max:
             raise ValueError(f"people: count ({self.count}) is over max ({self.max})")
-        if min(self.voxel, self.min_volume, self.min_height, self.trunk_gap) <= 0:
-            raise ValueError("people: voxel, min_volume, min_height and trunk_gap must be > 0")
+        if min(self.voxel, self.min_volume, self.min_height, self.trunk_gap, self.join_gap) <= 0:
+            raise ValueError("people: voxel, min_volume, min_height, trunk_gap and join_gap must be > 0")
         for name in ("head_band", "trunk_band"):
             lo, hi = getattr(self, name)
             if not 0 <= lo < hi <= 1:
@@ -108,7 +112,9 @@ def _trunk_labels(points: np.ndarray, voxel: float, band: tuple[float, float], g
     ij = np.round((xy - lo) / voxel).astype(int)
     grid = np.zeros(tuple(ij.max(axis=0) + 3), np.uint8)
     grid[ij[:, 0] + 1, ij[:, 1] + 1] = 1
-    # a person's trunk is at least ~200 mm across: erode by up to 2 voxels until they part
+    # a head or a trunk is some 200 mm across or more, hands and forearms less: erode once
+    # (they go), then up to twice more until two heads part
+    grid = ndimage.binary_erosion(grid).astype(np.uint8)
     labels, n = ndimage.label(grid)
     for _ in range(2):
         if n >= 2:
@@ -132,6 +138,45 @@ def _trunk_labels(points: np.ndarray, voxel: float, band: tuple[float, float], g
     return np.argmin(d, axis=1), len(centres)
 
 
+def _blobs(grid: VoxelGrid, occupied: np.ndarray, min_volume: float, gap: float) -> list[np.ndarray]:
+    """Voxel centres ``(M, 3)`` of each blob of ``occupied``. Holes in the silhouettes (dark
+    legs on a dark floor, a hole at the waist) cut one person into pieces: pieces under
+    ``min_volume`` litres are joined to each other, and to the nearest larger blob, when
+    their floor positions lie under ``gap`` mm apart. Larger blobs are never joined (two
+    people that close touch and make one blob, which the head and trunk test cuts)."""
+    labels, n = ndimage.label(occupied)
+    flat = labels.reshape(-1)
+    pieces = [grid.centres[flat == k] for k in range(1, n + 1)]
+    litres = grid.voxel ** 3 / 1e6
+    big = [p for p in pieces if len(p) * litres >= min_volume]
+    small = [p for p in pieces if 2 <= len(p) and len(p) * litres < min_volume]
+    centres = [p[:, :2].mean(axis=0) for p in small]
+    group = list(range(len(small)))
+
+    def root(i):
+        while group[i] != i:
+            i = group[i]
+        return i
+
+    for i in range(len(small)):
+        for j in range(i):
+            if np.linalg.norm(centres[i] - centres[j]) < gap:
+                group[root(i)] = root(j)
+    joined: dict[int, list] = {}
+    for i, p in enumerate(small):
+        joined.setdefault(root(i), []).append(p)
+    out = [[p] for p in big]
+    big_xy = [p[:, :2].mean(axis=0) for p in big]
+    for parts in joined.values():
+        pts = np.concatenate(parts)
+        d = [float(np.linalg.norm(pts[:, :2].mean(axis=0) - c)) for c in big_xy]
+        if d and min(d) < gap:
+            out[int(np.argmin(d))].append(pts)
+        else:
+            out.append([pts])
+    return [np.concatenate(ps) for ps in out]
+
+
 def find_people(grid: VoxelGrid, silhouettes: np.ndarray, config: PeopleConfig) -> PeopleScan:
     """The people of one frame's silhouettes ``(V, H, W)`` (non-zero = foreground), found
     as described in the module docstring; blobs larger first, at most ``config.max``."""
@@ -140,10 +185,7 @@ def find_people(grid: VoxelGrid, silhouettes: np.ndarray, config: PeopleConfig) 
     # strict carving first (every camera that sees a voxel): the ghosts between people are
     # smaller; all but one camera when that finds nobody (a hole in one view's silhouette)
     for misses in (0, 1):
-        labels, n = ndimage.label(grid.occupancy(sil, misses=misses))
-        flat = labels.reshape(-1)
-        for k in range(1, n + 1):
-            pts = grid.centres[flat == k]
+        for pts in _blobs(grid, grid.occupancy(sil, misses=misses), config.min_volume, config.join_gap):
             if len(pts) * grid.voxel ** 3 / 1e6 < config.min_volume:
                 continue
             owner, trunks = _trunk_labels(pts, grid.voxel, config.head_band, config.trunk_gap)

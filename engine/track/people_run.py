@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -157,11 +157,19 @@ def start_on_hull(tracker, images, observation, grid: VoxelGrid, scan: PeopleSca
     return found.body, found.best.pose, {"method": "search", "fitness": float(found.best.fitness), **where}
 
 
+#: frames whose hulls are counted when the number of people is found: the first second
+COUNT_FRAMES = (0, 5, 10, 15, 20)
+
+
 def count_people(take: Take, config: TrackerConfig, progress: bool = False) -> tuple[int, dict]:
     """How many people to track in ``take`` when ``[people] count`` is 0: one per start
-    in the take (the lab's ``people/person<k>/init.csv``), else the people of frame 0's hull
-    through the learned (or given) plates, at most ``[people] max``. Returns the number and
-    what it was read from."""
+    in the take (the lab's ``people/person<k>/init.csv``), else the median count of the
+    hulls of ``COUNT_FRAMES`` (through the learned or given plates), at most
+    ``[people] max``: one frame's silhouettes can cut a person in two or lose one. Returns
+    the number and what it was read from (with the views where foreground that nobody
+    explains covers over ``[people] min_area`` at the median)."""
+    import statistics
+
     from .bootstrap import learn_plates, needs_plates
     from .whole_take import for_take
     from ..vision.preprocess import Preprocessor
@@ -172,17 +180,25 @@ def count_people(take: Take, config: TrackerConfig, progress: bool = False) -> t
     if inits:
         return min(len(inits), pcfg.max), {"source": "start joints", "people": len(inits)}
     plates = learn_plates(take, config, progress)[1] if needs_plates(take) else take.backgrounds()
+    counts, unexplained = [], []
     with Preprocessor(take.cameras, scale=config.scale, backgrounds=plates, config=config.preprocess,
                       evidence=config.evidence) as pre:
-        obs = pre.observe(take.images(0, scale=config.scale), take.masks(0))
-    grid = VoxelGrid.around_cameras(obs.cameras, voxel=pcfg.voxel)
-    scan = find_people(grid, obs.silhouette, pcfg)
-    seen = [cam.name for cam, u in zip(take.cameras, scan.unexplained) if u > 0]
+        grid = None
+        for f in [f for f in COUNT_FRAMES if f < take.frame_count]:
+            obs = pre.observe(take.images(f, scale=config.scale), take.masks(f))
+            grid = grid or VoxelGrid.around_cameras(obs.cameras, voxel=pcfg.voxel)
+            scan = find_people(grid, obs.silhouette, pcfg)
+            counts.append(scan.count)
+            unexplained.append(scan.unexplained)
+    n = int(statistics.median_low(counts))
+    share = np.median(np.array(unexplained), axis=0)
+    seen = [cam.name for cam, u in zip(take.cameras, share) if u >= pcfg.min_area]
     if seen:
         log.info("%s: foreground in %s that no hull blob explains: someone seen by too few cameras to be tracked",
                  take.path, ", ".join(seen))
-    return max(1, scan.count), {"source": "frame 0's visual hull", "people": scan.count,
-                                "unexplained_views": seen}
+    return max(1, n), {"source": f"the visual hulls of frames {', '.join(map(str, COUNT_FRAMES[:len(counts)]))}",
+                       "people": n, "counts": counts, "unexplained_views": seen,
+                       "unexplained_share": [float(u) for u in share]}
 
 
 # ---------------------------------------------------------------- identity
@@ -295,7 +311,12 @@ def track_people(take: Take, config: TrackerConfig | None = None, frames: int | 
             results[pid] = PersonResult(pid, body, {"method": "start joints", "frame": 0})
     else:
         obs0 = observe(images0)
+        if not pcfg.count:
+            want = count_people(take, config)[0]
         scan = scan_frame(images0, obs0)
+        if scan.count > want:
+            # more blobs than the first second holds people: one of them is cut in two
+            scan = find_people(grid, obs0.silhouette, replace(pcfg, trunk_gap=float("inf")))
         scans.append({"frame": 0, "blobs": scan.count, "unexplained": [float(u) for u in scan.unexplained]})
         for k in range(min(scan.count, want)):
             new_person(images0, obs0, scan, k, 0)
@@ -373,7 +394,11 @@ class Census:
             else:
                 self.missed[pid] = 0
                 used.add(k)
-        free = [k for k in range(scan.count) if k not in used and not self._ghost(people, scan, grid, obs, k)]
+        # a blob near a tracked person is theirs (or a piece of them), even when another is nearer
+        tracked = [np.asarray(people.trackers[pid].center()[:2], float) for pid in people.ids]
+        free = [k for k in range(scan.count) if k not in used
+                and all(np.linalg.norm(scan.hulls[k].centre[:2] - xy) >= MATCH_MM for xy in tracked)
+                and not self._ghost(people, scan, grid, obs, k)]
         pending, start = [], []
         for k in free:
             xy = scan.hulls[k].centre[:2]
