@@ -123,7 +123,7 @@ def hull_plates(bg: RecordingBackground, config: TrackerConfig, with_masks: bool
             covered = np.zeros(bg.samples.shape[:4], bool)
             for k in _progress(range(len(bg.frames)), progress, desc=f"background hull pass {p + 1}", unit="sample"):
                 sil = pre.observe(list(bg.samples[k])).silhouette
-                occ = grid.largest_blob(grid.occupancy(sil, misses=1))
+                occ = grid.person_blobs(grid.occupancy(sil, misses=1), config.people.min_volume)
                 covered[k] = grid.cover(occ, margin_px=margin)
             pre.close()
             plates, stats = bg.plates(covered, min_samples=bcfg.min_samples, source=f"hull pass {p + 1}")

@@ -138,6 +138,17 @@ class VoxelGrid:
         sizes = ndimage.sum_labels(occupied, labels, index=np.arange(1, n + 1))
         return labels == (1 + int(np.argmax(sizes)))
 
+    def person_blobs(self, occupied: np.ndarray, min_litres: float) -> np.ndarray:
+        """The largest 6-connected component of ``occupied`` and every other one of at least
+        ``min_litres`` litres (everyone in the scene, not only the largest person)."""
+        labels, n = ndimage.label(occupied)
+        if n <= 1:
+            return occupied
+        sizes = ndimage.sum_labels(occupied, labels, index=np.arange(1, n + 1))
+        keep = sizes * self.voxel ** 3 / 1e6 >= min_litres
+        keep[int(np.argmax(sizes))] = True
+        return keep[labels - 1] & (labels > 0)
+
     def points(self, occupied: np.ndarray) -> np.ndarray:
         """Centres ``(M, 3)`` mm of the occupied voxels."""
         return self.centres[np.asarray(occupied).reshape(-1)]
