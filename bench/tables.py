@@ -513,8 +513,20 @@ def t_headline(r: Results, prefix: str) -> str:
         ["a best's trip between processes (loopback)", f"{ping:.2f} ms median", link("cluster.json", "Cluster"),
          short(cluster_commit)],
     ]
-    metas = [r(n)["metadata"] for n in ("accuracy_rapso.json", "real.json", "kernels_review.json", "frame_e2e_quiet.json",
-                                        "cluster.json")]
+    people = people_summary(r("people.json"))
+    gaps = [v["gap"] for v in people["accuracy"].values()]
+    held = [v["gap"] for v in people["accuracy"].values() if v["held_out"]]
+    swaps = sum(v["swaps"] for v in people["accuracy"].values())
+    worst = max(v["worst"] for v in people["accuracy"].values())
+    seeds = r("people.json")["metadata"].get("seeds")
+    rows.insert(2, [f"several people in the lab (two- and three-person takes, {seeds} seeds): each person tracked "
+                    "together against alone",
+                    f"{min(gaps):+.1f} to {max(gaps):+.1f} mm per person (held out {min(held):+.1f} to "
+                    f"{max(held):+.1f}), worst frame {worst:.0f} mm, {swaps} identity swaps",
+                    f"[people.json]({prefix}bench/results/people.json), [Several people]({prefix}docs/several-people.md#measured)",
+                    commit("people.json")])
+    metas = [r(n)["metadata"] for n in ("accuracy_rapso.json", "real.json", "people.json", "kernels_review.json",
+                                        "frame_e2e_quiet.json", "cluster.json")]
     cpus = sorted({f"{m.get('cpu', '?')}, {m.get('cpus', '?')} cores" for m in metas})
     pocl = sorted({str(m.get("pocl", "?")) for m in metas})
     return (table(["what", "measured", "where", "commit"], rows)

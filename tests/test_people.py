@@ -201,6 +201,29 @@ def test_census_confirms_a_newcomer_after_three_looks_and_ends_a_leaver():
     assert census.due(8) is False and census.due(10) is True
 
 
+def test_census_ends_the_worse_of_two_tracks_on_one_person():
+    from swarmcap.track.find_people import PeopleScan
+
+    class Tr:
+        def __init__(self, x):
+            self.x = x
+
+        def center(self):
+            return np.array([self.x, 0.0, 900.0])
+
+    class People:
+        ids = [0, 1, 2]
+        trackers = {0: Tr(0.0), 1: Tr(150.0), 2: Tr(2000.0)}
+
+        def fitness(self, i):
+            return {0: 0.2, 1: 0.3, 2: 0.2}[i]
+
+    census = Census(PeopleConfig(leave=5))
+    scan = PeopleScan([], np.zeros(4))
+    assert census.look(People(), scan, None, None, 10)[1] == []       # once close: not yet
+    assert census.look(People(), scan, None, None, 20)[1] == [1]      # twice: the worse fit ends
+
+
 def test_two_people_tracked_together(pair_dir):
     take = load_take(pair_dir)
     cfg = TrackerConfig().with_(scale=1.0, particles=120, iterations=8)

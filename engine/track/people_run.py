@@ -43,6 +43,8 @@ log = logging.getLogger(__name__)
 MATCH_MM = 600.0
 #: a blob whose projection lies this much on tracked bodies in every view is a ghost
 GHOST_SHARE = 0.6
+#: two tracks standing closer than this (mm, floor) follow one person
+COLLAPSE_MM = 300.0
 
 
 @dataclass
@@ -369,7 +371,7 @@ class Census:
     (a ghost that their silhouettes carve between them lies on them in every view) is a
     candidate; it is looked at again on the next frames and becomes a person after
     ``CONFIRM`` looks in a row. A track with no blob near it for ``[people] leave`` looks
-    in a row ends.
+    in a row ends, and so does the worse of two tracks that stand on one person.
     """
 
     CONFIRM = 3
@@ -378,14 +380,15 @@ class Census:
         self.config = config
         self.missed: dict[int, int] = {}
         self.pending: list[tuple[np.ndarray, int]] = []
+        self.close: set[tuple[int, int]] = set()
 
     def due(self, frame: int) -> bool:
         return bool(self.config.rescan) and frame > 0 and (bool(self.pending) or frame % self.config.rescan == 0)
 
     def look(self, people: PeopleTracker, scan: PeopleScan, grid: VoxelGrid, obs, frame: int) -> tuple[list[int], list[int]]:
         """The blobs (indices into ``scan.hulls``) to start people on, and the ids that left."""
-        used, left = set(), []
-        for pid in list(people.ids):
+        used, left = set(), self._collapsed(people)
+        for pid in [i for i in people.ids if i not in left]:
             k = _near(np.asarray(people.trackers[pid].center()[:2], float), scan.hulls)
             if k is None:
                 self.missed[pid] = self.missed.get(pid, 0) + 1
@@ -395,7 +398,7 @@ class Census:
                 self.missed[pid] = 0
                 used.add(k)
         # a blob near a tracked person is theirs (or a piece of them), even when another is nearer
-        tracked = [np.asarray(people.trackers[pid].center()[:2], float) for pid in people.ids]
+        tracked = [np.asarray(people.trackers[pid].center()[:2], float) for pid in people.ids if pid not in left]
         free = [k for k in range(scan.count) if k not in used
                 and all(np.linalg.norm(scan.hulls[k].centre[:2] - xy) >= MATCH_MM for xy in tracked)
                 and not self._ghost(people, scan, grid, obs, k)]
@@ -409,6 +412,23 @@ class Census:
                 pending.append((xy, seen))
         self.pending = pending
         return start, left
+
+    def _collapsed(self, people: PeopleTracker) -> list[int]:
+        """Tracks that followed another person's: two tracks standing under ``COLLAPSE_MM``
+        apart at two looks in a row are one person; the one that fits worse ends (its
+        person, if they are elsewhere, is a free blob again and starts a new track)."""
+        ids = people.ids
+        xy = {i: np.asarray(people.trackers[i].center()[:2], float) for i in ids}
+        close = {(a, b) for n, a in enumerate(ids) for b in ids[n + 1:] if np.linalg.norm(xy[a] - xy[b]) < COLLAPSE_MM}
+        ended = []
+        for a, b in close & self.close:
+            fa, fb = people.fitness(a), people.fitness(b)
+            worse = b if fb >= fa else a
+            if worse not in ended:
+                log.info("person %d follows person %d's body: their track ends", worse, a if worse == b else b)
+                ended.append(worse)
+        self.close = close
+        return ended
 
     @staticmethod
     def _ghost(people: PeopleTracker, scan: PeopleScan, grid: VoxelGrid, obs, k: int) -> bool:

@@ -99,6 +99,7 @@ class PeopleTracker:
         self.cameras = cameras
         self._backgrounds, self._device, self._always = backgrounds, device, always_foreground
         self.trackers: dict[int, Tracker] = {}
+        self.last: dict[int, FrameEstimate] = {}
         self.frame = 0
 
     @property
@@ -121,6 +122,12 @@ class PeopleTracker:
     def remove(self, person: int) -> None:
         """End ``person``'s track."""
         self.trackers.pop(person).close()
+        self.last.pop(person, None)
+
+    def fitness(self, person: int) -> float:
+        """f(x) of ``person``'s last estimate (1, the worst, before their first frame)."""
+        est = self.last.get(person)
+        return 1.0 if est is None else float(est.fitness)
 
     def start(self, frame: int) -> None:
         """Set the next frame's index (before any ``add``)."""
@@ -160,6 +167,7 @@ class PeopleTracker:
             drawn[i] = body_masks(cams, est.pose, tr.body)
             depths[i] = view_depths(cams, est.pose, tr.body)
             out[i] = est
+            self.last[i] = est
         self.frame += 1
         return out
 
