@@ -285,7 +285,7 @@ def track_people(take: Take, config: TrackerConfig | None = None, frames: int | 
                 return pre.observe(images, take.masks(0))
             finally:
                 pre.close()
-        return any_tracker.preprocessor.observe(images, None)
+        return any_tracker.preprocessor.observe(images, take.masks(people.frame))
 
     def new_person(images, obs, scan, k, frame) -> bool:
         pid = max(results, default=-1) + 1
@@ -338,7 +338,7 @@ def track_people(take: Take, config: TrackerConfig | None = None, frames: int | 
                 scan = scan_frame(images, obs)
                 start, left = census.look(people, scan, grid, obs, f)
                 for pid in left:
-                    log.info("frame %d: person %d left (no hull blob near them %d looks in a row)", f, pid, pcfg.leave)
+                    log.info("frame %d: person %d's track ends", f, pid)
                     people.remove(pid)
                 entered = [max(results) for k in start if len(people.ids) < pcfg.max and new_person(images, obs, scan, k, f)]
                 scans.append({"frame": f, "blobs": scan.count, "unexplained": [float(u) for u in scan.unexplained],
@@ -393,6 +393,7 @@ class Census:
             if k is None:
                 self.missed[pid] = self.missed.get(pid, 0) + 1
                 if self.missed[pid] >= self.config.leave:
+                    log.info("person %d: no hull blob near them %d looks in a row", pid, self.missed[pid])
                     left.append(pid)
             else:
                 self.missed[pid] = 0
