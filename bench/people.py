@@ -15,7 +15,7 @@ path moving the arms. For each take and seed:
   (``make_take(alone=k)``: same placement, textures and noise), tracked by the
   one-person tracker with the same seed;
 
-and on the three-person take, the wall ms per frame with 1, 2 and 3 of its people
+and on the three-person straight take, the wall ms per frame with 1, 2 and 3 of its people
 tracked, in the same run (the cost against the number of people).
 """
 from __future__ import annotations
@@ -44,7 +44,11 @@ class PeopleTake:
 PEOPLE_TAKES = {
     "pair_straight": PeopleTake(2, "straight", 3, ("occluder growth grow_px", "head and trunk bands")),
     "pair_diagonal": PeopleTake(2, "diagonal", 5, ()),
-    "trio_straight": PeopleTake(3, "straight", 4, ()),
+    # person 0 drifts here while hidden in three views; the fixes tried on it (views weighted
+    # by what they show of a person, a smaller Sigma_0 while hidden, velocity prediction)
+    # did not help and were left out
+    "trio_straight": PeopleTake(3, "straight", 4, ("occlusion fixes tried and rejected",)),
+    "trio_diagonal": PeopleTake(3, "diagonal", 6, ()),
 }
 
 
@@ -103,12 +107,13 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--cache", default="runs/people_takes")
     ap.add_argument("--no-cost", action="store_true", help="skip the 1/2/3-people cost runs")
+    ap.add_argument("--only-cost", action="store_true", help="only the 1/2/3-people cost runs")
     ap.add_argument("--json")
     args = ap.parse_args(argv)
     cache = Path(args.cache)
     names = [n.strip() for n in args.takes.split(",") if n.strip()]
     rows = []
-    for name in names:
+    for name in ([] if args.only_cost else names):
         spec = PEOPLE_TAKES[name]
         for seed in range(args.seeds):
             got = together(name, cache, seed)
