@@ -542,7 +542,7 @@ def people_summary(data: dict) -> dict:
         if x["kind"] == "accuracy":
             acc.setdefault((x["take"], x["person"]), []).append(x)
     out = {}
-    for key, rows in acc.items():
+    for key, rows in acc.items():  # noqa: B007
         out[key] = {"together": statistics.fmean(x["mean_mm"] for x in rows),
                     "alone": statistics.fmean(x["alone_mean_mm"] for x in rows),
                     "worst": max(x["max_mm"] for x in rows), "swaps": sum(x["swaps"] for x in rows),
@@ -556,9 +556,11 @@ def t_people(r: Results, prefix: str) -> str:
     """Several people in the lab: each person tracked together against alone, identity, cost."""
     data = r("people.json")
     s = people_summary(data)
+    cost_data = r("people_cost.json")
+    s["cost"] = people_summary(cost_data)["cost"]
     rows = []
     for (take, person), v in sorted(s["accuracy"].items()):
-        rows.append([take, person, "held out" if v["held_out"] else "tuned on: " + ", ".join(v["chosen"]),
+        rows.append([take, person, "held out" if v["held_out"] else "chosen on it: " + ", ".join(v["chosen"]),
                      f"{v['together']:.1f}", f"{v['alone']:.1f}", f"{v['gap']:+.1f}", f"{v['worst']:.0f}",
                      v["swaps"]])
     acc = table(["take", "person", "chosen", "together, mm", "alone, mm", "gap", "worst frame, mm",
@@ -570,9 +572,11 @@ def t_people(r: Results, prefix: str) -> str:
     seeds = data["metadata"].get("seeds")
     return (acc + f"\n\nMeans over {seeds} seeds of the mean joint error (15 joints) of each person; \"alone\" is the "
             "same scene rendered with that person only, tracked by the one-person tracker with the same seed.\n\n"
-            + table(["people tracked (three-person take, seed 0)", "wall ms/frame", "per person", "against one"], crow)
-            + "\n\n" + source(r, prefix, "people.json",
-                              command="python -m swarmcap.bench.people --seeds 3 --json bench/results/people.json"))
+            + table(["people tracked (trio_straight, seed 0)", "wall ms/frame", "per person", "against one"], crow)
+            + "\n\n" + source(r, prefix, "people.json", command="python -m swarmcap.bench.people --seeds 3 --no-cost "
+                              "--json bench/results/people.json")
+            + "\n" + source(r, prefix, "people_cost.json", command="python -m swarmcap.bench.people --only-cost "
+                             "--json bench/results/people_cost.json"))
 
 
 TABLES: dict[str, Callable[[Results, str], str]] = {

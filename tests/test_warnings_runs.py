@@ -32,8 +32,10 @@ def pair(tmp_path_factory) -> Path:
 
 
 def test_a_second_person_is_reported(pair, tmp_path):
+    """One person tracked (``--people 1``) in a take of two: the other is reported (by
+    default both are tracked: tests/test_people.py)."""
     run = tmp_path / "run"
-    assert main(["track", str(pair), "--scale", "2", "--out", str(run), *FAST]) == 0
+    assert main(["track", str(pair), "--scale", "2", "--out", str(run), "--people", "1", *FAST]) == 0
     s = _summary(run)
     kinds = {w["kind"] for w in s["warnings"]}
     assert "unexplained_foreground" in kinds, s["warnings"]

@@ -132,9 +132,11 @@ def _hull_observation(observation, grid: VoxelGrid, scan: PeopleScan, k: int, ma
     blobs' (the person alone, for their start)."""
     from ..vision.observation import Observation
 
-    own = grid.cover(hull_mask(grid, [scan.hulls[k]]), margin_px=margin_px)
-    others = grid.cover(hull_mask(grid, [h for j, h in enumerate(scan.hulls) if j != k]), margin_px=0)
-    sil = observation.silhouette.astype(bool) & own & ~(others & ~grid.cover(hull_mask(grid, [scan.hulls[k]])))
+    blob = hull_mask(grid, [scan.hulls[k]])
+    own, core = grid.cover(blob, margin_px=margin_px), grid.cover(blob)
+    others = grid.cover(hull_mask(grid, [h for j, h in enumerate(scan.hulls) if j != k]))
+    # the blob's projection, grown a little, less where only the others project
+    sil = observation.silhouette.astype(bool) & own & ~(others & ~core)
     return Observation.from_arrays(sil, observation.edge_distance, observation.cameras, observation.scale,
                                    observation.keypoints, observation.keypoint_weight)
 
