@@ -2,7 +2,7 @@
 an import inside a function counts as much as one at the top).
 
 Stages in order: world, mocap, vision, fitness, swarm, track, net (``swarmcap.net``,
-the cluster), lab, export, calibrate, app. ``swarmcap/__init__.py``, the public facade,
+the cluster), lab, export, calibrate, live, app. ``swarmcap/__init__.py``, the public facade,
 may import any of them.
 """
 import ast
@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-STAGES = ("world", "mocap", "vision", "fitness", "swarm", "track", "net", "lab", "export", "calibrate", "app")
+STAGES = ("world", "mocap", "vision", "fitness", "swarm", "track", "net", "lab", "export", "calibrate", "live", "app")
 #: stages that must never import the cluster code
 BEFORE_NET = STAGES[:STAGES.index("net")]
 

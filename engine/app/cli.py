@@ -1,5 +1,5 @@
-"""The ``swarmcap`` command line: synth, track, worker, keys, inspect, demo, export, opensim, calibrate,
-render, report, bench.
+"""The ``swarmcap`` command line: synth, track, live, worker, keys, inspect, demo, export, opensim,
+calibrate, render, report, bench.
 
 Settings follow one rule in every command: the command line over ``--config`` over the
 defaults in ``engine/data`` (argparse defaults are None, so an option not given never
@@ -30,6 +30,7 @@ OUTPUT_COMMANDS = {
     "render": ("swarmcap.app.render", "a video of the model over all views, every frame"),
     "report": ("swarmcap.app.report", "one offline HTML page of a run: settings, plots, overlays, summary"),
     "batch": ("swarmcap.app.batch", "every trial of a session folder, as dask tasks: session.csv and a session page"),
+    "live": ("swarmcap.app.live_cmd", "track cameras live: poses to VMC/OSC and a 3D web page, and a run folder"),
 }
 
 

@@ -1,0 +1,142 @@
+"""A take's views served as live MJPEG streams over HTTP on loopback, at the take's frame
+rate: what tests, ``bench.live`` and demos point ``swarmcap live`` at.
+
+``MjpegServer(take)`` serves ``http://127.0.0.1:PORT/<camera>.mjpg`` for each camera
+(``multipart/x-mixed-replace``, which OpenCV's FFmpeg reads). One clock drives all
+cameras, as genlocked lab cameras are: tick k shows frame ``k mod frame_count`` in every
+stream (the take loops); with ``lead_in_s``, the take's empty-scene plates are shown first
+for that long, as when the cameras start before the subject walks in. ``stall(camera, seconds)`` stops one stream's frames for a
+while (its connection stays open), as a camera that hangs does.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+import cv2
+
+BOUNDARY = "swarmcapframe"
+JPEG_QUALITY = 90
+
+
+class MjpegServer:
+    """See the module docstring. images: ``images[k][i]`` the JPEG bytes of camera k's frame
+    i (``from_take`` encodes a take's views); names: the camera names; fps: frames per second."""
+
+    def __init__(self, images: list[list[bytes]], names: list[str], fps: float, host: str = "127.0.0.1",
+                 port: int = 0, lead_in: list[bytes] | None = None, lead_in_s: float = 0.0):
+        self.images, self.names, self.fps = images, list(names), float(fps)
+        self.lead_in = lead_in
+        self.lead_ticks = int(round(lead_in_s * self.fps)) if lead_in is not None else 0
+        self.count = len(images[0])
+        self.tick = -1
+        self.sent = [0] * len(names)
+        self._stall_until = [0.0] * len(names)
+        self._cond = threading.Condition()
+        self._halt = threading.Event()
+        server = self
+
+        class Handler(BaseHTTPRequestHandler):
+            def log_message(self, *args):           # quiet
+                pass
+
+            def do_GET(self):
+                name = self.path.lstrip("/").removesuffix(".mjpg")
+                if name not in server.names:
+                    self.send_error(404)
+                    return
+                server._stream(self, server.names.index(name))
+
+        self.httpd = ThreadingHTTPServer((host, port), Handler)
+        self.httpd.daemon_threads = True
+        self.port = self.httpd.server_address[1]
+        self._threads = [threading.Thread(target=self.httpd.serve_forever, name="mjpeg-http", daemon=True),
+                         threading.Thread(target=self._clock, name="mjpeg-clock", daemon=True)]
+
+    @classmethod
+    def from_take(cls, take, frames: int | None = None, scale: float | None = None, lead_in_s: float = 0.0,
+                  **kw) -> "MjpegServer":
+        """A server of ``take``'s first ``frames`` frames (all by default), at ``scale`` of its
+        size; ``lead_in_s``: its ``background/`` plates first for that long."""
+        def jpeg(img):
+            if scale is not None and scale != 1.0:
+                img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+            ok, data = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+            return data.tobytes()
+
+        n = take.frame_count if frames is None else min(frames, take.frame_count)
+        images = [[] for _ in take.cameras]
+        for i in range(n):
+            for k, img in enumerate(take.images(i)):
+                images[k].append(jpeg(img))
+        lead = None
+        if lead_in_s > 0:
+            if take.backgrounds() is None:
+                raise ValueError(f"{take.path}: no background/ plates for a lead-in")
+            lead = [jpeg(b) for b in take.backgrounds()]
+        return cls(images, take.cameras.names, take.fps, lead_in=lead, lead_in_s=lead_in_s, **kw)
+
+    def frame_at(self, tick: int) -> int:
+        """The take's frame shown at ``tick`` (-1 during the lead-in)."""
+        return -1 if tick < self.lead_ticks else (tick - self.lead_ticks) % self.count
+
+    def url(self, name: str) -> str:
+        return f"http://127.0.0.1:{self.port}/{name}.mjpg"
+
+    @property
+    def urls(self) -> list[str]:
+        return [self.url(n) for n in self.names]
+
+    def start(self) -> "MjpegServer":
+        for t in self._threads:
+            t.start()
+        return self
+
+    def stall(self, name: str, seconds: float) -> None:
+        """Camera ``name`` sends nothing for ``seconds``."""
+        self._stall_until[self.names.index(name)] = time.monotonic() + seconds
+
+    def close(self) -> None:
+        self._halt.set()
+        with self._cond:
+            self._cond.notify_all()
+        self.httpd.shutdown()
+        self.httpd.server_close()
+
+    def _clock(self) -> None:
+        t0 = time.monotonic()
+        k = 0
+        while not self._halt.is_set():
+            due = t0 + k / self.fps
+            left = due - time.monotonic()
+            if left > 0:
+                self._halt.wait(left)
+            with self._cond:
+                self.tick = k
+                self._cond.notify_all()
+            k += 1
+
+    def _stream(self, handler, cam: int) -> None:
+        handler.send_response(200)
+        handler.send_header("Content-Type", f"multipart/x-mixed-replace; boundary={BOUNDARY}")
+        handler.send_header("Cache-Control", "no-store")
+        handler.send_header("Connection", "close")
+        handler.end_headers()
+        last = self.tick
+        try:
+            while not self._halt.is_set():
+                with self._cond:
+                    while self.tick == last and not self._halt.is_set():
+                        self._cond.wait(0.5)
+                    last = self.tick
+                if time.monotonic() < self._stall_until[cam]:
+                    continue
+                i = self.frame_at(last)
+                data = self.lead_in[cam] if i < 0 else self.images[cam][i]
+                handler.wfile.write(f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {len(data)}\r\n\r\n"
+                                    .encode() + data + b"\r\n")
+                handler.wfile.flush()
+                self.sent[cam] += 1
+        except (BrokenPipeError, ConnectionResetError, OSError):
+            return

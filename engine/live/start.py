@@ -1,0 +1,130 @@
+"""The live start: plates learned from the first seconds, then the person found now.
+
+``window_take`` wraps groups of working-size frames held in memory as a ``Take``, so
+that ``swarmcap.track.bootstrap.prepare`` learns the plates and the body from them as
+it does from a recording's first frames. Since that takes a while and the person moves
+meanwhile, ``find_now`` looks for them again in the newest group, through the learned
+plates: from the landmarks when the settings use the learned evidence, else by the
+search of ``swarmcap.track.auto_init``.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+from ..track.bootstrap import Start, prepare
+from ..track.config import TrackerConfig
+from ..world.body import Body
+from ..world.cameras import CameraGroup
+from ..world.take import Take
+
+log = logging.getLogger(__name__)
+
+
+def work_size(cameras: CameraGroup, scale: float) -> tuple[int, int]:
+    """The working size ``(W, H)`` px of the views at ``scale`` (as ``Take.images`` checks it)."""
+    w, h = cameras[0].size
+    return round(w * scale), round(h * scale)
+
+
+class _MemoryView:
+    """Frames of one camera held in memory at the working scale (``Take`` view source)."""
+
+    def __init__(self, images: Sequence[np.ndarray], scale: float, size: tuple[int, int]):
+        self.images, self.scale, self.size = list(images), scale, size
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+    def reduces(self, scale: float | None) -> bool:
+        return scale == self.scale
+
+    def read(self, i: int, scale: float | None = None) -> np.ndarray:
+        img = self.images[i]
+        if scale == self.scale:
+            return img
+        return cv2.resize(img, self.size, interpolation=cv2.INTER_LINEAR)   # full size, asked for rarely
+
+    def close(self) -> None:
+        pass
+
+
+def window_take(cameras: CameraGroup, groups: Sequence[Sequence[np.ndarray]], scale: float, fps: float,
+                path: Path, body: Body | None = None, plates: Sequence[np.ndarray] | None = None) -> Take:
+    """A ``Take`` of ``groups`` (each one working-size image per camera, camera order).
+
+    plates: working-size plates the take brings (then ``prepare`` learns none)."""
+    if not groups:
+        raise ValueError("no frames to start from")
+    views = [_MemoryView([g[k] for g in groups], scale, cam.size) for k, cam in enumerate(cameras)]
+    take = Take(path=Path(path), cameras=cameras, frame_count=len(groups), fps=float(fps),
+                meta={"layout": "live", "fps": float(fps)}, init=None, ground_truth=None, body=body, _views=views,
+                notes=[f"live: {len(groups)} frames held in memory at scale {scale:g}"])
+    take._backgrounds = list(plates) if plates is not None else None
+    return take
+
+
+@dataclass
+class LiveStart:
+    """What live tracking starts from: the window's ``Start`` (plates, body, always-foreground
+    masks, its report), the concrete settings and the tracker made from them."""
+
+    start: Start
+    config: TrackerConfig
+    tracker: object
+    report: dict
+
+
+def learn_start(cameras: CameraGroup, window: Sequence[Sequence[np.ndarray]], config: TrackerConfig, fps: float,
+                path: Path, body: Body | None = None, device: str | None = None, progress: bool = False) -> LiveStart:
+    """Plates and body from ``window`` (groups of working-size images) and the tracker
+    made from them (not yet started: see ``find_now``). A window in which nobody is seen
+    (the scene empty at the start) gives the plates alone: the body is then found with
+    the person."""
+    from ..track.bootstrap import learn_plates
+    from ..track.tracker import Tracker
+    from ..world.body import default_body
+    from ..world.take import TakeError
+
+    take = window_take(cameras, window, config.scale, fps, path, body=body)
+    # "auto" evidence is resolved for a recording without plates: the learned evidence
+    config = config.for_recording(False)
+    try:
+        start = prepare(take, config, device=device, progress=progress, frames=len(window))
+    except TakeError as exc:
+        if "no person found" not in str(exc):
+            raise
+        log.info("nobody in the plates' seconds: the plates alone")
+        _, plates, _, report = learn_plates(take, config, progress)
+        start = Start(pose=None, body=body, plates=plates, report={"background": report,
+                                                                          "start": {"method": "found in the live frames"}})
+    tracker = Tracker(cameras, start.body or default_body(), config, backgrounds=start.plates, device=device,
+                      always_foreground=start.always)
+    report = {**start.report, "window_frames": len(window)}
+    return LiveStart(start=start, config=config, tracker=tracker, report=report)
+
+
+def find_now(tracker, images: Sequence[np.ndarray], body: Body | None):
+    """``(pose (D,), body, how)``: the person in one group of working-size ``images`` with
+    the tracker's plates and evidence (body None: scaled to them, as at a recording's
+    start); ``(None, None, why)`` when nobody is found."""
+    from ..track.landmark_start import landmark_start
+
+    obs = tracker.preprocessor.observe(list(images))
+    if tracker.person is not None:
+        found = landmark_start(tracker, list(images), obs, body)
+        if not isinstance(found, str):
+            tracker.set_body(found.body)
+            return np.asarray(found.pose, float), found.body, "landmarks"
+        log.info("no start from the landmarks (%s); searching", found)
+    found = tracker.search(obs, body=body)
+    if found is None:
+        return None, None, "no person-sized blob in the visual hull"
+    body = body if body is not None else found.body.rounded()
+    tracker.set_body(body)
+    return np.asarray(found.best.pose, float), body, "search"
