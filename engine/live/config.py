@@ -18,7 +18,7 @@ class LiveConfig:
     reconnect_s: wait between attempts to reopen a stream that failed.
     osc / vmc: ``host:port`` UDP receivers of plain OSC joints and of the VMC protocol
     ("" sends none). http_port: the page, its WebSocket and the live view, on
-    ``http_host`` (loopback by default; 0 picks a free port). view_fps: how often the
+    ``http_host`` (loopback by default; 0 picks a free port, -1 serves none). view_fps: how often the
     live view (the model over the four views) is drawn and sent; 0 draws none.
     """
 
@@ -41,8 +41,8 @@ class LiveConfig:
             raise ValueError(f"[live] stall_s must be > 0, got {self.stall_s!r}")
         if not self.reconnect_s >= 0:
             raise ValueError(f"[live] reconnect_s must be >= 0, got {self.reconnect_s!r}")
-        if not 0 <= int(self.http_port) <= 65535:
-            raise ValueError(f"[live] http_port must be 0..65535, got {self.http_port!r}")
+        if not -1 <= int(self.http_port) <= 65535:
+            raise ValueError(f"[live] http_port must be 0..65535 (or -1: no page), got {self.http_port!r}")
         if self.view_fps < 0:
             raise ValueError(f"[live] view_fps must be >= 0, got {self.view_fps!r}")
         for name in ("osc", "vmc"):

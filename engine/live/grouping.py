@@ -1,21 +1,23 @@
 """Frames of several free-running cameras grouped by time.
 
-The rule, with T the frame period:
+The rule, with T the frame period and each camera's newest frame the only one kept:
 
-1. Wait for the first camera that has a frame newer than the last one used from it, then
-   until every other live camera has one too, at most one period (plus half a period
-   of delivery jitter) later.
-2. The group's time is the newest of those frames' capture times. A camera's frame
-   belongs to the group when it lies within T/2 of the group's time; a camera whose newest
-   frame is older is waited on until T/2 after the group's time for its next one.
-3. A camera that has delivered nothing for ``stall_s`` is *stalled*: it is reported, not
+1. Wait until some camera has a frame newer than the last one used from it. Of the
+   cameras' newest unused frames, those more than T older than the newest of all are
+   stale (that camera's next frame is due) and do not count; the oldest of the others
+   opens the group's window ``[t0, t0 + T)``.
+2. Each camera contributes its frame captured in the window; a camera without one is
+   waited on until the window closes (at most one period).
+3. The group's time is the window's middle, ``t0 + T/2``: every frame of a group lies
+   within half a frame period of it, and free-running cameras each have exactly one
+   frame in every such window.
+4. A camera that has delivered nothing for ``stall_s`` is *stalled*: it is reported, not
    waited on, and the groups go without it; its next frame reports it *back* and it joins
    again. A camera missing from one group without being stalled is counted as missing.
 
-So every frame of a group lies within half a period of the group's time (the group spans
-at most one period), no frame is used twice, and since only each camera's newest frame
-is kept, a tracker slower than the cameras takes the newest group each time: the
-frames in between are dropped, never queued.
+No frame is used twice. A tracker faster than the cameras gets one group per period;
+a slower one gets the newest group each time it asks, and the frames in between are
+dropped, never queued, so the latency stays bounded.
 """
 from __future__ import annotations
 
@@ -24,14 +26,11 @@ import time
 from dataclasses import dataclass, field
 from typing import Sequence
 
-#: extra wait for the other cameras' frames in step 1, as a share of the period
-JITTER_PERIODS = 0.5
-
 
 @dataclass(frozen=True)
 class Group:
     """One group: ``frames`` per camera (a ``Frame`` or None where missing), ``time`` the
-    group's time (``clock`` s) and ``formed`` when it was complete."""
+    group's time (the middle of its window, ``clock`` s) and ``formed`` when it was complete."""
 
     frames: tuple
     time: float
@@ -93,8 +92,9 @@ class Grouper:
         self._started = clock()
         # woken by any capture's new frame (captures with ``listeners``)
         self._arrived = threading.Event()
+        self._notified = all(hasattr(cap, "listeners") for cap in self.captures)
         for cap in self.captures:
-            if hasattr(cap, "listeners"):
+            if self._notified:
                 cap.listeners.append(self._arrived)
 
     # ------------------------------------------------------------ stalls
@@ -131,39 +131,36 @@ class Grouper:
         T = self.period
         start = self.clock()
         n = len(self.captures)
-        # 1. the first camera with a new frame
-        first = None
-        while first is None:
+        # 1. some camera with a new frame
+        while True:
             now = self.clock()
             self._check_stalls(now)
-            for k in range(n):
-                if self._unused(k) is not None:
-                    first = k
-                    break
-            if first is None:
-                if now - start >= timeout:
-                    return None
+            frames: list = [self._unused(k) for k in range(n)]
+            if any(f is not None for f in frames):
+                break
+            if now - start >= timeout:
+                return None
+            if self._notified:
                 self._arrived.wait(min(0.05, max(0.0, start + timeout - now)))
                 self._arrived.clear()
-        t_first = self._unused(first).time
-        frames: list = [self._unused(k) for k in range(n)]
-        # ... then every other live camera, at most a period and the jitter later
-        deadline = t_first + T * (1.0 + JITTER_PERIODS)
-        for k in self.live():
-            if frames[k] is None:
-                frames[k] = self.captures[k].wait_newer(self.used_seq[k], deadline)
-        # 2. the group's time; cameras whose frame is too old wait for their next
-        t_group = max(f.time for f in frames if f is not None)
-        half = T / 2.0
+            else:                        # captures without listeners (simulated): ask each in turn
+                for k in self.live() or range(n):
+                    if self.captures[k].wait_newer(self.used_seq[k], min(now + 0.005, start + timeout)):
+                        break
+        newest = max(f.time for f in frames if f is not None)
+        t0 = min(f.time for f in frames if f is not None and f.time >= newest - T)
+        end = t0 + T
+        # 2. each camera's frame in [t0, t0 + T); the others waited on until the window closes
+        live = set(self.live())
         for k in range(n):
             f = frames[k]
-            if f is not None and f.time >= t_group - half:
+            if f is not None and t0 <= f.time < end:
                 continue
-            if k in self.live():
-                newer = self.captures[k].wait_newer(f.seq if f is not None else self.used_seq[k], t_group + half)
-                frames[k] = newer if newer is not None and abs(newer.time - t_group) <= half else None
-            else:
-                frames[k] = None
+            frames[k] = None
+            if k in live:
+                seq = self.used_seq[k] if f is None else max(self.used_seq[k], f.seq)
+                newer = self.captures[k].wait_newer(seq, end)
+                frames[k] = newer if newer is not None and t0 <= newer.time < end else None
         formed = self.clock()
         self._check_stalls(formed)
         for k, f in enumerate(frames):
@@ -172,7 +169,7 @@ class Grouper:
                 self.tally[k].used += 1
             elif not self.tally[k].stalled:
                 self.tally[k].missing += 1
-        return Group(frames=tuple(frames), time=t_group, formed=formed)
+        return Group(frames=tuple(frames), time=t0 + T / 2.0, formed=formed)
 
     def drain_events(self) -> list[Event]:
         out, self.events = self.events, []

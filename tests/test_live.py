@@ -1,0 +1,470 @@
+"""swarmcap live: grouping by time, tracking without a missing view, OSC/VMC out, capture
+from files and streams, and whole sessions on a lab take served as four live MJPEG
+streams on loopback (poses out, a stalled camera survived, a slow tracker dropping
+frames instead of lagging)."""
+from __future__ import annotations
+
+import json
+import socket
+import threading
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from swarmcap.live.grouping import Grouper
+
+T = 0.04  # 25 fps
+
+
+# ---------------------------------------------------------------- grouping, on a simulated clock
+
+class Clock:
+    def __init__(self):
+        self.now = 0.0
+
+    def __call__(self):
+        return self.now
+
+
+class FakeCapture:
+    """A camera whose frames arrive at given times on ``clock`` (no threads)."""
+
+    def __init__(self, clock: Clock, times):
+        self.clock, self.times = clock, sorted(times)
+
+    def _seen(self) -> int:
+        return int(np.searchsorted(self.times, self.clock.now, side="right"))
+
+    @property
+    def received(self) -> int:
+        return self._seen()
+
+    def latest(self):
+        from swarmcap.live.capture import Frame
+
+        n = self._seen()
+        return None if n == 0 else Frame(image=None, time=self.times[n - 1], seq=n)
+
+    def wait_newer(self, seq: int, deadline: float):
+        if self._seen() > seq:
+            return self.latest()
+        if seq < len(self.times) and self.times[seq] <= deadline:
+            self.clock.now = max(self.clock.now, self.times[seq])
+            return self.latest()
+        self.clock.now = max(self.clock.now, deadline)
+        return None
+
+
+def _cameras(clock, phases, seconds=2.0, gaps=()):
+    """Free-running cameras with the given phases (in periods); ``gaps``: (camera, t0, t1)."""
+    caps = []
+    for k, ph in enumerate(phases):
+        times = [(i + ph) * T for i in range(int(seconds / T))]
+        for cam, a, b in gaps:
+            if cam == k:
+                times = [t for t in times if not a <= t < b]
+        caps.append(FakeCapture(clock, times))
+    return caps
+
+
+def test_groups_hold_frames_within_half_a_period_of_their_time_and_never_reuse_one():
+    clock = Clock()
+    caps = _cameras(clock, (0.0, 0.3, 0.6, 0.9))
+    g = Grouper(caps, T, stall_s=0.5, clock=clock)
+    seen = set()
+    groups = [g.next() for _ in range(30)]
+    for grp in groups:
+        assert len(grp.present) == 4, grp
+        for k, f in enumerate(grp.frames):
+            assert abs(f.time - grp.time) <= T / 2 + 1e-9
+            assert (k, f.seq) not in seen
+            seen.add((k, f.seq))
+        assert grp.spread_ms <= T * 1e3 + 1e-6
+    # a fast consumer takes every frame of every camera: none dropped
+    assert max(g.dropped()) <= 1
+
+
+def test_a_stalled_camera_is_reported_left_out_and_taken_back():
+    clock = Clock()
+    caps = _cameras(clock, (0.0, 0.1, 0.2, 0.3), seconds=3.0, gaps=[(2, 0.8, 1.9)])
+    g = Grouper(caps, T, stall_s=0.3, clock=clock)
+    groups = [g.next() for _ in range(65)]
+    kinds = [(e.camera, e.kind) for e in g.drain_events()]
+    assert kinds == [(2, "stalled"), (2, "back")]
+    during = [grp for grp in groups if 1.2 < grp.time < 1.8]
+    assert during and all(grp.missing == [2] and len(grp.present) == 3 for grp in during)
+    # not waited on while stalled: groups keep coming a period apart
+    assert np.median(np.diff([grp.time for grp in during])) == pytest.approx(T, abs=1e-6)
+    assert groups[-1].missing == []
+
+
+def test_a_slow_consumer_gets_the_newest_frames_and_the_rest_are_dropped():
+    clock = Clock()
+    caps = _cameras(clock, (0.0, 0.2, 0.4, 0.6), seconds=8.0)
+    g = Grouper(caps, T, stall_s=0.5, clock=clock)
+    ages = []
+    for _ in range(30):
+        grp = g.next()
+        clock.now += 3.5 * T                     # a tracker three and a half times too slow
+        ages.append(clock.now - grp.oldest)
+    # latency stays bounded (no queue building up): the same at the end as at the start
+    assert max(ages) < 3.5 * T + 1.5 * T
+    assert np.mean(ages[-5:]) == pytest.approx(np.mean(ages[5:10]), abs=T)
+    received = sum(c.received for c in caps)
+    assert sum(g.dropped()) > 0.6 * received
+
+
+# ---------------------------------------------------------------- a view left out
+
+def test_a_left_out_view_leaves_the_fitness_a_monotone_function_of_the_others(take):
+    """f with view k blanked = 1 - ((V-1)/V)^2 (1 - f over the other views): the swarm
+    ranks poses as it would with those views alone."""
+    from swarmcap.fitness.host import Fitness
+    from swarmcap.live.missing_views import without_views
+    from swarmcap.track.whole_take import take_body
+    from swarmcap.vision.observation import Observation, pack_bits
+    from swarmcap.vision.preprocess import Preprocessor
+    from swarmcap.world.cameras import CameraGroup
+    from swarmcap.world.ik import inverse_kinematics
+    from swarmcap.world.pose import LAYOUT
+
+    body = take_body(take)
+    pre = Preprocessor(take.cameras, scale=0.5, backgrounds=take.backgrounds())
+    obs = pre.observe(take.images(3))
+    pose = inverse_kinematics(take.ground_truth.as_model_joints()[3], body)
+    rng = np.random.default_rng(0)
+    poses = LAYOUT.clip(pose + rng.normal(0, 1, (40, LAYOUT.size)) * np.r_[[60.0] * 3, [0.15] * (LAYOUT.size - 3)])
+    blanked = without_views(obs, [1])
+    assert obs.silhouette_area[1] > 0, "without_views must not change its input"
+    four = Fitness(take.cameras, body).evaluate(blanked, poses)
+    keep = [0, 2, 3]
+    sub = CameraGroup([take.cameras[k] for k in keep])
+    sil = obs.silhouette[keep]
+    three_obs = Observation(silhouette=sil, silhouette_bits=pack_bits(sil), silhouette_area=obs.silhouette_area[keep],
+                            edge_distance=obs.edge_distance[keep], cameras=CameraGroup([obs.cameras[k] for k in keep]),
+                            scale=obs.scale)
+    three = Fitness(sub, body).evaluate(three_obs, poses)
+    np.testing.assert_allclose(1 - four, (3 / 4) ** 2 * (1 - three), rtol=1e-4, atol=1e-6)
+    pre.close()
+
+
+# ---------------------------------------------------------------- OSC and VMC
+
+def test_osc_bundles_carry_every_joint_in_metres():
+    from pythonosc.osc_bundle import OscBundle
+
+    from swarmcap.live.osc import joints_bundle
+    from swarmcap.world.pose import JOINT_NAMES
+
+    joints = np.arange(45, dtype=float).reshape(15, 3) * 100.0
+    b = OscBundle(joints_bundle(7, 1.5, 33.0, 0.2, 3, joints))
+    msgs = [b.content(i) for i in range(b.num_contents)]
+    assert msgs[0].address == "/swarmcap/frame" and msgs[0].params[0] == 7 and msgs[0].params[4] == 3
+    named = {m.params[0]: m.params[1:] for m in msgs if m.address == "/swarmcap/joint"}
+    assert list(named) == list(JOINT_NAMES)
+    np.testing.assert_allclose(named[JOINT_NAMES[4]], joints[4] / 1000.0, rtol=1e-6)
+    np.testing.assert_allclose(msgs[-1].params, joints.ravel() / 1000.0, rtol=1e-6)
+
+
+def test_vmc_rotations_follow_the_model_in_unity_axes():
+    from pythonosc.osc_bundle import OscBundle
+    from scipy.spatial.transform import Rotation
+
+    from swarmcap.live.vmc import TO_UNITY, bone_transforms, vmc_bundle
+    from swarmcap.world.body import default_body
+    from swarmcap.world.kinematics import forward_kinematics
+    from swarmcap.world.pose import LAYOUT, JOINT_INDEX
+
+    body = default_body()
+    pose = LAYOUT.rest.copy()
+    pose[:3] = (500.0, -200.0, 950.0)
+    pose[3] = 0.7                                  # yaw
+    bones = bone_transforms(pose, body)
+    p, q = bones["Hips"]
+    np.testing.assert_allclose(p, [0.5, 0.95, -0.2], atol=1e-9)     # Unity: y up, z the calibration's y
+    # a T-pose rotation: each bone's Unity-rest direction turned by the chain of local
+    # rotations lands on the model's segment (here the left forearm, T-pose along -x)
+    chain = ["Hips", "Spine", "LeftUpperArm", "LeftLowerArm"]
+    R = np.eye(3)
+    for name in chain:
+        R = R @ Rotation.from_quat(bones[name][1]).as_matrix()
+    kin = forward_kinematics(pose, body)
+    seg = kin.joints[0, JOINT_INDEX["wrist_l"]] - kin.joints[0, JOINT_INDEX["elbow_l"]]
+    np.testing.assert_allclose(R @ np.array([-1.0, 0, 0]), TO_UNITY @ seg / np.linalg.norm(seg), atol=1e-6)
+    b = OscBundle(vmc_bundle(2.0, pose, body))
+    addresses = [b.content(i).address for i in range(b.num_contents)]
+    assert addresses[:3] == ["/VMC/Ext/OK", "/VMC/Ext/T", "/VMC/Ext/Root/Pos"]
+    assert addresses.count("/VMC/Ext/Bone/Pos") >= 11
+
+
+# ---------------------------------------------------------------- capture
+
+def test_a_file_is_played_at_its_own_frame_rate_and_ends(tmp_path):
+    from swarmcap.live.capture import ENDED, CameraCapture
+
+    path = tmp_path / "cam.avi"
+    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 25.0, (64, 48))
+    for i in range(20):
+        w.write(np.full((48, 64, 3), i * 10, np.uint8))
+    w.release()
+    cap = CameraCapture("cam1", str(path), (128, 96), (32, 24)).start()
+    t0 = time.monotonic()
+    while cap.state != ENDED and time.monotonic() - t0 < 5:
+        time.sleep(0.01)
+    took = time.monotonic() - t0
+    cap.stop()
+    assert cap.received == 20
+    assert cap.latest().image.shape == (24, 32, 3)
+    assert 0.6 < took < 2.0, f"20 frames at 25 fps took {took:.2f} s"
+
+
+def test_a_source_of_another_shape_is_refused_naming_both_sizes(tmp_path):
+    from swarmcap.live.capture import ENDED, CameraCapture
+
+    path = tmp_path / "cam.avi"
+    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 25.0, (64, 64))
+    for _ in range(3):
+        w.write(np.zeros((64, 64, 3), np.uint8))
+    w.release()
+    cap = CameraCapture("cam1", str(path), (128, 96), (32, 24)).start()
+    t0 = time.monotonic()
+    while cap.state != ENDED and time.monotonic() - t0 < 5:
+        time.sleep(0.01)
+    cap.stop()
+    assert cap.received == 0 and "64x64" in cap.error and "128x96" in cap.error
+
+
+# ---------------------------------------------------------------- whole sessions on live streams
+
+LIVE_TOML = """
+[tracker]
+particles = 60
+iterations = 8
+scale = 0.5
+[init]
+headings = 8
+hypotheses = 2
+rounds = 1
+particles = 100
+iterations = 10
+resolve_frames = 2
+voxel = 100.0
+[background]
+samples = 12
+hull_passes = 0
+model_passes = 0
+[recovery]
+swaps = []
+[live]
+plate_seconds = 1.0
+stall_s = 0.3
+view_fps = 4.0
+"""
+
+
+@pytest.fixture(scope="module")
+def live_take(tmp_path_factory):
+    """25 frames (1 s) of the CMU walk, 240x135, with its empty-scene plates."""
+    from swarmcap import load_take
+    from swarmcap.lab import make_take
+    from swarmcap.mocap import bundled
+
+    out = tmp_path_factory.mktemp("live") / "walk"
+    make_take(bundled("cmu_02_01/02_01.amc"), out, frames=25, path="straight", scale=0.125, seed=3, progress=False)
+    return load_take(out)
+
+
+def _session(live_take, tmp_path, **kw):
+    from swarmcap.app.live_cmd import load_settings
+    from swarmcap.live.session import LiveSession
+
+    (tmp_path / "live.toml").write_text(LIVE_TOML)
+    config, live = load_settings(tmp_path / "live.toml")
+    from dataclasses import replace
+
+    config = config.with_(evidence=replace(config.evidence, kind="background"))
+    return config, live
+
+
+class UdpInbox:
+    def __init__(self):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.2)
+        self.port = self.sock.getsockname()[1]
+        self.datagrams = []
+        self._halt = False
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        while not self._halt:
+            try:
+                self.datagrams.append(self.sock.recv(65536))
+            except socket.timeout:
+                pass
+
+    def close(self):
+        self._halt = True
+        self._thread.join()
+        self.sock.close()
+
+
+class PageClient:
+    """A WebSocket client of the live page, collecting its messages."""
+
+    def __init__(self, url):
+        self.url, self.texts, self.binary = url, [], 0
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._halt = False
+        self._thread.start()
+
+    def _run(self):
+        from websockets.exceptions import ConnectionClosed
+        from websockets.sync.client import connect
+
+        for _ in range(100):
+            try:
+                with connect(self.url, open_timeout=2) as ws:
+                    while not self._halt:
+                        try:
+                            m = ws.recv(timeout=0.2)
+                        except TimeoutError:
+                            continue
+                        except ConnectionClosed:
+                            return
+                        if isinstance(m, str):
+                            self.texts.append(json.loads(m))
+                        else:
+                            self.binary += 1
+                    return
+            except OSError:
+                time.sleep(0.1)
+
+    def close(self):
+        self._halt = True
+        self._thread.join(3)
+
+
+def test_live_streams_in_poses_out_and_a_stalled_camera_survived(live_take, tmp_path):
+    from pythonosc.osc_bundle import OscBundle
+
+    from swarmcap.export.run import load_run
+    from swarmcap.live.mjpeg_server import MjpegServer
+    from swarmcap.live.session import LiveSession
+
+    config, live = _session(live_take, tmp_path)
+    server = MjpegServer.from_take(live_take, lead_in_s=1.0).start()
+    osc, vmc = UdpInbox(), UdpInbox()
+    live = live.with_(osc=f"127.0.0.1:{osc.port}", vmc=f"127.0.0.1:{vmc.port}", http_port=0)
+    got = []
+    stalled = {}
+
+    def on_estimate(est, info):
+        got.append((est, info))
+        if len(got) == 25:                        # one second in: camera 2 hangs for 1.2 s
+            server.stall("cam2", 1.2)
+            stalled["at"] = len(got)
+
+    from swarmcap.track.whole_take import take_body
+
+    session = LiveSession(live_take.cameras, server.urls, config, live, tmp_path / "run", on_estimate=on_estimate,
+                          body=take_body(live_take))
+    client = {}
+
+    def connect_page():
+        while session.server is None:
+            time.sleep(0.02)
+        client["c"] = PageClient(f"ws://127.0.0.1:{session.server.port}/ws")
+
+    threading.Thread(target=connect_page, daemon=True).start()
+    try:
+        figures = session.run(duration_s=4.0)
+    finally:
+        server.close()
+        osc.close()
+        vmc.close()
+        if "c" in client:
+            client["c"].close()
+    # poses came out, at the cameras' rate, fitting the person
+    assert figures["frames_tracked"] >= 60, figures
+    assert figures["fps_held"] > 15
+    fits = np.array([e.fitness for e, _ in got])
+    assert np.median(fits) < 0.5, np.median(fits)
+    # the stalled camera: reported, tracked without, taken back
+    messages = [e["message"] for e in figures["events"]]
+    assert any("cam2 stalled" in m for m in messages) and any("cam2 is back" in m for m in messages), messages
+    without = [info for _, info in got[stalled["at"]:] if info["missing"] == ["cam2"]]
+    assert len(without) >= 15, "tracking went on with three views"
+    assert got[-1][1]["missing"] == []
+    # to the receivers: OSC, VMC and the page's WebSocket (frames and pictures of the view)
+    assert len(osc.datagrams) >= 0.9 * len(got) and len(vmc.datagrams) >= 0.9 * len(got)
+    assert OscBundle(osc.datagrams[-1]).content(0).address == "/swarmcap/frame"
+    texts = client["c"].texts
+    assert texts[0]["type"] == "hello" and len(texts[0]["cameras"]) == 4
+    frames = [m for m in texts if m["type"] == "frame"]
+    assert len(frames) >= 0.8 * len(got) and len(frames[-1]["joints"]) == 15
+    assert client["c"].binary >= 4
+    # the usual run folder: what export and report read, and the tracked views as a take
+    run = load_run(tmp_path / "run")
+    assert len(run.frames) == figures["frames_tracked"] and run.poses is not None
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["live"]["frames_dropped"] == figures["frames_dropped"] and summary["complete"]
+    from swarmcap import load_take
+
+    again = load_take(tmp_path / "run" / "take")
+    assert again.frame_count == figures["frames_tracked"] and again.backgrounds() is not None
+    rows = (tmp_path / "run" / "live.csv").read_text().splitlines()
+    assert len(rows) == figures["frames_tracked"] + 1
+
+
+def test_a_slow_tracker_drops_frames_instead_of_lagging(live_take, tmp_path):
+    from swarmcap.live.mjpeg_server import MjpegServer
+    from swarmcap.live.session import LiveSession
+
+    config, live = _session(live_take, tmp_path)
+    server = MjpegServer.from_take(live_take, lead_in_s=1.0).start()
+    live = live.with_(http_port=-1)
+    latencies = []
+
+    def slow(est, info):
+        latencies.append(info["latency_ms"])
+        time.sleep(0.1)                            # 100 ms more per frame: 4 frames' time at 25 fps
+
+    session = LiveSession(live_take.cameras, server.urls, config, live, None, on_estimate=slow)
+    try:
+        figures = session.run(duration_s=3.0)
+    finally:
+        server.close()
+    assert figures["frames_tracked"] < 0.5 * 25 * 3.0
+    assert figures["dropped_pct"] > 50, figures
+    # latency bounded: the frames tracked are the newest, at the end as at the start
+    late = np.median(latencies[-5:])
+    assert late < 200, latencies
+    assert late < np.median(latencies[2:7]) + 60, latencies
+
+
+# ---------------------------------------------------------------- the command line
+
+def test_live_refuses_a_wrong_number_of_cameras_naming_them(take_dir, tmp_path, capsys):
+    from swarmcap.app.cli import main
+
+    rc = main(["live", "--calibration", str(take_dir / "calibration.toml"), "--cameras", "a.mp4,b.mp4",
+               "--out", str(tmp_path / "run")])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "2 sources" in err and "cam1, cam2, cam3, cam4" in err
+
+
+def test_live_settings_reject_an_unknown_key_naming_the_file(tmp_path):
+    from swarmcap.app.live_cmd import load_settings
+
+    (tmp_path / "bad.toml").write_text("[live]\nplate_secs = 2\n")
+    with pytest.raises(ValueError, match=r"bad.toml.*plate_secs"):
+        load_settings(tmp_path / "bad.toml")
+    (tmp_path / "ok.toml").write_text("[live]\nplate_seconds = 2\nvmc = \"127.0.0.1:39539\"\n[tracker]\nparticles = 50\n")
+    config, live = load_settings(tmp_path / "ok.toml")
+    assert live.plate_seconds == 2 and live.vmc == "127.0.0.1:39539" and config.particles == 50
