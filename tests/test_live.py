@@ -468,3 +468,120 @@ def test_live_settings_reject_an_unknown_key_naming_the_file(tmp_path):
     (tmp_path / "ok.toml").write_text("[live]\nplate_seconds = 2\nvmc = \"127.0.0.1:39539\"\n[tracker]\nparticles = 50\n")
     config, live = load_settings(tmp_path / "ok.toml")
     assert live.plate_seconds == 2 and live.vmc == "127.0.0.1:39539" and config.particles == 50
+
+
+# ---------------------------------------------------------------- the page, in a real headless browser
+
+CHROMIUM = Path("/usr/bin/chromium")
+
+
+class Browser:
+    """Headless Chromium driven over the DevTools protocol (a WebSocket)."""
+
+    def __init__(self, profile: Path):
+        import re
+        import subprocess
+
+        self.proc = subprocess.Popen(
+            [str(CHROMIUM), "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+             "--disable-component-update", "--disable-sync", "--no-first-run", f"--user-data-dir={profile}",
+             "--remote-debugging-port=0", "about:blank"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        self.port = None
+        t0 = time.monotonic()
+        while self.port is None and time.monotonic() - t0 < 30:
+            line = self.proc.stderr.readline()
+            m = re.search(r"DevTools listening on ws://127\.0\.0\.1:(\d+)/", line)
+            if m:
+                self.port = int(m.group(1))
+        assert self.port, "chromium did not start its DevTools endpoint"
+        self._id = 0
+
+    def open(self, url: str):
+        import urllib.request
+
+        from websockets.sync.client import connect
+
+        req = urllib.request.Request(f"http://127.0.0.1:{self.port}/json/new?{url}", method="PUT")
+        target = json.loads(urllib.request.urlopen(req, timeout=10).read())
+        self._connection = connect(target["webSocketDebuggerUrl"], max_size=None)
+        self.ws = self._connection.__enter__()
+
+    def eval(self, expression: str):
+        self._id += 1
+        self.ws.send(json.dumps({"id": self._id, "method": "Runtime.evaluate",
+                                 "params": {"expression": expression, "returnByValue": True}}))
+        while True:
+            msg = json.loads(self.ws.recv(timeout=10))
+            if msg.get("id") == self._id:
+                return msg["result"]["result"].get("value")
+
+    def close(self):
+        if hasattr(self, "_connection"):
+            self._connection.__exit__(None, None, None)
+        self.proc.terminate()
+        self.proc.wait(10)
+
+
+@pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian's chromium at /usr/bin/chromium "
+                                                  "(apt-get install chromium) for the headless-browser check")
+def test_the_page_connects_draws_the_model_and_shows_the_figures(tmp_path):
+    from importlib import resources
+
+    from swarmcap.live.view import EDGES
+    from swarmcap.live.websocket import LiveServer
+    from swarmcap.world.body import default_body
+    from swarmcap.world.kinematics import forward_kinematics
+    from swarmcap.world.pose import JOINT_NAMES, LAYOUT
+
+    page = resources.files("swarmcap").joinpath("data/live_page.html").read_bytes()
+    commands = []
+    server = LiveServer("127.0.0.1", 0, page, {"joints": list(JOINT_NAMES), "edges": [list(e) for e in EDGES],
+                                               "cameras": [{"name": "cam1", "position": [3000, 3000, 2500]}],
+                                               "centre": [0, 0, 900]},
+                        on_command=commands.append).start()
+    halt = threading.Event()
+    ok, jpeg = cv2.imencode(".jpg", np.full((90, 160, 3), 120, np.uint8))
+
+    def feed():
+        k = 0
+        while not halt.is_set():
+            pose = LAYOUT.rest.copy()
+            pose[0] = 10.0 * k
+            joints = forward_kinematics(pose, default_body()).joints[0]
+            server.send_json({"type": "frame", "frame": k, "t": k / 25, "joints": joints.round(1).tolist(),
+                              "fitness": 0.25, "views": ["cam1", "cam2", "cam3"], "missing": ["cam4"],
+                              "stats": {"ms_per_frame": 31.5, "latency_ms": 42.25, "latency_p95_ms": 61.0,
+                                        "fps_held": 24.75, "dropped": 3, "dropped_pct": 1.5}})
+            if k % 5 == 0:
+                server.send_binary(jpeg.tobytes())
+            k += 1
+            halt.wait(0.04)
+
+    threading.Thread(target=feed, daemon=True).start()
+    browser = Browser(tmp_path / "profile")
+    try:
+        browser.open(server.url)
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 20 and int(browser.eval("document.body.dataset.drawn || 0") or 0) < 10:
+            time.sleep(0.2)
+        assert browser.eval("document.body.dataset.connected") == "1"
+        assert int(browser.eval("document.body.dataset.drawn")) >= 10, "the page drew no frames"
+        shown = browser.eval("['ms','latency','latency95','fps','dropped','droppedpct','views']"
+                             ".map(id => document.getElementById(id).textContent)")
+        assert shown == ["31.5", "42.3", "61.0", "24.8", "3", "1.5", "cam1 cam2 cam3"], shown
+        # the skeleton is on the canvas in its colour (#ffb347), and the view's picture arrived
+        orange = browser.eval("""(() => { const c = document.getElementById('scene');
+            const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data; let n = 0;
+            for (let i = 0; i < d.length; i += 4) if (d[i] > 200 && d[i+1] > 140 && d[i+1] < 220 && d[i+2] < 120) n++;
+            return n; })()""")
+        assert orange > 100, f"{orange} skeleton pixels"
+        assert browser.eval("document.getElementById('view').naturalWidth") == 160
+        browser.eval("document.getElementById('relearn').click()")
+        t0 = time.monotonic()
+        while not commands and time.monotonic() - t0 < 5:
+            time.sleep(0.05)
+        assert commands == ["relearn"]
+    finally:
+        halt.set()
+        browser.close()
+        server.close()
