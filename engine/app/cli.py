@@ -21,7 +21,7 @@ from pathlib import Path
 
 from ..track.config import scale_argument
 
-BENCHMARKS = ("kernels", "preprocess", "iou", "accuracy", "frame", "cluster", "parsec", "cpu", "real")
+BENCHMARKS = ("kernels", "preprocess", "iou", "accuracy", "frame", "cluster", "parsec", "cpu", "real", "live")
 #: Commands with their own argument parser: name -> (module with main(argv), help).
 OUTPUT_COMMANDS = {
     "export": ("swarmcap.app.export_cmd", "write a run as TRC, C3D, BVH, JSON or a CSV of joint angles"),

@@ -4,7 +4,8 @@ rate: what tests, ``bench.live`` and demos point ``swarmcap live`` at.
 ``MjpegServer(take)`` serves ``http://127.0.0.1:PORT/<camera>.mjpg`` for each camera
 (``multipart/x-mixed-replace``, which OpenCV's FFmpeg reads). One clock drives all
 cameras, as genlocked lab cameras are: tick k shows frame ``k mod frame_count`` in every
-stream (the take loops); with ``lead_in_s``, the take's empty-scene plates are shown first
+stream (the take loops, or with ``bounce`` plays forwards then backwards, so that the
+motion has no jump); with ``lead_in_s``, the take's empty-scene plates are shown first
 for that long, as when the cameras start before the subject walks in. ``stall(camera, seconds)`` stops one stream's frames for a
 while (its connection stays open), as a camera that hangs does.
 """
@@ -20,17 +21,27 @@ BOUNDARY = "swarmcapframe"
 JPEG_QUALITY = 90
 
 
+def frame_shown(k: int, count: int, bounce: bool = False) -> int:
+    """The take's frame at the k-th tick after the lead-in: looped, or forwards then backwards."""
+    if not bounce or count < 2:
+        return k % count
+    i = k % (2 * count - 2)
+    return i if i < count else 2 * count - 2 - i
+
+
 class MjpegServer:
     """See the module docstring. images: ``images[k][i]`` the JPEG bytes of camera k's frame
     i (``from_take`` encodes a take's views); names: the camera names; fps: frames per second."""
 
     def __init__(self, images: list[list[bytes]], names: list[str], fps: float, host: str = "127.0.0.1",
-                 port: int = 0, lead_in: list[bytes] | None = None, lead_in_s: float = 0.0):
+                 port: int = 0, lead_in: list[bytes] | None = None, lead_in_s: float = 0.0, bounce: bool = False):
         self.images, self.names, self.fps = images, list(names), float(fps)
         self.lead_in = lead_in
+        self.bounce = bool(bounce)
         self.lead_ticks = int(round(lead_in_s * self.fps)) if lead_in is not None else 0
         self.count = len(images[0])
         self.tick = -1
+        self.t0: float | None = None         # time.monotonic() of tick 0
         self.sent = [0] * len(names)
         self._stall_until = [0.0] * len(names)
         self._cond = threading.Condition()
@@ -79,7 +90,9 @@ class MjpegServer:
 
     def frame_at(self, tick: int) -> int:
         """The take's frame shown at ``tick`` (-1 during the lead-in)."""
-        return -1 if tick < self.lead_ticks else (tick - self.lead_ticks) % self.count
+        if tick < self.lead_ticks:
+            return -1
+        return frame_shown(tick - self.lead_ticks, self.count, self.bounce)
 
     def url(self, name: str) -> str:
         return f"http://127.0.0.1:{self.port}/{name}.mjpg"
@@ -105,7 +118,7 @@ class MjpegServer:
         self.httpd.server_close()
 
     def _clock(self) -> None:
-        t0 = time.monotonic()
+        self.t0 = t0 = time.monotonic()
         k = 0
         while not self._halt.is_set():
             due = t0 + k / self.fps
@@ -140,3 +153,41 @@ class MjpegServer:
                 self.sent[cam] += 1
         except (BrokenPipeError, ConnectionResetError, OSError):
             return
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m swarmcap.live.mjpeg_server TAKE``: serve a take's views as live MJPEG
+    streams on loopback (for trying ``swarmcap live`` without cameras). Prints one JSON
+    line: the port, the URLs and ``t0``, the ``time.monotonic()`` of tick 0."""
+    import argparse
+    import json
+    import sys
+
+    from ..world.take import load_take
+
+    p = argparse.ArgumentParser(prog="python -m swarmcap.live.mjpeg_server", description=main.__doc__)
+    p.add_argument("take")
+    p.add_argument("--port", type=int, default=0)
+    p.add_argument("--lead-in", type=float, default=0.0, dest="lead_in",
+                   help="seconds of the take's empty-scene plates before the take")
+    p.add_argument("--frames", type=int, help="serve only the first N frames (looped)")
+    p.add_argument("--bounce", action="store_true", help="play forwards then backwards instead of looping")
+    args = p.parse_args(argv)
+    server = MjpegServer.from_take(load_take(args.take), frames=args.frames, lead_in_s=args.lead_in, port=args.port,
+                                   bounce=args.bounce)
+    server.start()
+    while server.tick < 0:
+        time.sleep(0.001)
+    print(json.dumps({"port": server.port, "urls": server.urls, "t0": server.t0, "fps": server.fps,
+                      "lead_in_ticks": server.lead_ticks, "frames": server.count,
+                      "bounce": server.bounce}), flush=True)
+    try:
+        sys.stdin.read()              # until stdin closes
+    except KeyboardInterrupt:
+        pass
+    server.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

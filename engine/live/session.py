@@ -32,7 +32,7 @@ from .capture import ENDED, CameraCapture
 from .config import LiveConfig, parse_endpoint
 from .grouping import Grouper
 from .missing_views import without_views
-from .start import find_now, learn_start, window_take, work_size
+from .start import catch_up, find_now, hull_centre, learn_start, window_take, work_size
 
 log = logging.getLogger(__name__)
 
@@ -42,6 +42,8 @@ RECENT = 250
 FIRST_FRAME_TIMEOUT_S = 30.0
 #: fewest views a frame is tracked with
 MIN_VIEWS = 2
+#: times the found pose is moved to where the person's hull is in the newest frames
+CATCH_UPS = 2
 
 
 @dataclass
@@ -267,6 +269,12 @@ class LiveSession:
             if tracker._grid is not None:
                 self._grid = tracker._grid
             if pose is not None:
+                found_at = hull_centre(tracker, now[0])
+                for _ in range(CATCH_UPS):
+                    newest = self._collect(grouper, 1)
+                    if not newest:
+                        break
+                    pose, found_at = catch_up(tracker, pose, found_at, newest[0])
                 ls.start.body = body
                 ls.start.pose = pose
                 return pose, how
@@ -359,7 +367,8 @@ class LiveSession:
             self.record.add(est, [f.image if f is not None else None for f in g.frames], seconds, latency,
                             g.spread_ms, step_ms, views, gone)
         if self.on_estimate is not None:
-            self.on_estimate(est, {"latency_ms": latency, "views": views, "missing": gone, "stats": stats})
+            self.on_estimate(est, {"latency_ms": latency, "views": views, "missing": gone, "stats": stats,
+                                   "captured": g.oldest, "sent": sent, "step_ms": step_ms})
 
     def _close(self) -> None:
         summary = self.figures.summary()

@@ -85,7 +85,8 @@ def learn_start(cameras: CameraGroup, window: Sequence[Sequence[np.ndarray]], co
     """Plates and body from ``window`` (groups of working-size images) and the tracker
     made from them (not yet started: see ``find_now``). A window in which nobody is seen
     (the scene empty at the start) gives the plates alone: the body is then found with
-    the person."""
+    the person. (The plates are the median and hull passes of ``[background]``; the model
+    passes of a recording's start are not run live.)"""
     from ..track.bootstrap import learn_plates
     from ..track.tracker import Tracker
     from ..world.body import default_body
@@ -94,19 +95,47 @@ def learn_start(cameras: CameraGroup, window: Sequence[Sequence[np.ndarray]], co
     take = window_take(cameras, window, config.scale, fps, path, body=body)
     # "auto" evidence is resolved for a recording without plates: the learned evidence
     config = config.for_recording(False)
+    # the plates first (median and hull passes), then the person through them, so that a
+    # window with nobody in it still gives its plates
+    _, plates, _, plate_report = learn_plates(take, config, progress)
+    with_plates = window_take(cameras, window, config.scale, fps, path, body=body, plates=plates)
     try:
-        start = prepare(take, config, device=device, progress=progress, frames=len(window))
+        start = prepare(with_plates, config, device=device, progress=progress, frames=len(window))
+        start.plates = plates
+        start.report["background"] = plate_report
     except TakeError as exc:
         if "no person found" not in str(exc):
             raise
         log.info("nobody in the plates' seconds: the plates alone")
-        _, plates, _, report = learn_plates(take, config, progress)
-        start = Start(pose=None, body=body, plates=plates, report={"background": report,
-                                                                          "start": {"method": "found in the live frames"}})
+        start = Start(pose=None, body=body, plates=plates, report={"background": plate_report,
+                                                                   "start": {"method": "found in the live frames"}})
     tracker = Tracker(cameras, start.body or default_body(), config, backgrounds=start.plates, device=device,
                       always_foreground=start.always)
     report = {**start.report, "window_frames": len(window)}
     return LiveStart(start=start, config=config, tracker=tracker, report=report)
+
+
+def hull_centre(tracker, images: Sequence[np.ndarray]) -> np.ndarray | None:
+    """The centre ``(3,)`` mm of the person's visual hull in one group, through the
+    tracker's plates (its search grid), or None."""
+    from ..track.auto_init import find_hull
+
+    if tracker._grid is None:
+        return None
+    hull = find_hull(tracker._grid, tracker.preprocessor.observe(list(images)), tracker.config.init.min_volume)
+    return None if hull is None else hull.centre
+
+
+def catch_up(tracker, pose: np.ndarray, found_at: np.ndarray | None, images: Sequence[np.ndarray]):
+    """``(pose, hull centre)``: ``pose`` moved on the floor by as much as the person's hull
+    moved since it was found (at ``found_at``, mm) to the newest group ``images``: the
+    person walks on while the search runs, and tracking starts where they are now."""
+    now = hull_centre(tracker, images) if found_at is not None else None
+    if now is None:
+        return pose, found_at
+    moved = pose.copy()
+    moved[:2] += now[:2] - found_at[:2]
+    return moved, now
 
 
 def find_now(tracker, images: Sequence[np.ndarray], body: Body | None):

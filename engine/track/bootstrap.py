@@ -285,7 +285,8 @@ def prepare(take: Take, config: TrackerConfig, device: str | None = None, progre
         report["background"] = {"source": "background/ plates" if take.backgrounds() is not None else "masks/"}
     body, body_source = start_body(take)
     body = body.rounded() if body is not None else None
-    tracker = Tracker(take.cameras, body or default_body(), config, backgrounds=plates, device=device)
+    tracker = Tracker(take.cameras, body or default_body(), config,
+                      backgrounds=plates if plates is not None else take.backgrounds(), device=device)
     if take.init is not None:
         from ..world.ik import inverse_kinematics
 

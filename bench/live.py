@@ -1,0 +1,163 @@
+"""bench.live: glass-to-pose latency, the frame rate held and the frames dropped by
+``swarmcap live`` on a lab take served as four live MJPEG streams at 25 fps, beside the
+same take tracked from files in the same run.
+
+    python -m swarmcap.bench.live --json bench/results/live.json
+
+The take (CMU 02_01 diagonal, 480x270 JPEG views) is served by
+``python -m swarmcap.live.mjpeg_server`` in a process of its own (as cameras are outside
+the tracker's process): its empty-scene plates for ``--lead-in`` seconds, then the take,
+forwards then backwards (so the motion has no jump), every camera on one clock. ``swarmcap live`` learns the plates from its first
+``--plate-seconds``, finds the person when they appear and tracks for ``--seconds``, once
+per ``--evidence`` setting. Latency is from the capture time of a group's oldest frame
+(when it came out of its reader) to the pose sent; the frame rate held is tracked frames
+per second; dropped counts frames delivered and never tracked. The joint error is
+measured against the take's ground truth at the frame each group showed (the server's
+clock and the tracker's are the same ``CLOCK_MONOTONIC``). Files: the same take and
+settings through ``track_take`` (its start joints, frames read ahead in threads), all
+frames once; its wall time per frame is the rate it could hold.
+
+Settings: the tracker's defaults but ``--particles`` x ``--iterations`` and no limb-swap
+check (``[recovery] swaps = []``), sized for 25 fps on two cores; they were chosen
+for speed on this take, not for accuracy.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from .common import code_digest, metadata, print_table, write_json
+
+
+def _config(args, evidence: str):
+    from swarmcap.track.config import TrackerConfig
+
+    config = TrackerConfig.load(args.config)
+    config = config.with_(particles=args.particles, iterations=args.iterations,
+                          recovery=replace(config.recovery, swaps=()),
+                          evidence=replace(config.evidence, kind=evidence))
+    return config
+
+
+def _errors(take, frames: np.ndarray, joints: np.ndarray) -> np.ndarray:
+    from swarmcap.track.whole_take import ground_truth_errors
+
+    return ground_truth_errors(take, frames, joints)
+
+
+def _stat(x, q):
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    return float(np.percentile(x, q)) if len(x) else None
+
+
+def from_files(take, config) -> dict:
+    from swarmcap.track.whole_take import track_take
+
+    r = track_take(take, config, pipeline=True)
+    wall = r.wall_ms[1:]               # the first frame's includes the start
+    return {"mode": "files", "evidence": config.evidence.kind, "frames": int(len(r.frames)),
+            "wall_ms_median": _stat(wall, 50), "wall_ms_p95": _stat(wall, 95),
+            "fps_possible": 1000.0 / _stat(wall, 50),
+            "error_mm_mean": float(np.nanmean(r.errors)) if r.errors is not None else None,
+            "error_mm_median": _stat(r.errors, 50)}
+
+
+def live(take, config, args) -> dict:
+    from swarmcap.live.config import LiveConfig
+    from swarmcap.live.session import LiveSession
+    from swarmcap.track.whole_take import take_body
+
+    server = subprocess.Popen([sys.executable, "-m", "swarmcap.live.mjpeg_server", str(take.path),
+                               "--lead-in", str(args.lead_in), "--bounce"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                              text=True)
+    hello = json.loads(server.stdout.readline())
+    got = []
+    try:
+        cfg = LiveConfig(plate_seconds=args.plate_seconds, http_port=-1, view_fps=0.0)
+        with tempfile.TemporaryDirectory() as out:
+            session = LiveSession(take.cameras, hello["urls"], config, cfg, Path(out) / "run",
+                                  body=take_body(take), on_estimate=lambda est, info: got.append((est, info)),
+                                  record_views=False)
+            t = time.monotonic()
+            figures = session.run(duration_s=args.seconds)
+            start_s = figures["events"][-1]["t"] if figures["events"] else None
+    finally:
+        server.stdin.close()
+        server.wait(10)
+    ticks = np.array([round((info["captured"] - hello["t0"]) * hello["fps"]) for _, info in got])
+    from swarmcap.live.mjpeg_server import frame_shown
+
+    shown = np.array([-1 if t < hello["lead_in_ticks"] else frame_shown(t - hello["lead_in_ticks"], hello["frames"], True)
+                      for t in ticks])
+    joints = np.array([est.joints for est, _ in got])
+    ok = shown >= 0
+    err = _errors(take, shown[ok], joints[ok]) if ok.any() else np.array([])
+    lat = figures["latency_ms"]
+    start = [e for e in figures["events"] if e["message"].startswith("started in")]
+    return {"mode": "live", "evidence": config.evidence.kind, "frames": figures["frames_tracked"],
+            "seconds": figures["tracking_s"], "fps_in": hello["fps"], "fps_held": figures["fps_held"],
+            "latency_ms_median": lat["median"], "latency_ms_p95": lat["p95"], "latency_ms_max": lat["max"],
+            "step_ms_median": figures["step_ms"]["median"], "step_ms_p95": figures["step_ms"]["p95"],
+            "frames_delivered": figures["frames_delivered"], "frames_dropped": figures["frames_dropped"],
+            "dropped_pct": figures["dropped_pct"], "group_spread_ms_median": figures["group_spread_ms"]["median"],
+            "error_mm_mean": float(np.nanmean(err)) if len(err) else None,
+            "error_mm_median": _stat(err, 50) if len(err) else None,
+            "start": start[0]["message"] if start else None,
+            "targets_met": bool(figures["fps_held"] and figures["fps_held"] >= 0.95 * hello["fps"]
+                                and figures["dropped_pct"] <= 5.0 and lat["median"] is not None
+                                and lat["median"] <= 80.0 and lat["p95"] <= 150.0)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    from swarmcap.lab.standard_takes import standard_take
+    from swarmcap.world.take import load_take
+
+    p = argparse.ArgumentParser(prog="python -m swarmcap.bench.live", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--take", default="cmu_diagonal")
+    p.add_argument("--evidence", default="background,all", help="comma-separated --evidence settings")
+    p.add_argument("--particles", type=int, default=200)
+    p.add_argument("--iterations", type=int, default=10)
+    p.add_argument("--config", help="TOML of tracker settings under the above")
+    p.add_argument("--seconds", type=float, default=20.0, help="seconds of live tracking per setting")
+    p.add_argument("--plate-seconds", type=float, default=3.0, dest="plate_seconds")
+    p.add_argument("--lead-in", type=float, default=4.0, dest="lead_in",
+                   help="seconds of empty scene before the person (covers the plates' seconds)")
+    p.add_argument("--cache", default="runs/takes")
+    p.add_argument("--json")
+    args = p.parse_args(argv)
+    take = load_take(standard_take(args.take, args.cache, render_scale=0.25, image_format="jpeg"))
+    rows = []
+    for evidence in [e.strip() for e in args.evidence.split(",") if e.strip()]:
+        config = _config(args, evidence)
+        print(f"{evidence}: live for {args.seconds:g} s", flush=True)
+        rows.append({"take": args.take, "particles": args.particles, "iterations": args.iterations, **live(take, config, args)})
+        print(f"{evidence}: from files", flush=True)
+        rows.append({"take": args.take, "particles": args.particles, "iterations": args.iterations,
+                     **from_files(take, config)})
+    print_table(rows, [("mode", "mode", "s"), ("evidence", "evidence", "s"), ("frames", "frames", "d"),
+                       ("fps_held", "fps held", ".1f"), ("fps_possible", "fps (files)", ".1f"),
+                       ("latency_ms_median", "latency ms", ".0f"), ("latency_ms_p95", "p95", ".0f"),
+                       ("dropped_pct", "dropped %", ".1f"), ("error_mm_mean", "error mm", ".1f")])
+    if args.json:
+        meta = metadata()
+        meta.update({"code": code_digest(__file__), "shared_machine": "other sessions shared the 2 cores during the run",
+                     "take_frames": take.frame_count, "take_size": list(take.cameras[0].size), "fps": take.fps,
+                     "settings": {"particles": args.particles, "iterations": args.iterations, "swaps": [],
+                                  "plate_seconds": args.plate_seconds, "seconds": args.seconds,
+                                  "lead_in_s": args.lead_in}})
+        write_json(args.json, rows, meta, "live")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
