@@ -284,6 +284,36 @@ def t_frame_recording(r: Results, prefix: str) -> str:
                      "[--config bench/results/refresh2.toml] --json FILE"))
 
 
+def t_live(r: Results, prefix: str) -> str:
+    """swarmcap live on four loopback MJPEG streams at 25 fps, beside the same take from files."""
+    data = r("live.json")
+    rows = []
+    for x in data["rows"]:
+        if x["mode"] == "live":
+            rows.append([f"live, {x['evidence']}", x["frames"], f"{x['fps_held']:.1f} of {x['fps_in']:g}",
+                         f"{x['dropped_pct']:.1f} % ({x['frames_dropped']} of {x['frames_delivered']})",
+                         f"{x['latency_ms_median']:.0f} / {x['latency_ms_p95']:.0f}", f"{x['step_ms_median']:.1f}",
+                         "-" if x["error_mm_mean"] is None else f"{x['error_mm_mean']:.1f}",
+                         "yes" if x["targets_met"] else "no"])
+        else:
+            rows.append([f"files, {x['evidence']}", x["frames"], f"({x['fps_possible']:.1f} possible)", "-", "-",
+                         f"{x['wall_ms_median']:.1f}", "-" if x["error_mm_mean"] is None else f"{x['error_mm_mean']:.1f}",
+                         "-"])
+    m = data["metadata"]["settings"]
+    return (table(["run", "frames", "fps held", "dropped", "latency ms median / p95", "ms per frame",
+                   "joint error mm", "targets met"], rows)
+            + f"\n\nCMU 02_01 diagonal lab take (480x270 JPEG views, {data['metadata']['take_frames']} frames, played "
+              "forwards then backwards) served as four MJPEG streams at 25 fps by another process on loopback; RAPSO "
+              f"{m['particles']}x{m['iterations']} without the limb-swap check, [init] of "
+              "bench/results/live_settings.toml; plates learned live from the first "
+              f"{m['plate_seconds']:g} s of an empty scene, {m['seconds']:g} s tracked per row. Latency: capture "
+              "time of a group's oldest frame to the pose sent. Targets: 25 fps held with at most 5 % dropped, "
+              "latency at most 80 ms median and 150 ms p95. Files: the same take and settings through `track_take` "
+              "from its start joints, in the same run. The machine's two cores were shared with other work.\n"
+            + source(r, prefix, "live.json", command="python -m swarmcap.bench.live --evidence background,all "
+                     "--seconds 20 --config bench/results/live_settings.toml --json bench/results/live.json"))
+
+
 def t_kernels_f3(r: Results, prefix: str) -> str:
     """The fitness with and without the landmark term f3, the same run."""
     ev = {(x["resolution"], str(x["w3"])): x for x in r("kernels_f3.json")["rows"] if x["stage"] == "evaluate"}
@@ -467,6 +497,21 @@ def _real_row(real: dict, start: str, evidence: str | None = None) -> dict:
     return real.get((f"{ev} {start}", "raw")) or real[(start, "raw")]
 
 
+def _live_headline(r: Results, prefix: str) -> list:
+    rows = {x["evidence"]: x for x in r("live.json")["rows"] if x["mode"] == "live"}
+    b = rows["background"]
+    text = (f"{b['fps_held']:.1f} fps held, {b['dropped_pct']:.1f} % dropped, latency {b['latency_ms_median']:.0f} ms "
+            f"median / {b['latency_ms_p95']:.0f} ms p95 (background subtraction)")
+    if "all" in rows:
+        a = rows["all"]
+        text += (f"; learned evidence {a['fps_held']:.1f} fps, {a['dropped_pct']:.0f} % dropped, "
+                 f"{a['latency_ms_median']:.0f} / {a['latency_ms_p95']:.0f} ms")
+    return ["`swarmcap live`, four MJPEG streams of a 480x270 lab take at 25 fps, RAPSO "
+            f"{b['particles']}x{b['iterations']}", text,
+            f"[live.json]({prefix}bench/results/live.json), [Live]({prefix}docs/live.md#figures)",
+            short(r("live.json")["metadata"]["commit"])]
+
+
 def t_headline(r: Results, prefix: str) -> str:
     acc = r("accuracy_rapso.json")
     cells = by_take(acc, algorithm="rapso", particles=300, iterations=20)
@@ -512,6 +557,7 @@ def t_headline(r: Results, prefix: str) -> str:
          link("cluster.json", "Cluster"), short(cluster_commit)],
         ["a best's trip between processes (loopback)", f"{ping:.2f} ms median", link("cluster.json", "Cluster"),
          short(cluster_commit)],
+        _live_headline(r, prefix),
     ]
     metas = [r(n)["metadata"] for n in ("accuracy_rapso.json", "real.json", "kernels_review.json", "frame_e2e_quiet.json",
                                         "cluster.json")]
@@ -528,7 +574,7 @@ TABLES: dict[str, Callable[[Results, str], str]] = {
     "real": t_real, "real_joints": t_real_joints, "person": t_person, "kernels_f3": t_kernels_f3,
     "frame_recording": t_frame_recording, "parsec": t_parsec, "parsec_tracked": t_parsec_tracked, "kernels": t_kernels, "frame_e2e": t_frame_e2e, "frame_e2e_loaded": t_frame_e2e_loaded, "cpu": t_cpu,
     "cluster_speed": t_cluster_speed, "cluster_accuracy": t_cluster_accuracy, "cluster_model": t_cluster_model,
-    "iou": t_iou,
+    "iou": t_iou, "live": t_live,
 }
 
 
