@@ -109,6 +109,7 @@ def live(take, config, args) -> dict:
             "step_ms_median": figures["step_ms"]["median"], "step_ms_p95": figures["step_ms"]["p95"],
             "frames_delivered": figures["frames_delivered"], "frames_dropped": figures["frames_dropped"],
             "dropped_pct": figures["dropped_pct"], "group_spread_ms_median": figures["group_spread_ms"]["median"],
+            "missing_from_groups": figures.get("missing_from_groups"),
             "error_mm_mean": float(np.nanmean(err)) if len(err) else None,
             "error_mm_median": _stat(err, 50) if len(err) else None,
             "start": start[0]["message"] if start else None,
@@ -125,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--take", default="cmu_diagonal")
     p.add_argument("--evidence", default="background,all", help="comma-separated --evidence settings")
-    p.add_argument("--particles", type=int, default=200)
+    p.add_argument("--particles", type=int, default=150)
     p.add_argument("--iterations", type=int, default=10)
     p.add_argument("--config", help="TOML of tracker settings under the above")
     p.add_argument("--seconds", type=float, default=20.0, help="seconds of live tracking per setting")

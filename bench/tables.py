@@ -311,7 +311,7 @@ def t_live(r: Results, prefix: str) -> str:
               "latency at most 80 ms median and 150 ms p95. Files: the same take and settings through `track_take` "
               "from its start joints, in the same run. The machine's two cores were shared with other work.\n"
             + source(r, prefix, "live.json", command="python -m swarmcap.bench.live --evidence background,all "
-                     "--seconds 20 --config bench/results/live_settings.toml --json bench/results/live.json"))
+                     "--particles 150 --iterations 10 --seconds 20 --config bench/results/live_settings.toml --json bench/results/live.json"))
 
 
 def t_kernels_f3(r: Results, prefix: str) -> str:

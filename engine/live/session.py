@@ -60,6 +60,7 @@ class LiveFigures:
     dropped: int = 0
     relearned: int = 0
     events: list = field(default_factory=list)
+    missing: dict = field(default_factory=dict)   # per camera: tracked groups it was missing from (not stalled)
 
     def recent(self) -> dict:
         lat = np.asarray(self.latency_ms[-RECENT:], float)
@@ -89,7 +90,7 @@ class LiveFigures:
                                     "max": stat(np.asarray(self.spread_ms), 100)},
                 "frames_delivered": int(self.delivered), "frames_dropped": int(self.dropped),
                 "dropped_pct": 100.0 * self.dropped / self.delivered if self.delivered else 0.0,
-                "relearned": self.relearned, "events": self.events}
+                "missing_from_groups": self.missing, "relearned": self.relearned, "events": self.events}
 
 
 class LiveSession:
@@ -300,19 +301,23 @@ class LiveSession:
                 if self.tracker is not None:
                     fig.relearned += 1
                 self._relearn.clear()
+                # the figures go on across a re-learning: the frames it used are not drops
+                done_s, done_delivered, done_dropped = fig.tracking_s, fig.delivered, fig.dropped
                 self._learn(grouper)
                 base_delivered = [c.received for c in self.captures]
                 base_used = [t.used for t in grouper.tally]
+                base_missing = [t.missing for t in grouper.tally]
                 began = self.clock()
-                done_s = fig.tracking_s
                 continue
             g = grouper.next(timeout=1.0)
             self._events(grouper)
             now = self.clock()
             fig.tracking_s = done_s + (now - began)
-            fig.delivered = sum(c.received - b for c, b in zip(self.captures, base_delivered))
-            fig.dropped = sum(max(0, (c.received - b) - (t.used - u))
-                              for c, b, t, u in zip(self.captures, base_delivered, grouper.tally, base_used))
+            fig.delivered = done_delivered + sum(c.received - b for c, b in zip(self.captures, base_delivered))
+            fig.dropped = done_dropped + sum(max(0, (c.received - b) - (t.used - u))
+                                             for c, b, t, u in zip(self.captures, base_delivered, grouper.tally,
+                                                                   base_used))
+            fig.missing = {name: t.missing - m for name, t, m in zip(names, grouper.tally, base_missing)}
             if duration_s is not None and fig.tracking_s >= duration_s or frames is not None and fig.tracked >= frames:
                 break
             if g is None:

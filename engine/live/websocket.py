@@ -37,7 +37,7 @@ class LiveServer:
         self.hello = json.dumps({"type": "hello", **(hello or {})})
         self.on_command = on_command
         self.clients: set = set()
-        self.sent = self.skipped = self.refused = 0
+        self.sent = self.skipped = self.refused = self.unsendable = 0
         self._loop: asyncio.AbstractEventLoop | None = None
         self._ready = threading.Event()
         self._stop: asyncio.Event | None = None
@@ -120,7 +120,13 @@ class LiveServer:
 
     # ------------------------------------------------------------ sending (any thread)
     def send_json(self, doc: dict) -> None:
-        self._send(json.dumps(doc, allow_nan=False))
+        """Send ``doc`` to every client; one JSON cannot encode (NaN, say) is dropped and counted."""
+        try:
+            text = json.dumps(doc, allow_nan=False)
+        except (TypeError, ValueError):
+            self.unsendable += 1
+            return
+        self._send(text)
 
     def send_binary(self, data: bytes) -> None:
         self._send(bytes(data))
