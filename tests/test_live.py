@@ -368,6 +368,9 @@ def test_live_streams_in_poses_out_and_a_stalled_camera_survived(live_take, tmp_
         if len(got) == 25:                        # one second in: camera 2 hangs for 1.2 s
             server.stall("cam2", 1.2)
             stalled["at"] = len(got)
+        if len(got) == 80:                        # then the plates re-learnt, as the key or signal asks
+            session.relearn()
+            stalled["relearn"] = len(got)
 
     from swarmcap.track.whole_take import take_body
 
@@ -382,7 +385,7 @@ def test_live_streams_in_poses_out_and_a_stalled_camera_survived(live_take, tmp_
 
     threading.Thread(target=connect_page, daemon=True).start()
     try:
-        figures = session.run(duration_s=4.0)
+        figures = session.run(duration_s=4.5)
     finally:
         server.close()
         osc.close()
@@ -392,7 +395,8 @@ def test_live_streams_in_poses_out_and_a_stalled_camera_survived(live_take, tmp_
     # poses came out, at the cameras' rate, fitting the person
     assert figures["frames_tracked"] >= 60, figures
     assert figures["fps_held"] > 15
-    fits = np.array([e.fitness for e, _ in got])
+    # (until the re-learning: its plates come from a second of the person walking)
+    fits = np.array([e.fitness for e, _ in got[:stalled["relearn"]]])
     assert np.median(fits) < 0.5, np.median(fits)
     # the stalled camera: reported, tracked without, taken back
     messages = [e["message"] for e in figures["events"]]
@@ -400,6 +404,9 @@ def test_live_streams_in_poses_out_and_a_stalled_camera_survived(live_take, tmp_
     without = [info for _, info in got[stalled["at"]:] if info["missing"] == ["cam2"]]
     assert len(without) >= 15, "tracking went on with three views"
     assert got[-1][1]["missing"] == []
+    # re-learnt once, and tracking went on afterwards
+    assert figures["relearned"] == 1 and len(got) - stalled["relearn"] >= 10
+    assert any(m.startswith("learning the plates") for m in messages[2:])
     # to the receivers: OSC, VMC and the page's WebSocket (frames and pictures of the view)
     assert len(osc.datagrams) >= 0.9 * len(got) and len(vmc.datagrams) >= 0.9 * len(got)
     assert OscBundle(osc.datagrams[-1]).content(0).address == "/swarmcap/frame"

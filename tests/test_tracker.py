@@ -303,7 +303,12 @@ def test_track_command_takes_init_and_body_files(take_dir, tmp_path):
     bare = tmp_path / "bare"
     shutil.copytree(take_dir, bare)
     (bare / "init.csv").rename(tmp_path / "start.csv")
-    assert _cli("track", bare, "--out", tmp_path / "o1", "--quiet", "--scale", 1, "--frames", 1) == 2
+    # without init.csv the take is tracked from nothing, through its own background/ plates
+    (tmp_path / "small_search.toml").write_text("[init]\nheadings = 8\nhypotheses = 2\nrounds = 1\n"
+                                                "particles = 100\niterations = 10\nresolve_frames = 1\n")
+    assert _cli("track", bare, "--out", tmp_path / "o1", "--quiet", "--scale", 2, "--frames", 1, "--particles", 40,
+                "--iterations", 4, "--config", tmp_path / "small_search.toml") == 0
+    assert json.loads((tmp_path / "o1" / "summary.json").read_text())["start"]["start"]["method"] == "search"
     body = swarmcap.default_body().with_lengths(thigh=455.0)
     body.save(tmp_path / "body.toml")
     assert _cli("track", bare, "--out", tmp_path / "o2", "--quiet", "--scale", 1, "--frames", 2, "--particles", 60,
