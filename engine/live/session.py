@@ -18,7 +18,6 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
@@ -239,7 +238,8 @@ class LiveSession:
         if self.tracker is not None:
             self.tracker.close()
         self.tracker, self.start = ls.tracker, ls
-        self.plates = list(ls.start.plates) if ls.start.plates is not None else [np.zeros((self.size[1], self.size[0], 3), np.uint8)] * len(self.cameras)
+        # a view missing from a frame is given its plate (an empty scene)
+        self.plates = list(ls.start.plates)
         self.tracker.start(pose=pose, frame=self.record.frames if self.record is not None else 0)
         self._recovery = self.tracker.monitor.config
         if self.out is not None:
