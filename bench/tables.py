@@ -284,23 +284,30 @@ def t_frame_recording(r: Results, prefix: str) -> str:
                      "[--config bench/results/refresh2.toml] --json FILE"))
 
 
+LIVE_FILES = ("live.json", "live_150x10_8500ef6.json")
+
+
 def t_live(r: Results, prefix: str) -> str:
-    """swarmcap live on four loopback MJPEG streams at 25 fps, beside the same take from files."""
-    data = r("live.json")
+    """swarmcap live on four loopback MJPEG streams at 25 fps, beside the same take from files (two runs)."""
     rows = []
-    for x in data["rows"]:
-        if x["mode"] == "live":
-            rows.append([f"live, {x['evidence']}", x["frames"], f"{x['fps_held']:.1f} of {x['fps_in']:g}",
-                         f"{x['dropped_pct']:.1f} % ({x['frames_dropped']} of {x['frames_delivered']})",
-                         f"{x['latency_ms_median']:.0f} / {x['latency_ms_p95']:.0f}", f"{x['step_ms_median']:.1f}",
-                         "-" if x["error_mm_mean"] is None else f"{x['error_mm_mean']:.1f}",
-                         "yes" if x["targets_met"] else "no"])
-        else:
-            rows.append([f"files, {x['evidence']}", x["frames"], f"({x['fps_possible']:.1f} possible)", "-", "-",
-                         f"{x['wall_ms_median']:.1f}", "-" if x["error_mm_mean"] is None else f"{x['error_mm_mean']:.1f}",
-                         "-"])
+    for name in LIVE_FILES:
+        data = r(name)
+        when = short(data["metadata"]["commit"])
+        for x in data["rows"]:
+            if x["mode"] == "live":
+                rows.append([when, f"live, {x['evidence']}", x["frames"], f"{x['fps_held']:.1f} of {x['fps_in']:g}",
+                             f"{x['dropped_pct']:.1f} % ({x['frames_dropped']} of {x['frames_delivered']})",
+                             f"{x['latency_ms_median']:.0f} / {x['latency_ms_p95']:.0f} / {x['latency_ms_max']:.0f}",
+                             f"{x['step_ms_median']:.1f}",
+                             "-" if x["error_mm_mean"] is None else f"{x['error_mm_mean']:.1f}",
+                             "yes" if x["targets_met"] else "no"])
+            else:
+                rows.append([when, f"files, {x['evidence']}", x["frames"], f"({x['fps_possible']:.1f} possible)", "-",
+                             "-", f"{x['wall_ms_median']:.1f}",
+                             "-" if x["error_mm_mean"] is None else f"{x['error_mm_mean']:.1f}", "-"])
+    data = r(LIVE_FILES[0])
     m = data["metadata"]["settings"]
-    return (table(["run", "frames", "fps held", "dropped", "latency ms median / p95", "ms per frame",
+    return (table(["run at", "mode", "frames", "fps held", "dropped", "latency ms median / p95 / max", "ms per frame",
                    "joint error mm", "targets met"], rows)
             + f"\n\nCMU 02_01 diagonal lab take (480x270 JPEG views, {data['metadata']['take_frames']} frames, played "
               "forwards then backwards) served as four MJPEG streams at 25 fps by another process on loopback; RAPSO "
@@ -310,8 +317,9 @@ def t_live(r: Results, prefix: str) -> str:
               "time of a group's oldest frame to the pose sent. Targets: 25 fps held with at most 5 % dropped, "
               "latency at most 80 ms median and 150 ms p95. Files: the same take and settings through `track_take` "
               "from its start joints, in the same run. The machine's two cores were shared with other work.\n"
-            + source(r, prefix, "live.json", command="python -m swarmcap.bench.live --evidence background,all "
-                     "--particles 150 --iterations 10 --seconds 20 --config bench/results/live_settings.toml --json bench/results/live.json"))
+            + source(r, prefix, *LIVE_FILES, command="python -m swarmcap.bench.live --evidence background,all "
+                     "--particles 150 --iterations 10 --seconds 20 --config bench/results/live_settings.toml "
+                     "--json FILE"))
 
 
 def t_kernels_f3(r: Results, prefix: str) -> str:
@@ -498,14 +506,17 @@ def _real_row(real: dict, start: str, evidence: str | None = None) -> dict:
 
 
 def _live_headline(r: Results, prefix: str) -> list:
-    rows = {x["evidence"]: x for x in r("live.json")["rows"] if x["mode"] == "live"}
-    b = rows["background"]
-    text = (f"{b['fps_held']:.1f} fps held, {b['dropped_pct']:.1f} % dropped, latency {b['latency_ms_median']:.0f} ms "
-            f"median / {b['latency_ms_p95']:.0f} ms p95 (background subtraction)")
-    if "all" in rows:
-        a = rows["all"]
-        text += (f"; learned evidence {a['fps_held']:.1f} fps, {a['dropped_pct']:.0f} % dropped, "
-                 f"{a['latency_ms_median']:.0f} / {a['latency_ms_p95']:.0f} ms")
+    runs = [{x["evidence"]: x for x in r(n)["rows"] if x["mode"] == "live"} for n in LIVE_FILES]
+
+    def span(evidence: str, key: str, fmt: str) -> str:
+        v = sorted(run[evidence][key] for run in runs)
+        return format(v[0], fmt) if format(v[0], fmt) == format(v[-1], fmt) else f"{v[0]:{fmt}}-{v[-1]:{fmt}}"
+
+    b = runs[0]["background"]
+    text = (f"{span('background', 'fps_held', '.1f')} fps held, {span('background', 'dropped_pct', '.1f')} % dropped, "
+            f"latency {span('background', 'latency_ms_median', '.0f')} ms median / "
+            f"{span('background', 'latency_ms_p95', '.0f')} ms p95 (background subtraction, {len(runs)} runs); "
+            f"learned evidence {span('all', 'fps_held', '.1f')} fps, the person lost")
     return ["`swarmcap live`, four MJPEG streams of a 480x270 lab take at 25 fps, RAPSO "
             f"{b['particles']}x{b['iterations']}", text,
             f"[live.json]({prefix}bench/results/live.json), [Live]({prefix}docs/live.md#figures)",
