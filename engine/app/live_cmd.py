@@ -48,8 +48,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--stall", type=float, dest="stall_s",
                    help="seconds without a frame after which a camera counts as stalled (default 0.5)")
     p.add_argument("--evidence", choices=("background", "masks", "keypoints", "all"),
-                   help="what the fitness sees of the person (default: [evidence] kind; auto = the learned "
-                        "evidence, masks and landmarks)")
+                   help="what the fitness sees of the person (default: [evidence] kind; auto is background "
+                        "subtraction live: the learned evidence costs about 250 ms a frame on two cores)")
     p.add_argument("--algorithm", choices=("pso", "apso", "rapso", "apf"))
     p.add_argument("--particles", type=int)
     p.add_argument("--iterations", type=int)

@@ -41,6 +41,8 @@ RECENT = 250
 FIRST_FRAME_TIMEOUT_S = 30.0
 #: fewest views a frame is tracked with
 MIN_VIEWS = 2
+#: what ``[evidence] kind = "auto"`` means live
+LIVE_AUTO_EVIDENCE = "background"
 #: times the found pose is moved to where the person's hull is in the newest frames
 CATCH_UPS = 2
 
@@ -111,6 +113,12 @@ class LiveSession:
             raise ValueError(f"--cameras gives {len(sources)} sources for the calibration's {len(cameras)} cameras "
                              f"({', '.join(cameras.names)}); give one per camera, in that order")
         self.cameras, self.sources = cameras, [str(s).strip() for s in sources]
+        if config.evidence.kind == "auto":
+            # live, "auto" is background subtraction: the person models of the learned evidence
+            # cost about ten times a frame's budget at 25 fps on two cores (docs/live.md)
+            from dataclasses import replace
+
+            config = config.with_(evidence=replace(config.evidence, kind=LIVE_AUTO_EVIDENCE))
         self.config, self.live, self.body, self.device = config, live, body, device
         self.out = Path(out) if out is not None else None
         self.progress, self.on_estimate, self.record_views = progress, on_estimate, record_views
