@@ -10,6 +10,8 @@ from .vision.observation import Observation
 from .track.config import TrackerConfig
 from .track.tracker import Tracker, FrameEstimate
 from .track.whole_take import track_take, TrackResult
+from .track.people_tracker import PeopleTracker
+from .track.people_run import track_people, PeopleResult
 from .swarm import make_optimiser, SwarmConfig
 from .mocap import load_motion, Motion
 from .mocap.retarget import retarget
@@ -23,7 +25,8 @@ __all__ = [
     "JOINT_NAMES", "PART_NAMES", "LAYOUT", "POSE_SIZE", "Body", "default_body", "load_body", "fit_body",
     "forward_kinematics", "rest_pose", "Camera", "CameraGroup", "load_calibration", "save_calibration",
     "CalibrationError", "read_joints_csv", "write_joints_csv", "read_people_csv", "write_people_csv", "JointTrack", "load_take", "Take", "TakeError",
-    "Observation", "TrackerConfig", "Tracker", "FrameEstimate", "track_take", "TrackResult", "make_optimiser",
+    "Observation", "TrackerConfig", "Tracker", "FrameEstimate", "track_take", "TrackResult", "PeopleTracker",
+    "track_people", "PeopleResult", "make_optimiser",
     "SwarmConfig", "load_motion", "Motion", "retarget", "inverse_kinematics", "Fitness", "FitnessConfig",
     "Preprocessor", "PreprocessConfig", "read_keypoints", "bundled_recording",
 ]

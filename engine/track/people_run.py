@@ -29,7 +29,7 @@ import numpy as np
 from ..vision.carving import VoxelGrid
 from ..world.body import Body, default_body, fit_body
 from ..world.joints_csv import read_joints_csv
-from ..world.pose import JOINT_INDEX, JOINT_NAMES, LAYOUT
+from ..world.pose import JOINT_NAMES, LAYOUT
 from ..world.take import Take
 from .config import TrackerConfig
 from .find_people import PeopleScan, find_people, hull_mask
