@@ -45,7 +45,8 @@ PEOPLE_TAKES = {
     "pair_straight": PeopleTake(2, "straight", 3, ("occluder growth grow_px", "head and trunk bands")),
     "pair_diagonal": PeopleTake(2, "diagonal", 5, ()),
     # person 0 drifts here while hidden in three views; the fixes tried on it (views weighted
-    # by what they show of a person, a smaller Sigma_0 while hidden, velocity prediction)
+    # by what they show of a person, a smaller Sigma_0 while hidden, velocity prediction, the
+    # least hidden person first)
     # did not help and were left out
     "trio_straight": PeopleTake(3, "straight", 4, ("occlusion fixes tried and rejected",)),
     "trio_diagonal": PeopleTake(3, "diagonal", 6, ()),
