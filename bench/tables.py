@@ -284,11 +284,11 @@ def t_frame_recording(r: Results, prefix: str) -> str:
                      "[--config bench/results/refresh2.toml] --json FILE"))
 
 
-LIVE_FILES = ("live.json", "live_150x10_8500ef6.json")
+LIVE_FILES = ("live_quiet.json", "live.json", "live_150x10_8500ef6.json")
 
 
 def t_live(r: Results, prefix: str) -> str:
-    """swarmcap live on four loopback MJPEG streams at 25 fps, beside the same take from files (two runs)."""
+    """swarmcap live on four loopback MJPEG streams at 25 fps, beside the same take from files (three runs)."""
     rows = []
     for name in LIVE_FILES:
         data = r(name)
@@ -305,7 +305,7 @@ def t_live(r: Results, prefix: str) -> str:
                 rows.append([when, f"files, {x['evidence']}", x["frames"], f"({x['fps_possible']:.1f} possible)", "-",
                              "-", f"{x['wall_ms_median']:.1f}",
                              "-" if x["error_mm_mean"] is None else f"{x['error_mm_mean']:.1f}", "-"])
-    data = r(LIVE_FILES[0])
+    data = r("live.json")
     m = data["metadata"]["settings"]
     return (table(["run at", "mode", "frames", "fps held", "dropped", "latency ms median / p95 / max", "ms per frame",
                    "joint error mm", "targets met"], rows)
@@ -316,7 +316,8 @@ def t_live(r: Results, prefix: str) -> str:
               f"{m['plate_seconds']:g} s of an empty scene, {m['seconds']:g} s tracked per row. Latency: capture "
               "time of a group's oldest frame to the pose sent. Targets: 25 fps held with at most 5 % dropped, "
               "latency at most 80 ms median and 150 ms p95. Files: the same take and settings through `track_take` "
-              "from its start joints, in the same run. The machine's two cores were shared with other work.\n"
+              "from its start joints, in the same run. The first file's run had the machine to itself (load 0.1 "
+              "before it); the two cores were shared with other work during the others.\n"
             + source(r, prefix, *LIVE_FILES, command="python -m swarmcap.bench.live --evidence background,all "
                      "--particles 150 --iterations 10 --seconds 20 --config bench/results/live_settings.toml "
                      "--json FILE"))
@@ -507,20 +508,22 @@ def _real_row(real: dict, start: str, evidence: str | None = None) -> dict:
 
 def _live_headline(r: Results, prefix: str) -> list:
     runs = [{x["evidence"]: x for x in r(n)["rows"] if x["mode"] == "live"} for n in LIVE_FILES]
+    quiet, loaded = runs[0]["background"], [run for run in runs[1:]]
 
     def span(evidence: str, key: str, fmt: str) -> str:
-        v = sorted(run[evidence][key] for run in runs)
+        v = sorted(run[evidence][key] for run in loaded if evidence in run)
         return format(v[0], fmt) if format(v[0], fmt) == format(v[-1], fmt) else f"{v[0]:{fmt}}-{v[-1]:{fmt}}"
 
-    b = runs[0]["background"]
-    text = (f"{span('background', 'fps_held', '.1f')} fps held, {span('background', 'dropped_pct', '.1f')} % dropped, "
-            f"latency {span('background', 'latency_ms_median', '.0f')} ms median / "
-            f"{span('background', 'latency_ms_p95', '.0f')} ms p95 (background subtraction, {len(runs)} runs); "
+    text = (f"{quiet['fps_held']:.1f} fps held, {quiet['dropped_pct']:.1f} % dropped, latency "
+            f"{quiet['latency_ms_median']:.0f} ms median / {quiet['latency_ms_p95']:.0f} ms p95 (background "
+            f"subtraction, the machine to itself); {span('background', 'fps_held', '.1f')} fps, "
+            f"{span('background', 'dropped_pct', '.1f')} % dropped while shared ({len(loaded)} runs); "
             f"learned evidence {span('all', 'fps_held', '.1f')} fps, the person lost")
     return ["`swarmcap live`, four MJPEG streams of a 480x270 lab take at 25 fps, RAPSO "
-            f"{b['particles']}x{b['iterations']}", text,
-            f"[live.json]({prefix}bench/results/live.json), [Live]({prefix}docs/live.md#figures)",
-            short(r("live.json")["metadata"]["commit"])]
+            f"{quiet['particles']}x{quiet['iterations']}", text,
+            f"[live_quiet.json]({prefix}bench/results/live_quiet.json), [live.json]({prefix}bench/results/live.json), "
+            f"[Live]({prefix}docs/live.md#figures)",
+            short(r("live_quiet.json")["metadata"]["commit"])]
 
 
 def t_headline(r: Results, prefix: str) -> str:
