@@ -101,8 +101,9 @@ def _track(args: argparse.Namespace) -> int:
         take.body = load_body(args.body)
         extra["body"] = str(Path(args.body).resolve())
     out = Path(args.out)
-    if not (args.workers or args.local_workers) and _several_people(args, take, config):
-        return _track_people(args, take, config, out, extra)
+    people = None if (args.workers or args.local_workers) else _people(args, take, config)
+    if people is not None and people != 1:
+        return _track_people(args, take, config, out, extra, found=people or None)
     from ..track.smoothing import Smoothing
 
     run = TrackRun(out, take, config, frames=args.frames, extra_settings=extra, smoothing=Smoothing.parse(args.smooth),
@@ -149,9 +150,10 @@ def _track(args: argparse.Namespace) -> int:
     return 0
 
 
-def _several_people(args: argparse.Namespace, take, config) -> bool:
-    """Whether to track several people: ``--people N`` (N > 1), or ``[people] count = 0`` and
-    more than one found (``swarmcap.track.people_run.count_people``)."""
+def _people(args: argparse.Namespace, take, config) -> int:
+    """How many people to track: 0 for "several, fixed by ``--people N`` or ``[people]
+    count``", else the number ``swarmcap.track.people_run.count_people`` finds (1: the
+    one-person tracker)."""
     from ..track.people_run import count_people
 
     if args.people is not None:
@@ -161,17 +163,17 @@ def _several_people(args: argparse.Namespace, take, config) -> bool:
     else:
         config_people = config.people.count
     if config_people == 1:
-        return False
+        return 1
     if config_people > 1:
-        return True
+        return 0
     n, how = count_people(take, config, progress=not args.quiet)
     print(f"{n} {'person' if n == 1 else 'people'} found ({how['source']})", flush=True)
     for view in how.get("unexplained_views", []):
         print(f"note: foreground in {view} that no person explains (someone seen by too few cameras to be tracked)")
-    return n > 1
+    return n
 
 
-def _track_people(args: argparse.Namespace, take, config, out: Path, extra: dict) -> int:
+def _track_people(args: argparse.Namespace, take, config, out: Path, extra: dict, found: int | None = None) -> int:
     """``swarmcap track`` with several people (``swarmcap.track.people_run``)."""
     from dataclasses import replace
 
@@ -180,7 +182,7 @@ def _track_people(args: argparse.Namespace, take, config, out: Path, extra: dict
 
     if args.people is not None:
         config = config.with_(people=replace(config.people, count=args.people, max=max(config.people.max, args.people)))
-    result = track_people(take, config, frames=args.frames, progress=not args.quiet, device=args.device)
+    result = track_people(take, config, frames=args.frames, progress=not args.quiet, device=args.device, found=found)
     write_people_run(out, take, config, result, frames=args.frames, extra_settings=extra)
     summary = result.summary()
     print(f"{len(summary['people'])} people over {result.frames} frames, "

@@ -170,16 +170,22 @@ def _write_video(out: Path, fps: float, count: int, picture, width: int, progres
         raise
 
 
+def _check_video(runs, width: int, out: Path) -> None:
+    """A video needs each run's pose vectors and body, a width of 64 px or more, an .mp4."""
+    for run in runs:
+        if run.poses is None or run.body is None:
+            raise RunError(f"{run.path}: a video of the model needs the run's pose vectors (checkpoint.npz) and body")
+    if width < 64:
+        raise ValueError(f"--width must be at least 64 px, got {width}")
+    _check_suffix(out)
+
+
 def render_video(run: Run, take: Take, out: Path, width: int = DEFAULT_WIDTH, progress: bool = True,
                  truth_path: str | None = None) -> tuple[int, tuple[int, int]]:
     """Write the video; returns (frames, (width, height)). Nothing is left at ``out`` on failure."""
     from .runview import truth_of
 
-    if run.poses is None or run.body is None:
-        raise RunError(f"{run.path}: a video of the model needs the run's pose vectors (checkpoint.npz) and body")
-    if width < 64:
-        raise ValueError(f"--width must be at least 64 px, got {width}")
-    _check_suffix(out)
+    _check_video([run], width, out)
     truth = truth_of(run, take, truth_path)
     columns = columns_for(take)
     size = _write_video(out, run.fps, len(run.frames), lambda t: frame_picture(take, run, t, truth, columns),
@@ -194,12 +200,7 @@ def render_people_video(people, take: Take, out: Path, width: int = DEFAULT_WIDT
     (frames, (width, height)). Nothing is left at ``out`` on failure."""
     from .runview import people_truth_of
 
-    for p in people:
-        if p.run.poses is None or p.run.body is None:
-            raise RunError(f"{p.run.path}: a video of the model needs the run's pose vectors (checkpoint.npz) and body")
-    if width < 64:
-        raise ValueError(f"--width must be at least 64 px, got {width}")
-    _check_suffix(out)
+    _check_video([p.run for p in people], width, out)
     truths = people_truth_of(people, take, truth_path)
     columns = columns_for(take)
     frames = people_frames(people)

@@ -168,9 +168,14 @@ def report_html(run: Run, take, opensim: Path | None = None, overlays: int = 4, 
     if opensim is not None:
         parts.append(_opensim_section(opensim))
     bar.close()
+    return _page(run.path.name, parts)
+
+
+def _page(name: str, parts: list[str]) -> str:
+    """The report's HTML document of the run ``name`` from its parts."""
     body = "\n".join(parts)
     return (f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
-            f"<title>swarmcap run {html.escape(run.path.name)}</title><style>{CSS}</style></head>"
+            f"<title>swarmcap run {html.escape(name)}</title><style>{CSS}</style></head>"
             f"<body>\n{body}\n</body></html>\n")
 
 
@@ -259,10 +264,7 @@ def report_people_html(people, take, run_dir: Path, opensim: Path | None = None,
             if (folder / "opensim.json").exists():
                 parts.append(_opensim_section(folder).replace("<h2>OpenSim</h2>", f"<h2>OpenSim: person {p.id}</h2>", 1))
     bar.close()
-    body = "\n".join(parts)
-    return (f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
-            f"<title>swarmcap run {html.escape(run_dir.name)}</title><style>{CSS}</style></head>"
-            f"<body>\n{body}\n</body></html>\n")
+    return _page(run_dir.name, parts)
 
 
 def _read_top_summary(run_dir: Path) -> dict:

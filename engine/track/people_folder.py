@@ -16,8 +16,8 @@ import numpy as np
 from ..world.people_run import PersonResult as PersonFiles, write_people_run as write_layout
 from ..world.take import Take
 from .config import TrackerConfig
-from .people_run import PeopleResult, PersonResult
-from .whole_take import TrackResult, _optimisation_counts
+from .people_run import PeopleResult, PersonResult, take_truths
+from .whole_take import TrackResult, _optimisation_counts, track_errors
 
 
 def person_track_result(take: Take, person: PersonResult, identity: dict | None) -> TrackResult:
@@ -36,18 +36,9 @@ def person_track_result(take: Take, person: PersonResult, identity: dict | None)
                     recovery=np.array([e.recovery for e in est], dtype="<U8"), start=person.start,
                     overlap=per_view("overlap"), coverage=per_view("coverage"), agreement=per_view("agreement"))
     matched = None if identity is None else identity["matched"].get(str(person.id))
-    truths = take.people_truth or ([take.ground_truth] if take.ground_truth is not None else [])
+    truths = take_truths(take)
     if matched is not None and matched < len(truths):
-        from .metrics import frame_errors
-
-        truth = truths[matched]
-        gt = truth.as_model_joints()
-        index = {int(f): i for i, f in enumerate(truth.frames)}
-        t = np.full_like(r.joints, np.nan)
-        for i, f in enumerate(frames):
-            if int(f) in index:
-                t[i] = gt[index[int(f)]]
-        r.errors = frame_errors(r.joints, t)
+        r.errors = track_errors(truths[matched], frames, r.joints)
     return r
 
 

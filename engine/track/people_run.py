@@ -252,9 +252,11 @@ def _near(track_xy: np.ndarray, hulls) -> int | None:
 
 
 def track_people(take: Take, config: TrackerConfig | None = None, frames: int | None = None,
-                 progress: bool = False, device: str | None = None, on_frame=None) -> PeopleResult:
+                 progress: bool = False, device: str | None = None, on_frame=None,
+                 found: int | None = None) -> PeopleResult:
     """Track everyone in ``frames`` frames of ``take`` (see the module docstring).
-    ``on_frame(frame, {id: FrameEstimate})`` is called after every frame."""
+    ``on_frame(frame, {id: FrameEstimate})`` is called after every frame; ``found``: what
+    ``count_people`` gave for these settings (counted here when None)."""
     from .bootstrap import learn_plates, needs_plates
     from .whole_take import for_take
 
@@ -316,7 +318,7 @@ def track_people(take: Take, config: TrackerConfig | None = None, frames: int | 
     else:
         obs0 = observe(images0)
         if not pcfg.count:
-            want = count_people(take, config)[0]
+            want = found if found is not None else count_people(take, config)[0]
         scan = scan_frame(images0, obs0)
         if scan.count > want:
             # more blobs than the first second holds people: one of them is cut in two
@@ -358,12 +360,16 @@ def track_people(take: Take, config: TrackerConfig | None = None, frames: int | 
             bar.close()
         people.close()
     out = PeopleResult([results[k] for k in sorted(results)], count, np.array(wall), scans)
-    if len(take.people_truth) >= 1:
-        truth = [t.as_model_joints() for t in take.people_truth] if take.people_truth else []
-        out.identity = identity_check(out.people, truth, count)
-    elif take.ground_truth is not None:
-        out.identity = identity_check(out.people, [take.ground_truth.as_model_joints()], count)
+    truths = take_truths(take)
+    if truths:
+        out.identity = identity_check(out.people, [t.as_model_joints() for t in truths], count)
     return out
+
+
+def take_truths(take: Take) -> list:
+    """The take's ground truth per person (``JointTrack``): the lab's people, else its one
+    ``ground_truth.csv``, else none."""
+    return take.people_truth or ([take.ground_truth] if take.ground_truth is not None else [])
 
 
 class Census:
@@ -402,9 +408,10 @@ class Census:
                 used.add(k)
         # a blob near a tracked person is theirs (or a piece of them), even when another is nearer
         tracked = [np.asarray(people.trackers[pid].center()[:2], float) for pid in people.ids if pid not in left]
-        free = [k for k in range(scan.count) if k not in used
-                and all(np.linalg.norm(scan.hulls[k].centre[:2] - xy) >= MATCH_MM for xy in tracked)
-                and not self._ghost(people, scan, grid, obs, k)]
+        far = [k for k in range(scan.count) if k not in used
+               and all(np.linalg.norm(scan.hulls[k].centre[:2] - xy) >= MATCH_MM for xy in tracked)]
+        covered = self._tracked_cover(people, obs) if far else None
+        free = [k for k in far if not self._ghost(covered, scan, grid, k)]
         pending, start = [], []
         for k in free:
             xy = scan.hulls[k].centre[:2]
@@ -434,9 +441,11 @@ class Census:
         return ended
 
     @staticmethod
-    def _ghost(people: PeopleTracker, scan: PeopleScan, grid: VoxelGrid, obs, k: int) -> bool:
+    def _tracked_cover(people: PeopleTracker, obs) -> np.ndarray | None:
+        """``(V, H, W)`` bool: the tracked bodies at their predictions, grown a little; None
+        when nobody is tracked."""
         if not people.ids:
-            return False
+            return None
         import cv2
 
         cams = obs.cameras
@@ -446,7 +455,13 @@ class Census:
         for pid in people.ids:
             tr = people.trackers[pid]
             covered |= body_masks(cams, tr.center(), tr.body)
-        covered = np.stack([cv2.dilate(c.astype(np.uint8), kernel) > 0 for c in covered])
+        return np.stack([cv2.dilate(c.astype(np.uint8), kernel) > 0 for c in covered])
+
+    @staticmethod
+    def _ghost(covered: np.ndarray | None, scan: PeopleScan, grid: VoxelGrid, k: int) -> bool:
+        """Blob ``k`` lies on the tracked bodies ``covered`` in every view."""
+        if covered is None:
+            return False
         cover = grid.cover(hull_mask(grid, [scan.hulls[k]]))
         on = [(c & covered[v]).sum() / max(c.sum(), 1) for v, c in enumerate(cover)]
         return min(on) > GHOST_SHARE

@@ -159,13 +159,15 @@ class PeopleTracker:
         out: dict[int, FrameEstimate] = {}
         # the others' bodies are models: grown a little, they hide what the real people cover
         grow = max(1, int(round(self.config.people.grow_px * cams[0].size[0] / 480.0)))
-        for i in self.ids:
+        ids = self.ids
+        for n, i in enumerate(ids):
             t1 = time.perf_counter()
             obs = explain(observed[i], i, drawn, depths, grow_px=grow)
-            est = self.trackers[i].step_observation(obs, observation_ms=obs_ms + (time.perf_counter() - t1) * 1e3)
             tr = self.trackers[i]
-            drawn[i] = body_masks(cams, est.pose, tr.body)
-            depths[i] = view_depths(cams, est.pose, tr.body)
+            est = tr.step_observation(obs, observation_ms=obs_ms + (time.perf_counter() - t1) * 1e3)
+            if n + 1 < len(ids):          # the people after this one see them where they are now
+                drawn[i] = body_masks(cams, est.pose, tr.body)
+                depths[i] = view_depths(cams, est.pose, tr.body)
             out[i] = est
             self.last[i] = est
         self.frame += 1

@@ -134,8 +134,14 @@ def ground_truth_errors(take: Take, frames: np.ndarray, joints: np.ndarray) -> n
     """Mean joint error per frame (mm) over the joints present in both, or None without ground truth."""
     if take.ground_truth is None:
         return None
-    gt = take.ground_truth.as_model_joints()
-    index = {int(f): i for i, f in enumerate(take.ground_truth.frames)}
+    return track_errors(take.ground_truth, frames, joints)
+
+
+def track_errors(track, frames: np.ndarray, joints: np.ndarray) -> np.ndarray:
+    """Mean joint error per frame ``(T,)`` mm of ``joints`` ``(T, 15, 3)`` at take frames
+    ``frames`` against a ``JointTrack`` (NaN where it lacks the frame or the joints)."""
+    gt = track.as_model_joints()
+    index = {int(f): i for i, f in enumerate(track.frames)}
     truth = np.full_like(joints, np.nan)
     for t, f in enumerate(frames):
         if int(f) in index:
