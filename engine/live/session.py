@@ -374,8 +374,7 @@ class LiveSession:
             lines = [f"{stats['ms_per_frame'] or 0:.0f} ms/frame  latency {stats['latency_ms'] or 0:.0f} ms "
                      f"(p95 {stats['latency_p95_ms'] or 0:.0f})  {stats['fps_held'] or 0:.1f} fps  "
                      f"dropped {stats['dropped']} ({stats['dropped_pct']:.1f} %)"]
-            self.view.put([f.image if f is not None else self.plates[k] for k, f in enumerate(g.frames)], est.joints,
-                          missing, lines)
+            self.view.put(images, est.joints, missing, lines)
         if self.record is not None:
             self.record.add(est, [f.image if f is not None else None for f in g.frames], seconds, latency,
                             g.spread_ms, step_ms, views, gone)
