@@ -148,6 +148,17 @@ def test_a_left_out_view_leaves_the_fitness_a_monotone_function_of_the_others(ta
                             scale=obs.scale)
     three = Fitness(sub, body).evaluate(three_obs, poses)
     np.testing.assert_allclose(1 - four, (3 / 4) ** 2 * (1 - three), rtol=1e-4, atol=1e-6)
+    # the f(x) reported for such a frame is the one over the three views present
+    from swarmcap.live.missing_views import over_present_views
+    from swarmcap.track.tracker import FrameEstimate
+
+    est = FrameEstimate(3, poses[0], np.zeros((15, 3)), float(four[0]), 1.0, 1.0, 40,
+                        overlap=np.full(4, 0.8), coverage=np.full(4, 0.7))
+    back = over_present_views(est, [1], 4, 1.0, 1.0)
+    assert back.fitness == pytest.approx(float(three[0]), abs=1e-4) and est.fitness == float(four[0])
+    assert np.isnan(back.overlap[1]) and np.isnan(back.coverage[1]) and back.agreement is None
+    assert np.all(back.overlap[[0, 2, 3]] == 0.8) and not np.isnan(est.overlap).any()
+    assert over_present_views(est, [], 4, 1.0, 1.0) is est
     pre.close()
 
 
@@ -403,6 +414,9 @@ def test_live_streams_in_poses_out_and_a_stalled_camera_survived(live_take, tmp_
     assert any("cam2 stalled" in m for m in messages) and any("cam2 is back" in m for m in messages), messages
     without = [info for _, info in got[stalled["at"]:] if info["missing"] == ["cam2"]]
     assert len(without) >= 15, "tracking went on with three views"
+    # and its f(x) there is over the views present: as good a fit as with four
+    fits_without = [e.fitness for e, info in got[stalled["at"]:stalled["relearn"]] if info["missing"] == ["cam2"]]
+    assert np.median(fits_without) < 0.4, fits_without
     assert got[-1][1]["missing"] == []
     # re-learnt once, and tracking went on afterwards
     assert figures["relearned"] == 1 and len(got) - stalled["relearn"] >= 10

@@ -30,7 +30,7 @@ from ..world.cameras import CameraGroup
 from .capture import ENDED, CameraCapture
 from .config import LiveConfig, parse_endpoint
 from .grouping import Grouper
-from .missing_views import without_views
+from .missing_views import over_present_views, without_views
 from .start import catch_up, find_now, hull_centre, learn_start, window_take, work_size
 
 log = logging.getLogger(__name__)
@@ -351,6 +351,8 @@ class LiveSession:
         obs = tr.observe(images)
         obs = without_views(obs, missing)
         est = tr.step_observation(obs, observation_ms=(time.perf_counter() - t0) * 1e3)
+        fc = tr.config.fitness
+        est = over_present_views(est, missing, len(images), fc.w1, fc.w2)
         step_ms = (time.perf_counter() - t0) * 1e3
         seconds = g.time - self._t0
         views = [names[k] for k in g.present]
