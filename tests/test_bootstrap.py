@@ -224,6 +224,9 @@ def test_monitor_flags_a_jump_not_the_noise():
     rng = np.random.default_rng(0)
     assert not any(mon.should_search(0.30 + 0.005 * rng.standard_normal()) for _ in range(20))
     assert not mon.should_search(0.45)          # one bad frame is not enough (patience 2)
+    resumed = FitMonitor(RecoveryConfig(warmup=5, patience=2, cooldown=3))
+    resumed.restore(json.loads(json.dumps(mon.state())))      # as a resumed run of several people takes it back
+    assert resumed.should_search(0.46) and not FitMonitor(RecoveryConfig(warmup=5, patience=2)).should_search(0.46)
     assert mon.should_search(0.46)
     assert not mon.should_search(0.47)          # cooling down after a search
     off = FitMonitor(RecoveryConfig(enabled=False, warmup=5))

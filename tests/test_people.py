@@ -198,6 +198,12 @@ def test_census_confirms_a_newcomer_after_three_looks_and_ends_a_leaver():
     scan = PeopleScan([hull], np.zeros(4))
     got = [census.look(People(), scan, None, None, f)[0] for f in (5, 6, 7)]
     assert got == [[], [], [0]]
+    # a census taken back from its state (a resumed run) counts on where it was
+    again = Census(PeopleConfig(rescan=5, leave=2))
+    assert again.look(People(), scan, None, None, 5)[0] == []
+    resumed = Census(PeopleConfig(rescan=5, leave=2)).restore(json.loads(json.dumps(again.state())))
+    assert [resumed.look(People(), scan, None, None, f)[0] for f in (6, 7)] == [[], [0]]
+    assert Census(PeopleConfig(rescan=5, leave=2)).restore({}).pending == []
     assert census.due(8) is False and census.due(10) is True
 
 
@@ -221,7 +227,9 @@ def test_census_ends_the_worse_of_two_tracks_on_one_person():
     census = Census(PeopleConfig(leave=5))
     scan = PeopleScan([], np.zeros(4))
     assert census.look(People(), scan, None, None, 10)[1] == []       # once close: not yet
+    state = json.loads(json.dumps(census.state()))
     assert census.look(People(), scan, None, None, 20)[1] == [1]      # twice: the worse fit ends
+    assert Census(PeopleConfig(leave=5)).restore(state).look(People(), scan, None, None, 20)[1] == [1]
 
 
 def test_two_people_tracked_together(pair_dir):
@@ -258,3 +266,53 @@ def test_track_command_writes_a_folder_per_person(pair_dir, tmp_path):
     assert main(["track", str(pair_dir), "--out", str(one), "--frames", "2", "--scale", "1", "--particles", "60",
                  "--iterations", "4", "--people", "1", "--quiet"]) == 0
     assert not (one / "person0").exists() and "people" not in json.loads((one / "summary.json").read_text())
+
+
+def test_an_interrupted_run_of_two_people_resumes_to_the_same_poses(pair_dir, tmp_path):
+    from swarmcap.app.cli import main
+    from swarmcap.track.people_checkpoint import load_state
+    from swarmcap.track.people_folder import PeopleRun
+    from swarmcap.track.whole_take import TrackRun
+
+    take = load_take(pair_dir)
+    cfg = TrackerConfig().with_(scale=1.0, particles=60, iterations=4, people=PeopleConfig(count=2))
+    whole = PeopleRun(tmp_path / "whole", take, cfg).run(progress=False)
+    # killed after its third frame: the checkpoint holds three frames, the folder says incomplete
+    killed = PeopleRun(tmp_path / "killed", take, cfg, save_every_s=0.0)
+
+    def die_after_three(frame, snapshot):
+        killed.on_state(frame, snapshot)
+        if frame == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        track_people(take, killed.config, frames=killed.frames, on_state=die_after_three)
+    state = load_state(killed.checkpoint, killed.key)
+    assert state.done == 3 and sorted(state.active) == [0, 1]
+    assert all(len(p.frames) == 3 for p in state.people.values())
+    assert not json.loads((tmp_path / "killed" / "summary.json").read_text())["complete"]
+    again = PeopleRun(tmp_path / "killed", take, cfg).run(progress=False)
+    for a, b in zip(whole.people, again.people):
+        assert a.frames == b.frames and np.array_equal(a.poses, b.poses)
+    assert json.loads((tmp_path / "killed" / "summary.json").read_text())["complete"]
+    assert again.identity["swaps"] == whole.identity["swaps"]
+    # other settings, or one person's run, refuse the checkpoint, naming it
+    with pytest.raises(ValueError, match="other settings"):
+        PeopleRun(tmp_path / "killed", take, cfg.with_(seed=5)).load()
+    with pytest.raises(ValueError, match="several people"):
+        TrackRun(tmp_path / "killed", take, cfg, frames=None).load()
+    (tmp_path / "broken").mkdir()
+    (tmp_path / "broken" / "checkpoint.npz").write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="broken.checkpoint.npz: unreadable checkpoint"):
+        PeopleRun(tmp_path / "broken", take, cfg).load()
+    one = tmp_path / "one"
+    TrackRun(one, take, cfg, frames=1).run(progress=False)
+    with pytest.raises(ValueError, match="one-person run"):
+        PeopleRun(one, take, cfg).load()
+    # the command resumes the same way (a complete run's checkpoint: nothing left to track)
+    args = ["track", str(pair_dir), "--scale", "1", "--particles", "60", "--iterations", "4", "--people", "2",
+            "--quiet"]
+    assert main([*args, "--out", str(tmp_path / "cli")]) == 0
+    first = (tmp_path / "cli" / "poses.csv").read_text()
+    assert main([*args, "--out", str(tmp_path / "cli")]) == 0
+    assert (tmp_path / "cli" / "poses.csv").read_text() == first

@@ -177,13 +177,14 @@ def _track_people(args: argparse.Namespace, take, config, out: Path, extra: dict
     """``swarmcap track`` with several people (``swarmcap.track.people_run``)."""
     from dataclasses import replace
 
-    from ..track.people_folder import write_people_run
-    from ..track.people_run import track_people
+    from ..track.people_folder import PeopleRun
 
     if args.people is not None:
         config = config.with_(people=replace(config.people, count=args.people, max=max(config.people.max, args.people)))
-    result = track_people(take, config, frames=args.frames, progress=not args.quiet, device=args.device, found=found)
-    write_people_run(out, take, config, result, frames=args.frames, extra_settings=extra)
+    run = PeopleRun(out, take, config, frames=args.frames, extra_settings=extra, found=found)
+    if args.restart:
+        run.checkpoint.unlink(missing_ok=True)
+    result = run.run(progress=not args.quiet, device=args.device)
     summary = result.summary()
     print(f"{len(summary['people'])} people over {result.frames} frames, "
           f"{_ms(summary['ms_per_frame']['wall'])} ms/frame end to end")

@@ -5,10 +5,18 @@ The layout is ``swarmcap.world.people_run``'s: ``poses.csv`` with a person colum
 the identity swaps and what the hull scans found, and a single-person run folder
 ``person<k>/`` for each (``poses.csv``, ``checkpoint.npz``, ``summary.json``, ``body.toml``),
 which ``export``, ``report``, ``render`` and ``opensim`` open as they open one person's run.
+
+``PeopleRun`` is that folder while the run goes on: a ``checkpoint.npz``
+(``swarmcap.track.people_checkpoint``) and the layout so far (``complete`` false) at most
+every ``save_every_s``, so that the same command resumes an interrupted run.
 """
 from __future__ import annotations
 
+import hashlib
+import json
+import logging
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -16,8 +24,11 @@ import numpy as np
 from ..world.people_run import PersonResult as PersonFiles, write_people_run as write_layout
 from ..world.take import Take
 from .config import TrackerConfig
-from .people_run import PeopleResult, PersonResult, take_truths
-from .whole_take import TrackResult, _optimisation_counts, track_errors
+from .people_checkpoint import load_state, save_state
+from .people_run import PeopleResult, PersonResult, take_truths, track_people
+from .whole_take import TrackResult, _optimisation_counts, for_take, track_errors
+
+log = logging.getLogger(__name__)
 
 
 def person_track_result(take: Take, person: PersonResult, identity: dict | None) -> TrackResult:
@@ -43,8 +54,11 @@ def person_track_result(take: Take, person: PersonResult, identity: dict | None)
 
 
 def write_people_run(out: str | os.PathLike, take: Take, config: TrackerConfig, result: PeopleResult,
-                     frames: int | None = None, extra_settings: dict | None = None) -> Path:
-    """Write ``result`` into ``out`` (see the module docstring); returns ``out``."""
+                     frames: int | None = None, extra_settings: dict | None = None, complete: bool = True,
+                     frames_total: int | None = None) -> Path:
+    """Write ``result`` into ``out`` (see the module docstring); returns ``out``. complete:
+    False while the run goes on (``frames_total``: the frames it will have, default
+    ``result.frames``)."""
     summary = result.summary()
     entries = {e["id"]: e for e in summary.pop("people")}
     files = []
@@ -61,7 +75,8 @@ def write_people_run(out: str | os.PathLike, take: Take, config: TrackerConfig, 
                                  summary=own, entry=entry))
     tracking = {k: v for k, v in config.to_dict().items() if k != "warnings"}
     base = {"take": str(Path(take.path).resolve()), "config": tracking, **(extra_settings or {}),
-            "fps": take.fps, "frames_total": result.frames, "complete": True, **_optimisation_counts(config),
+            "fps": take.fps, "frames_total": result.frames if frames_total is None else int(frames_total),
+            "complete": bool(complete), **_optimisation_counts(config),
             **{k: v for k, v in summary.items() if k != "identity_swaps"}}
     return write_layout(out, files, _plain(base), identity_swaps=summary["identity_swaps"])
 
@@ -77,3 +92,59 @@ def _plain(value):
     if isinstance(value, np.ndarray):
         return value.tolist()
     return value
+
+
+class PeopleRun:
+    """The run folder ``out`` of several people in ``take`` (see the module docstring).
+
+    frames: how many to track (None: all); extra_settings: keys of the settings that made
+    the run (in the checkpoint's key and the summaries); found: what ``count_people``
+    gave (counted again when None)."""
+
+    def __init__(self, out: str | os.PathLike, take: Take, config: TrackerConfig, frames: int | None = None,
+                 extra_settings: dict | None = None, save_every_s: float = 2.0, found: int | None = None):
+        self.out = Path(out)
+        self.take = take
+        self.config = for_take(config, take)
+        self.frames = take.frame_count if frames is None else min(int(frames), take.frame_count)
+        self.extra = dict(extra_settings or {})
+        self.found = found
+        self.save_every_s = float(save_every_s)
+        self._last_save = -float("inf")
+        tracking = {k: v for k, v in self.config.to_dict().items() if k != "warnings"}
+        settings = {"take": str(Path(take.path).resolve()), "config": tracking, "frames": self.frames,
+                    "people": True, **self.extra}
+        self.key = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
+
+    @property
+    def checkpoint(self) -> Path:
+        return self.out / "checkpoint.npz"
+
+    def load(self):
+        """The interrupted run's ``PeopleState``, or None; refuses one of other settings."""
+        return load_state(self.checkpoint, self.key)
+
+    def on_state(self, frame: int, snapshot) -> None:
+        """Checkpoint if ``save_every_s`` has passed since the last write, and after the last frame."""
+        if frame + 1 >= self.frames or time.monotonic() - self._last_save >= self.save_every_s:
+            self.save(snapshot())
+
+    def save(self, state) -> None:
+        """The checkpoint, then the layout of the frames so far (``complete`` false)."""
+        self._last_save = time.monotonic()
+        save_state(self.checkpoint, state, self.key, len(self.take.cameras))
+        people = [state.people[k] for k in sorted(state.people)]
+        if any(p.frames for p in people):
+            partial = PeopleResult(people, state.done, np.array(state.wall_ms, float), list(state.scans))
+            write_people_run(self.out, self.take, self.config, partial, frames=self.frames,
+                             extra_settings=self.extra, complete=False, frames_total=self.frames)
+
+    def run(self, progress: bool = True, device: str | None = None) -> PeopleResult:
+        """Track (or resume) the run and write the whole folder."""
+        resume = self.load()
+        if resume is not None:
+            log.info("resuming %s after frame %d", self.out, resume.done - 1)
+        result = track_people(self.take, self.config, frames=self.frames, progress=progress, device=device,
+                              found=self.found, resume=resume, on_state=self.on_state)
+        write_people_run(self.out, self.take, self.config, result, frames=self.frames, extra_settings=self.extra)
+        return result

@@ -253,10 +253,15 @@ def _near(track_xy: np.ndarray, hulls) -> int | None:
 
 def track_people(take: Take, config: TrackerConfig | None = None, frames: int | None = None,
                  progress: bool = False, device: str | None = None, on_frame=None,
-                 found: int | None = None) -> PeopleResult:
+                 found: int | None = None, resume=None, on_state=None) -> PeopleResult:
     """Track everyone in ``frames`` frames of ``take`` (see the module docstring).
     ``on_frame(frame, {id: FrameEstimate})`` is called after every frame; ``found``: what
-    ``count_people`` gave for these settings (counted here when None)."""
+    ``count_people`` gave for these settings (counted here when None).
+
+    resume: the ``PeopleState`` of an interrupted run of the same settings
+    (``swarmcap.track.people_checkpoint``): tracking goes on after its last frame and gives
+    the poses of the uninterrupted run. ``on_state(frame, snapshot)`` is called after every
+    frame; ``snapshot()`` builds the ``PeopleState`` so far (the command line checkpoints it)."""
     from .bootstrap import learn_plates, needs_plates
     from .whole_take import for_take
 
@@ -305,36 +310,58 @@ def track_people(take: Take, config: TrackerConfig | None = None, frames: int | 
         log.info("frame %d: person %d found (%s), %.0f mm tall", frame, pid, report.get("method"), body.height)
         return True
 
-    images0 = take.images(0, scale=config.scale)
-    people.start(0)
-    if inits:
-        for pid, joints in enumerate(inits[:want]):
-            named = {n: joints[i] for i, n in enumerate(JOINT_NAMES) if np.all(np.isfinite(joints[i]))}
-            body = fit_body(named).rounded()
-            from ..world.ik import inverse_kinematics
-
-            people.add(pid, body, inverse_kinematics(joints, body), frame=0)
-            results[pid] = PersonResult(pid, body, {"method": "start joints", "frame": 0})
-    else:
-        obs0 = observe(images0)
-        if not pcfg.count:
-            want = found if found is not None else count_people(take, config)[0]
-        scan = scan_frame(images0, obs0)
-        if scan.count > want:
-            # more blobs than the first second holds people: one of them is cut in two
-            scan = find_people(grid, obs0.silhouette, replace(pcfg, trunk_gap=float("inf")))
-        scans.append({"frame": 0, "blobs": scan.count, "unexplained": [float(u) for u in scan.unexplained]})
-        for k in range(min(scan.count, want)):
-            new_person(images0, obs0, scan, k, 0)
     census = Census(pcfg)
-    wall = []
+    wall: list[float] = []
+    first = 0
+    images0 = None
+    if resume is not None:
+        first = int(resume.done)
+        results.update(resume.people)
+        scans.extend(resume.scans)
+        wall.extend(resume.wall_ms)
+        census.restore(resume.census)
+        people.start(first)
+        for pid, state in sorted(resume.active.items()):
+            people.add(pid, results[pid].body, np.asarray(state["last"], float), frame=first).restore(state)
+            if results[pid].estimates:
+                people.last[pid] = results[pid].estimates[-1]
+        log.info("resuming after frame %d with %d people tracked", first - 1, len(people.ids))
+    else:
+        images0 = take.images(0, scale=config.scale)
+        people.start(0)
+        if inits:
+            for pid, joints in enumerate(inits[:want]):
+                named = {n: joints[i] for i, n in enumerate(JOINT_NAMES) if np.all(np.isfinite(joints[i]))}
+                body = fit_body(named).rounded()
+                from ..world.ik import inverse_kinematics
+
+                people.add(pid, body, inverse_kinematics(joints, body), frame=0)
+                results[pid] = PersonResult(pid, body, {"method": "start joints", "frame": 0})
+        else:
+            obs0 = observe(images0)
+            if not pcfg.count:
+                want = found if found is not None else count_people(take, config)[0]
+            scan = scan_frame(images0, obs0)
+            if scan.count > want:
+                # more blobs than the first second holds people: one of them is cut in two
+                scan = find_people(grid, obs0.silhouette, replace(pcfg, trunk_gap=float("inf")))
+            scans.append({"frame": 0, "blobs": scan.count, "unexplained": [float(u) for u in scan.unexplained]})
+            for k in range(min(scan.count, want)):
+                new_person(images0, obs0, scan, k, 0)
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=count, unit="frame", desc=f"{len(results)} people, {take.path.name}")
+        bar = tqdm(total=count, initial=first, unit="frame", desc=f"{len(results)} people, {take.path.name}")
+
+    def snapshot(done: int):
+        from .people_checkpoint import PeopleState
+
+        return PeopleState(done=done, people=dict(results), active=people.resume_state(), census=census.state(),
+                           scans=list(scans), wall_ms=list(wall))
+
     try:
-        for f in range(count):
+        for f in range(first, count):
             t0 = time.perf_counter()
             images = images0 if f == 0 else take.images(f, scale=config.scale)
             if not pcfg.count and census.due(f):
@@ -353,6 +380,8 @@ def track_people(take: Take, config: TrackerConfig | None = None, frames: int | 
             wall.append((time.perf_counter() - t0) * 1e3)
             if on_frame is not None:
                 on_frame(f, ests)
+            if on_state is not None:
+                on_state(f, lambda done=f + 1: snapshot(done))
             if bar is not None:
                 bar.update(1)
     finally:
@@ -389,6 +418,19 @@ class Census:
         self.missed: dict[int, int] = {}
         self.pending: list[tuple[np.ndarray, int]] = []
         self.close: set[tuple[int, int]] = set()
+
+    def state(self) -> dict:
+        """The counts so far, as JSON values (``restore`` takes them back)."""
+        return {"missed": {str(k): int(v) for k, v in self.missed.items()},
+                "pending": [[float(xy[0]), float(xy[1]), int(n)] for xy, n in self.pending],
+                "close": sorted([int(a), int(b)] for a, b in self.close)}
+
+    def restore(self, state: dict) -> "Census":
+        """Take back ``state()``'s counts; returns self."""
+        self.missed = {int(k): int(v) for k, v in (state.get("missed") or {}).items()}
+        self.pending = [(np.array([x, y], float), int(n)) for x, y, n in state.get("pending") or []]
+        self.close = {(int(a), int(b)) for a, b in state.get("close") or []}
+        return self
 
     def due(self, frame: int) -> bool:
         return bool(self.config.rescan) and frame > 0 and (bool(self.pending) or frame % self.config.rescan == 0)

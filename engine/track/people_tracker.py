@@ -119,6 +119,10 @@ class PeopleTracker:
         self.trackers[person] = t
         return t
 
+    def resume_state(self) -> dict[int, dict]:
+        """Each tracked person's ``Tracker.resume_state()``, by id."""
+        return {i: self.trackers[i].resume_state() for i in self.ids}
+
     def remove(self, person: int) -> None:
         """End ``person``'s track."""
         self.trackers.pop(person).close()

@@ -104,6 +104,16 @@ class FitMonitor:
         self.quiet = 0
         self.frames = 0
 
+    def state(self) -> dict:
+        """The counts and fitness history, as JSON values (``restore`` takes them back)."""
+        return {"history": [float(f) for f in self.history], "degraded_run": self.degraded_run, "quiet": self.quiet,
+                "frames": self.frames}
+
+    def restore(self, state: dict) -> None:
+        self.reset()
+        self.history.extend(float(f) for f in state["history"])
+        self.degraded_run, self.quiet, self.frames = int(state["degraded_run"]), int(state["quiet"]), int(state["frames"])
+
     def degraded(self, fitness: float, coverage: np.ndarray | None = None) -> bool:
         """Record one frame; True when it is degraded (before ``patience`` is applied)."""
         cfg = self.config

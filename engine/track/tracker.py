@@ -289,6 +289,22 @@ class Tracker:
         self.monitor.reset()
         return self._last.copy()
 
+    def resume_state(self) -> dict:
+        """What ``restore`` needs to go on after the last frame, as JSON values: the next
+        frame, the last two poses and the fit monitor's counts."""
+        if self._last is None:
+            raise RuntimeError("call start() before resume_state()")
+        return {"frame": int(self.frame), "last": [float(v) for v in self._last],
+                "previous": None if self._previous is None else [float(v) for v in self._previous],
+                "monitor": self.monitor.state()}
+
+    def restore(self, state: dict) -> None:
+        """Go on from ``resume_state()``'s state (of a tracker of the same settings and
+        body): the next ``step`` gives what it would have given then."""
+        previous = None if state["previous"] is None else np.asarray(state["previous"], float)
+        self.start(pose=np.asarray(state["last"], float), frame=int(state["frame"]), previous=previous)
+        self.monitor.restore(state["monitor"])
+
     def center(self) -> np.ndarray:
         """Centre of the next frame's re-diversification."""
         if self._last is None:

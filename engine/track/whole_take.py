@@ -322,13 +322,19 @@ class TrackRun:
             return None
         try:
             with np.load(self.checkpoint) as z:
+                several = "people_state" in z.files
                 key = str(z["key"])
-                arrays = {k: z[k] for k in COLUMNS if k in z.files or k not in ("read_ms", "wall_ms")}
-                if "recovery" in z.files:
-                    arrays["recovery"] = z["recovery"]
-                arrays.update({k: z[k] for k in TERM_COLUMNS if k in z.files})
+                arrays = {}
+                if not several:
+                    arrays = {k: z[k] for k in COLUMNS if k in z.files or k not in ("read_ms", "wall_ms")}
+                    if "recovery" in z.files:
+                        arrays["recovery"] = z["recovery"]
+                    arrays.update({k: z[k] for k in TERM_COLUMNS if k in z.files})
         except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
             raise ValueError(f"{self.checkpoint}: unreadable checkpoint ({exc}); delete it to start over") from None
+        if several:
+            raise ValueError(f"{self.checkpoint}: the checkpoint of a run of several people; use --people N, "
+                             f"another --out, or --restart to start over")
         if key != self.key:
             raise ValueError(f"{self.checkpoint}: made with other settings or another take; "
                              f"use another --out or delete it to start over")
