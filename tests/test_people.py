@@ -316,3 +316,16 @@ def test_an_interrupted_run_of_two_people_resumes_to_the_same_poses(pair_dir, tm
     first = (tmp_path / "cli" / "poses.csv").read_text()
     assert main([*args, "--out", str(tmp_path / "cli")]) == 0
     assert (tmp_path / "cli" / "poses.csv").read_text() == first
+    # --smooth: each person's poses.csv from their smoothed poses, the checkpoints raw
+    assert main([*args, "--out", str(tmp_path / "smooth"), "--smooth", "butterworth:4"]) == 0
+    from swarmcap.world.joints_csv import read_joints_csv
+
+    for k in (0, 1):
+        raw = read_joints_csv(tmp_path / "cli" / f"person{k}" / "poses.csv").joints
+        smooth = read_joints_csv(tmp_path / "smooth" / f"person{k}" / "poses.csv").joints
+        assert raw.shape == smooth.shape and np.isfinite(smooth).all() and np.abs(raw - smooth).max() > 0.5
+        assert np.abs(np.diff(smooth, 2, axis=0)).mean() < np.abs(np.diff(raw, 2, axis=0)).mean()
+        with np.load(tmp_path / "smooth" / f"person{k}" / "checkpoint.npz") as z:
+            np.testing.assert_allclose(z["joints"], raw, atol=1e-3)
+    summary = json.loads((tmp_path / "smooth" / "summary.json").read_text())
+    assert summary["smoothing"] == "butterworth:4" and summary["complete"]

@@ -181,7 +181,10 @@ def _track_people(args: argparse.Namespace, take, config, out: Path, extra: dict
 
     if args.people is not None:
         config = config.with_(people=replace(config.people, count=args.people, max=max(config.people.max, args.people)))
-    run = PeopleRun(out, take, config, frames=args.frames, extra_settings=extra, found=found)
+    from ..track.smoothing import Smoothing
+
+    run = PeopleRun(out, take, config, frames=args.frames, extra_settings=extra, found=found,
+                    smoothing=Smoothing.parse(args.smooth), max_gap=args.max_gap)
     if args.restart:
         run.checkpoint.unlink(missing_ok=True)
     result = run.run(progress=not args.quiet, device=args.device)
@@ -196,6 +199,7 @@ def _track_people(args: argparse.Namespace, take, config, out: Path, extra: dict
         print(line)
     if summary["identity_swaps"] is not None:
         print(f"identity swaps: {summary['identity_swaps']}")
+    print(f"smoothing of poses.csv: {run.smoothing.describe(take.fps)}")
     print(f"wrote {out / 'poses.csv'}, {out / 'summary.json'} and a folder per person ({out / 'person0'}, ...)")
     return 0
 

@@ -55,10 +55,16 @@ def person_track_result(take: Take, person: PersonResult, identity: dict | None)
 
 def write_people_run(out: str | os.PathLike, take: Take, config: TrackerConfig, result: PeopleResult,
                      frames: int | None = None, extra_settings: dict | None = None, complete: bool = True,
-                     frames_total: int | None = None) -> Path:
+                     frames_total: int | None = None, smoothing=None, max_gap: int | None = None) -> Path:
     """Write ``result`` into ``out`` (see the module docstring); returns ``out``. complete:
     False while the run goes on (``frames_total``: the frames it will have, default
-    ``result.frames``)."""
+    ``result.frames``). smoothing, max_gap: as for one person (``swarmcap.track.smoothing``):
+    each person's joints in the ``poses.csv`` files are those of their smoothed poses; the
+    checkpoints and the errors keep the raw estimates."""
+    from .smoothing import DEFAULT_MAX_GAP, Smoothing
+
+    smoothing = smoothing or Smoothing()
+    max_gap = DEFAULT_MAX_GAP if max_gap is None else int(max_gap)
     summary = result.summary()
     entries = {e["id"]: e for e in summary.pop("people")}
     files = []
@@ -70,15 +76,32 @@ def write_people_run(out: str | os.PathLike, take: Take, config: TrackerConfig, 
         own = r.summary()
         own.pop("frames", None)
         entry = {k: v for k, v in entries[p.id].items() if k in ("height_mm", "fitness_mean", "start", "error")}
-        files.append(PersonFiles(id=p.id, frames=r.frames, joints=r.joints, poses=r.poses, body=p.body,
+        files.append(PersonFiles(id=p.id, frames=r.frames, joints=_smoothed(r, p.body, take.fps, smoothing, max_gap),
+                                 raw_joints=r.joints, poses=r.poses, body=p.body,
                                  fitness=r.fitness, observation_ms=r.observation_ms, optimisation_ms=r.optimisation_ms,
                                  summary=own, entry=entry))
     tracking = {k: v for k, v in config.to_dict().items() if k != "warnings"}
     base = {"take": str(Path(take.path).resolve()), "config": tracking, **(extra_settings or {}),
-            "fps": take.fps, "frames_total": result.frames if frames_total is None else int(frames_total),
+            "fps": take.fps, "smoothing": smoothing.spec(), "max_gap": max_gap,
+            "frames_total": result.frames if frames_total is None else int(frames_total),
             "complete": bool(complete), **_optimisation_counts(config),
             **{k: v for k, v in summary.items() if k != "identity_swaps"}}
     return write_layout(out, files, _plain(base), identity_swaps=summary["identity_swaps"])
+
+
+def _smoothed(r: TrackResult, body, fps: float, smoothing, max_gap: int) -> np.ndarray:
+    """The joints ``(T, 15, 3)`` mm of ``r``'s poses smoothed (``r.joints`` when smoothing is off)."""
+    if not smoothing.active:
+        return r.joints
+    from ..world.kinematics import forward_kinematics
+    from .smoothing import smooth_poses
+
+    poses, _ = smooth_poses(r.poses, fps, smoothing, max_gap)
+    ok = np.all(np.isfinite(poses), axis=1)
+    joints = np.full_like(r.joints, np.nan)
+    if ok.any():
+        joints[ok] = forward_kinematics(poses[ok], body).joints
+    return joints
 
 
 def _plain(value):
@@ -102,8 +125,17 @@ class PeopleRun:
     gave (counted again when None)."""
 
     def __init__(self, out: str | os.PathLike, take: Take, config: TrackerConfig, frames: int | None = None,
-                 extra_settings: dict | None = None, save_every_s: float = 2.0, found: int | None = None):
+                 extra_settings: dict | None = None, save_every_s: float = 2.0, found: int | None = None,
+                 smoothing=None, max_gap: int | None = None):
+        from .smoothing import DEFAULT_MAX_GAP, Smoothing
+
         self.out = Path(out)
+        # smoothing changes what the poses.csv files hold, not the tracking: it stays out of the key
+        self.smoothing = smoothing or Smoothing()
+        self.smoothing.check(take.fps)
+        self.max_gap = DEFAULT_MAX_GAP if max_gap is None else int(max_gap)
+        if self.max_gap < 0:
+            raise ValueError(f"--max-gap must be 0 or more frames, got {self.max_gap}")
         self.take = take
         self.config = for_take(config, take)
         self.frames = take.frame_count if frames is None else min(int(frames), take.frame_count)
@@ -137,7 +169,8 @@ class PeopleRun:
         if any(p.frames for p in people):
             partial = PeopleResult(people, state.done, np.array(state.wall_ms, float), list(state.scans))
             write_people_run(self.out, self.take, self.config, partial, frames=self.frames,
-                             extra_settings=self.extra, complete=False, frames_total=self.frames)
+                             extra_settings=self.extra, complete=False, frames_total=self.frames,
+                             smoothing=self.smoothing, max_gap=self.max_gap)
 
     def run(self, progress: bool = True, device: str | None = None) -> PeopleResult:
         """Track (or resume) the run and write the whole folder."""
@@ -146,5 +179,6 @@ class PeopleRun:
             log.info("resuming %s after frame %d", self.out, resume.done - 1)
         result = track_people(self.take, self.config, frames=self.frames, progress=progress, device=device,
                               found=self.found, resume=resume, on_state=self.on_state)
-        write_people_run(self.out, self.take, self.config, result, frames=self.frames, extra_settings=self.extra)
+        write_people_run(self.out, self.take, self.config, result, frames=self.frames, extra_settings=self.extra,
+                         smoothing=self.smoothing, max_gap=self.max_gap)
         return result

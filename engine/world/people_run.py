@@ -84,6 +84,9 @@ class PersonResult:
     summary: Mapping = field(default_factory=dict)
     #: extra keys of the person's entry in the top ``summary.json`` (height, error, start, ...)
     entry: Mapping = field(default_factory=dict)
+    #: ``(T, 15, 3)`` mm: the raw estimates' joints for ``checkpoint.npz`` when ``joints``
+    #: (``poses.csv``) are smoothed; None: ``joints``
+    raw_joints: np.ndarray | None = None
 
     def checked(self) -> "PersonResult":
         if isinstance(self.id, bool) or not isinstance(self.id, (int, np.integer)) or self.id < 0:
@@ -98,6 +101,9 @@ class PersonResult:
         if np.shape(self.joints) != (T, len(JOINT_NAMES), 3):
             raise ValueError(f"person {self.id}: joints must have shape ({T}, {len(JOINT_NAMES)}, 3), "
                              f"got {np.shape(self.joints)}")
+        if self.raw_joints is not None and np.shape(self.raw_joints) != (T, len(JOINT_NAMES), 3):
+            raise ValueError(f"person {self.id}: raw_joints must have shape ({T}, {len(JOINT_NAMES)}, 3), "
+                             f"got {np.shape(self.raw_joints)}")
         if self.poses is not None and np.shape(self.poses) != (T, LAYOUT.size):
             raise ValueError(f"person {self.id}: poses must have shape ({T}, {LAYOUT.size}), got {np.shape(self.poses)}")
         for name in ("fitness", "observation_ms", "optimisation_ms"):
@@ -121,7 +127,8 @@ def _checkpoint_bytes(p: PersonResult) -> bytes:
 
     buf = io.BytesIO()
     np.savez(buf, key=np.array(f"people-run person {p.id}"), poses=column(p.poses, (LAYOUT.size,)),
-             joints=column(p.joints, (len(JOINT_NAMES), 3)), fitness=column(p.fitness),
+             joints=column(p.joints if p.raw_joints is None else p.raw_joints, (len(JOINT_NAMES), 3)),
+             fitness=column(p.fitness),
              observation_ms=column(p.observation_ms), optimisation_ms=column(p.optimisation_ms))
     return buf.getvalue()
 
