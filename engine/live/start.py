@@ -1,11 +1,11 @@
 """The live start: plates learned from the first seconds, then the person found now.
 
 ``window_take`` wraps groups of working-size frames held in memory as a ``Take``, so
-that ``swarmcap.track.bootstrap.prepare`` learns the plates and the body from them as
-it does from a recording's first frames. Since that takes a while and the person moves
-meanwhile, ``find_now`` looks for them again in the newest group, through the learned
-plates: from the landmarks when the settings use the learned evidence, else by the
-search of ``swarmcap.track.auto_init``.
+that ``swarmcap.track.bootstrap.learn_plates`` learns the plates from them as it does
+from a recording's first frames. Since that takes a while and the person moves
+meanwhile, ``find_now`` looks for them in the newest group, through the learned plates:
+from the landmarks when the settings use the learned evidence, else by the search of
+``swarmcap.track.auto_init``, with a body scaled to them unless one is given.
 """
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from ..track.bootstrap import Start, prepare
+from ..track.bootstrap import Start
 from ..track.config import TrackerConfig
 from ..world.body import Body
 from ..world.cameras import CameraGroup
@@ -58,7 +58,7 @@ def window_take(cameras: CameraGroup, groups: Sequence[Sequence[np.ndarray]], sc
                 path: Path, body: Body | None = None, plates: Sequence[np.ndarray] | None = None) -> Take:
     """A ``Take`` of ``groups`` (each one working-size image per camera, camera order).
 
-    plates: working-size plates the take brings (then ``prepare`` learns none)."""
+    plates: working-size plates the take brings (then none are learned from it)."""
     if not groups:
         raise ValueError("no frames to start from")
     views = [_MemoryView([g[k] for g in groups], scale, cam.size) for k, cam in enumerate(cameras)]
@@ -82,35 +82,24 @@ class LiveStart:
 
 def learn_start(cameras: CameraGroup, window: Sequence[Sequence[np.ndarray]], config: TrackerConfig, fps: float,
                 path: Path, body: Body | None = None, device: str | None = None, progress: bool = False) -> LiveStart:
-    """Plates and body from ``window`` (groups of working-size images) and the tracker
-    made from them (not yet started: see ``find_now``). A window in which nobody is seen
-    (the scene empty at the start) gives the plates alone: the body is then found with
-    the person. (The plates are the median and hull passes of ``[background]``; the model
-    passes of a recording's start are not run live.)"""
+    """Plates from ``window`` (groups of working-size images) and the tracker made from
+    them (not yet started: ``find_now`` finds the person, and their body when ``body`` is
+    None, in the newest frames). The plates are the median and hull passes of
+    ``[background]``; the model passes of a recording's start are not run live. A window
+    in which nobody is seen (the scene empty at the start) gives its plates too."""
     from ..track.bootstrap import learn_plates
     from ..track.tracker import Tracker
     from ..world.body import default_body
-    from ..world.take import TakeError
 
     take = window_take(cameras, window, config.scale, fps, path, body=body)
     # "auto" evidence is resolved for a recording without plates: the learned evidence
     config = config.for_recording(False)
-    # the plates first (median and hull passes), then the person through them, so that a
-    # window with nobody in it still gives its plates
     _, plates, _, plate_report = learn_plates(take, config, progress)
-    with_plates = window_take(cameras, window, config.scale, fps, path, body=body, plates=plates)
-    try:
-        start = prepare(with_plates, config, device=device, progress=progress, frames=len(window))
-        start.plates = plates
-        start.report["background"] = plate_report
-    except TakeError as exc:
-        if "no person found" not in str(exc):
-            raise
-        log.info("nobody in the plates' seconds: the plates alone")
-        start = Start(pose=None, body=body, plates=plates, report={"background": plate_report,
-                                                                   "start": {"method": "found in the live frames"}})
-    tracker = Tracker(cameras, start.body or default_body(), config, backgrounds=start.plates, device=device,
-                      always_foreground=start.always)
+    # no start is searched for in the window: the person has moved on by the time it is
+    # found, and find_now looks for them (and scales their body) in the newest frames
+    start = Start(pose=None, body=body, plates=plates, report={"background": plate_report,
+                                                               "start": {"method": "found in the live frames"}})
+    tracker = Tracker(cameras, start.body or default_body(), config, backgrounds=start.plates, device=device)
     report = {**start.report, "window_frames": len(window)}
     return LiveStart(start=start, config=config, tracker=tracker, report=report)
 

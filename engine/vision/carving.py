@@ -92,10 +92,21 @@ class VoxelGrid:
         self.pixels, self.visible, self.radius = [], [], []
         for cam in cameras:
             w, h = cam.size
-            depth = cam.to_camera(self.centres)[:, 2]
-            uv = cam.project(self.centres)
+            local = cam.to_camera(self.centres)
+            depth = local[:, 2]
             front = depth > 100.0
-            px = np.round(np.where(front[:, None], uv, -1.0)).astype(np.int64)
+            # only the centres whose pinhole projection lands within an image's size of the
+            # image go through the lens model (cv2.projectPoints, the slow part): a lens
+            # does not bend the others into the picture, and far outside the picture a
+            # polynomial distortion model folds points back into it that are not there
+            K = cam.matrix
+            with np.errstate(divide="ignore", invalid="ignore"):
+                u0 = K[0, 0] * local[:, 0] / depth + K[0, 2]
+                v0 = K[1, 1] * local[:, 1] / depth + K[1, 2]
+            near = front & (u0 > -w) & (u0 < 2 * w) & (v0 > -h) & (v0 < 2 * h)
+            uv = np.full((len(self.centres), 2), -1.0)
+            uv[near] = cam.project(self.centres[near])
+            px = np.round(uv).astype(np.int64)
             inside = front & (px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h)
             self.pixels.append(np.where(inside, px[:, 1] * w + px[:, 0], 0))
             self.visible.append(inside)
@@ -135,7 +146,7 @@ class VoxelGrid:
         labels, n = ndimage.label(occupied)
         if n <= 1:
             return occupied
-        sizes = ndimage.sum_labels(occupied, labels, index=np.arange(1, n + 1))
+        sizes = np.bincount(labels.ravel(), minlength=n + 1)[1:]     # voxels per label 1..n
         return labels == (1 + int(np.argmax(sizes)))
 
     def person_blobs(self, occupied: np.ndarray, min_litres: float) -> np.ndarray:
@@ -144,7 +155,7 @@ class VoxelGrid:
         labels, n = ndimage.label(occupied)
         if n <= 1:
             return occupied
-        sizes = ndimage.sum_labels(occupied, labels, index=np.arange(1, n + 1))
+        sizes = np.bincount(labels.ravel(), minlength=n + 1)[1:]     # voxels per label 1..n
         keep = sizes * self.voxel ** 3 / 1e6 >= min_litres
         keep[int(np.argmax(sizes))] = True
         return keep[labels - 1] & (labels > 0)
