@@ -316,8 +316,8 @@ def t_live(r: Results, prefix: str) -> str:
               f"{m['plate_seconds']:g} s of an empty scene, {m['seconds']:g} s tracked per row. Latency: capture "
               "time of a group's oldest frame to the pose sent. Targets: 25 fps held with at most 5 % dropped, "
               "latency at most 80 ms median and 150 ms p95. Files: the same take and settings through `track_take` "
-              "from its start joints, in the same run. The first file's run had the machine to itself (load 0.1 "
-              "before it); the two cores were shared with other work during the others.\n"
+              "from its start joints, in the same run. The first file's run had no other work on the machine (no "
+              "other process busy before it); the two cores were shared with other work during the others.\n"
             + source(r, prefix, *LIVE_FILES, command="python -m swarmcap.bench.live --evidence background,all "
                      "--particles 150 --iterations 10 --seconds 20 --config bench/results/live_settings.toml "
                      "--json FILE"))
