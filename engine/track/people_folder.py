@@ -93,15 +93,9 @@ def _smoothed(r: TrackResult, body, fps: float, smoothing, max_gap: int) -> np.n
     """The joints ``(T, 15, 3)`` mm of ``r``'s poses smoothed (``r.joints`` when smoothing is off)."""
     if not smoothing.active:
         return r.joints
-    from ..world.kinematics import forward_kinematics
-    from .smoothing import smooth_poses
+    from .smoothing import smoothed_joints
 
-    poses, _ = smooth_poses(r.poses, fps, smoothing, max_gap)
-    ok = np.all(np.isfinite(poses), axis=1)
-    joints = np.full_like(r.joints, np.nan)
-    if ok.any():
-        joints[ok] = forward_kinematics(poses[ok], body).joints
-    return joints
+    return smoothed_joints(r.poses, body, fps, smoothing, max_gap)
 
 
 def _plain(value):

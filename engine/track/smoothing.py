@@ -158,3 +158,19 @@ def smooth_poses(poses: np.ndarray, fps: float, smoothing: Smoothing,
     P[~np.all(np.isfinite(P), axis=1)] = np.nan
     P, filled = fill_gaps(P, max_gap)
     return smoothing.apply(P, fps), filled.any(axis=1)
+
+
+def smoothed_joints(poses: np.ndarray, body, fps: float, smoothing: Smoothing,
+                    max_gap: int = DEFAULT_MAX_GAP) -> np.ndarray:
+    """Joints ``(T, 15, 3)`` mm of the pose vectors ``(T, D)`` after ``smooth_poses``
+    (their body's forward kinematics); NaN where a gap was too long to fill."""
+    from ..world.kinematics import forward_kinematics
+    from ..world.pose import JOINT_NAMES
+
+    smoothed, _ = smooth_poses(poses, fps, smoothing, max_gap)
+    ok = np.all(np.isfinite(smoothed), axis=1)
+    joints = np.full((len(smoothed), len(JOINT_NAMES), 3), np.nan)
+    if ok.any():
+        joints[ok] = forward_kinematics(smoothed[ok], body).joints
+    return joints
+

@@ -355,14 +355,9 @@ class TrackRun:
         write_bytes_atomic(self.checkpoint, buf.getvalue())
         joints = result.joints
         if self.smoothing.active or not np.all(np.isfinite(result.poses)):
-            from .smoothing import smooth_poses
-            from ..world.kinematics import forward_kinematics
+            from .smoothing import smoothed_joints
 
-            poses, _ = smooth_poses(result.poses, self.take.fps, self.smoothing, self.max_gap)
-            ok = np.all(np.isfinite(poses), axis=1)
-            joints = np.full_like(result.joints, np.nan)
-            if ok.any():
-                joints[ok] = forward_kinematics(poses[ok], self.body).joints
+            joints = smoothed_joints(result.poses, self.body, self.take.fps, self.smoothing, self.max_gap)
         write_text_atomic(self.out / "poses.csv", joints_csv_text(joints, JOINT_NAMES, result.frames))
         if self.body is not None:
             self.body.save(self.out / "body.toml")
