@@ -606,3 +606,67 @@ def test_the_page_connects_draws_the_model_and_shows_the_figures(tmp_path):
         halt.set()
         browser.close()
         server.close()
+
+
+# ---------------------------------------------------------------- RTSP (H.264 over RTP), as IP cameras send
+
+def _rtsp_request(port, text):
+    with socket.create_connection(("127.0.0.1", port), timeout=5) as s:
+        s.sendall(text.encode())
+        return s.recv(4096).decode("latin-1")
+
+
+def test_rtsp_frames_arrive_at_the_take_rate_and_look_like_it(live_take):
+    from swarmcap.live.capture import CameraCapture
+    from swarmcap.live.rtsp_server import RtspServer
+
+    with pytest.raises(ValueError, match="even width and height.*240x135"):
+        RtspServer.from_take(live_take, frames=5)
+    server = RtspServer.from_take(live_take, scale=2 / 3).start()       # 160x90, same aspect
+    try:
+        url = server.urls[1]
+        # what it refuses, and a peer that sends garbage, do not end it
+        assert " 404 " in _rtsp_request(server.port, f"DESCRIBE rtsp://127.0.0.1:{server.port}/nobody RTSP/1.0\r\n"
+                                                      "CSeq: 1\r\n\r\n")
+        assert " 461 " in _rtsp_request(server.port, f"SETUP {url}/track1 RTSP/1.0\r\nCSeq: 2\r\n"
+                                                      "Transport: RTP/AVP;unicast;client_port=5000-5001\r\n\r\n")
+        with socket.create_connection(("127.0.0.1", server.port), timeout=5) as s:
+            s.sendall(b"x" * 20000)
+        cam = live_take.cameras[1]
+        cap = CameraCapture(cam.name, url, cam.size, cam.size).start()
+        t0 = time.monotonic()
+        while cap.received < 60 and time.monotonic() - t0 < 15:
+            time.sleep(0.01)
+        n0, ta = cap.received, time.monotonic()
+        time.sleep(1.0)
+        rate = (cap.received - n0) / (time.monotonic() - ta)
+        img = cap.latest().image
+        cap.stop()
+    finally:
+        server.close()
+    assert n0 >= 60, f"{n0} frames in 15 s"
+    assert 20 < rate < 30, rate
+    assert img.shape == (135, 240, 3)
+    best = max(cv2.PSNR(img, live_take.images(i)[1]) for i in range(live_take.frame_count))
+    assert best > 28, best
+
+
+def test_live_on_rtsp_streams_tracks_the_person(live_take, tmp_path):
+    from swarmcap.live.rtsp_server import RtspServer
+    from swarmcap.live.session import LiveSession
+    from swarmcap.track.whole_take import take_body
+
+    config, live = _session(live_take, tmp_path)
+    # OpenCV opens streams one after another, each waiting for a key frame (about 1.2 s
+    # here): the empty scene lasts until all four are open (twice that) and the plates'
+    # second is over
+    server = RtspServer.from_take(live_take, scale=2 / 3, lead_in_s=10.0, bounce=True).start()
+    got = []
+    session = LiveSession(live_take.cameras, server.urls, config, live.with_(http_port=-1), tmp_path / "run",
+                          on_estimate=lambda est, info: got.append(est), body=take_body(live_take))
+    try:
+        figures = session.run(duration_s=3.0)
+    finally:
+        server.close()
+    assert figures["frames_tracked"] >= 30, figures
+    assert np.median([e.fitness for e in got]) < 0.35, np.median([e.fitness for e in got])

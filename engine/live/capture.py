@@ -59,7 +59,8 @@ def open_capture(source: str) -> cv2.VideoCapture:
     kind = source_kind(source)
     if kind == "device":
         return cv2.VideoCapture(int(source) if source.isdigit() else source)
-    params = [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, OPEN_TIMEOUT_MS, cv2.CAP_PROP_READ_TIMEOUT_MSEC, READ_TIMEOUT_MS]
+    params = [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, OPEN_TIMEOUT_MS, cv2.CAP_PROP_READ_TIMEOUT_MSEC, READ_TIMEOUT_MS,
+              cv2.CAP_PROP_N_THREADS, 1]
     return cv2.VideoCapture(source, cv2.CAP_FFMPEG, params)
 
 
