@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -77,7 +78,8 @@ def live(take, config, args) -> dict:
     from swarmcap.track.whole_take import take_body
 
     server = subprocess.Popen([sys.executable, "-m", "swarmcap.live.mjpeg_server", str(take.path),
-                               "--lead-in", str(args.lead_in), "--bounce"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                               "--lead-in", str(args.lead_in), "--bounce", *(["--rtsp"] if args.protocol == "rtsp" else [])],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                               text=True)
     hello = json.loads(server.stdout.readline())
     got = []
@@ -87,9 +89,7 @@ def live(take, config, args) -> dict:
             session = LiveSession(take.cameras, hello["urls"], config, cfg, Path(out) / "run",
                                   body=take_body(take), on_estimate=lambda est, info: got.append((est, info)),
                                   record_views=False)
-            t = time.monotonic()
             figures = session.run(duration_s=args.seconds)
-            start_s = figures["events"][-1]["t"] if figures["events"] else None
     finally:
         server.stdin.close()
         server.wait(10)
@@ -133,10 +133,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--plate-seconds", type=float, default=3.0, dest="plate_seconds")
     p.add_argument("--lead-in", type=float, default=4.0, dest="lead_in",
                    help="seconds of empty scene before the person (covers the plates' seconds)")
+    p.add_argument("--protocol", choices=("mjpeg", "rtsp"), default="mjpeg",
+                   help="the streams: HTTP MJPEG, or RTSP (H.264 over RTP, as IP cameras send)")
     p.add_argument("--cache", default="runs/takes")
     p.add_argument("--json")
     args = p.parse_args(argv)
     take = load_take(standard_take(args.take, args.cache, render_scale=0.25, image_format="jpeg"))
+    load_before = os.getloadavg()[0]
     rows = []
     for evidence in [e.strip() for e in args.evidence.split(",") if e.strip()]:
         config = _config(args, evidence)
@@ -151,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
                        ("dropped_pct", "dropped %", ".1f"), ("error_mm_mean", "error mm", ".1f")])
     if args.json:
         meta = metadata()
-        meta.update({"code": code_digest(__file__), "shared_machine": "other sessions shared the 2 cores during the run",
+        meta.update({"code": code_digest(__file__), "load_before": round(load_before, 2), "protocol": args.protocol,
                      "take_frames": take.frame_count, "take_size": list(take.cameras[0].size), "fps": take.fps,
                      "settings": {"particles": args.particles, "iterations": args.iterations, "swaps": [],
                                   "plate_seconds": args.plate_seconds, "seconds": args.seconds,
