@@ -29,7 +29,6 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -96,11 +95,19 @@ def live(take, config, args) -> dict:
     ticks = np.array([round((info["captured"] - hello["t0"]) * hello["fps"]) for _, info in got])
     from swarmcap.live.mjpeg_server import frame_shown
 
-    shown = np.array([-1 if t < hello["lead_in_ticks"] else frame_shown(t - hello["lead_in_ticks"], hello["frames"], True)
-                      for t in ticks])
     joints = np.array([est.joints for est, _ in got])
-    ok = shown >= 0
-    err = _errors(take, shown[ok], joints[ok]) if ok.any() else np.array([])
+
+    def errors_sent_before(lag: int) -> np.ndarray:
+        """Errors against the frames the server sent ``lag`` ticks before each group arrived."""
+        shown = np.array([-1 if t - lag < hello["lead_in_ticks"]
+                          else frame_shown(t - lag - hello["lead_in_ticks"], hello["frames"], True) for t in ticks])
+        ok = shown >= 0
+        return _errors(take, shown[ok], joints[ok]) if ok.any() else np.array([])
+
+    err = errors_sent_before(0)
+    # the transport's delay (network, decoder) hides from the capture times: the lag whose
+    # frames the poses fit best is it, in frames
+    by_lag = {lag: float(np.nanmean(e)) for lag in range(4) if len(e := errors_sent_before(lag))}
     lat = figures["latency_ms"]
     start = [e for e in figures["events"] if e["message"].startswith("started in")]
     return {"mode": "live", "evidence": config.evidence.kind, "frames": figures["frames_tracked"],
@@ -112,6 +119,8 @@ def live(take, config, args) -> dict:
             "missing_from_groups": figures.get("missing_from_groups"),
             "error_mm_mean": float(np.nanmean(err)) if len(err) else None,
             "error_mm_median": _stat(err, 50) if len(err) else None,
+            "error_mm_by_transport_lag": by_lag,
+            "transport_lag_frames": min(by_lag, key=by_lag.get) if by_lag else None,
             "start": start[0]["message"] if start else None,
             "targets_met": bool(figures["fps_held"] and figures["fps_held"] >= 0.95 * hello["fps"]
                                 and figures["dropped_pct"] <= 5.0 and lat["median"] is not None
