@@ -284,7 +284,18 @@ def t_frame_recording(r: Results, prefix: str) -> str:
                      "[--config bench/results/refresh2.toml] --json FILE"))
 
 
-LIVE_FILES = ("live_quiet.json", "live.json", "live_150x10_8500ef6.json")
+LIVE_FILES = ("live_quiet.json", "live_rtsp.json", "live.json", "live_150x10_8500ef6.json")
+
+
+def _live_error(x: dict) -> str:
+    """The live row's joint error; with a transport lag (RTSP), also the error at that lag."""
+    if x["error_mm_mean"] is None:
+        return "-"
+    text = f"{x['error_mm_mean']:.1f}"
+    lag = x.get("transport_lag_frames")
+    if lag:
+        text += f" ({x['error_mm_by_transport_lag'][str(lag)]:.1f} at {lag} frame{'s' if lag > 1 else ''} of transport lag)"
+    return text
 
 
 def t_live(r: Results, prefix: str) -> str:
@@ -293,13 +304,14 @@ def t_live(r: Results, prefix: str) -> str:
     for name in LIVE_FILES:
         data = r(name)
         when = short(data["metadata"]["commit"])
+        protocol = {"mjpeg": "MJPEG", "rtsp": "RTSP H.264"}[data["metadata"].get("protocol", "mjpeg")]
         for x in data["rows"]:
             if x["mode"] == "live":
-                rows.append([when, f"live, {x['evidence']}", x["frames"], f"{x['fps_held']:.1f} of {x['fps_in']:g}",
+                rows.append([when, f"live ({protocol}), {x['evidence']}", x["frames"],
+                             f"{x['fps_held']:.1f} of {x['fps_in']:g}",
                              f"{x['dropped_pct']:.1f} % ({x['frames_dropped']} of {x['frames_delivered']})",
                              f"{x['latency_ms_median']:.0f} / {x['latency_ms_p95']:.0f} / {x['latency_ms_max']:.0f}",
-                             f"{x['step_ms_median']:.1f}",
-                             "-" if x["error_mm_mean"] is None else f"{x['error_mm_mean']:.1f}",
+                             f"{x['step_ms_median']:.1f}", _live_error(x),
                              "yes" if x["targets_met"] else "no"])
             else:
                 rows.append([when, f"files, {x['evidence']}", x["frames"], f"({x['fps_possible']:.1f} possible)", "-",
@@ -317,7 +329,11 @@ def t_live(r: Results, prefix: str) -> str:
               "time of a group's oldest frame to the pose sent. Targets: 25 fps held with at most 5 % dropped, "
               "latency at most 80 ms median and 150 ms p95. Files: the same take and settings through `track_take` "
               "from its start joints, in the same run. The first file's run had no other work on the machine (no "
-              "other process busy before it); the two cores were shared with other work during the others.\n"
+              "other process busy before it); the two cores were shared with other work during the others. RTSP: "
+              "the same views as H.264 over RTP (`--protocol rtsp`, a 12 s lead-in while the four streams open); "
+              "its capture times are the frames' arrival, a frame after the server sent them, so its glass-to-pose "
+              "latency is about 40 ms more than shown, and its error is given against the frames sent a frame "
+              "earlier too.\n"
             + source(r, prefix, *LIVE_FILES, command="python -m swarmcap.bench.live --evidence background,all "
                      "--particles 150 --iterations 10 --seconds 20 --config bench/results/live_settings.toml "
                      "--json FILE"))
@@ -507,8 +523,9 @@ def _real_row(real: dict, start: str, evidence: str | None = None) -> dict:
 
 
 def _live_headline(r: Results, prefix: str) -> list:
-    runs = [{x["evidence"]: x for x in r(n)["rows"] if x["mode"] == "live"} for n in LIVE_FILES]
+    runs = [{x["evidence"]: x for x in r(n)["rows"] if x["mode"] == "live"} for n in LIVE_FILES if n != "live_rtsp.json"]
     quiet, loaded = runs[0]["background"], [run for run in runs[1:]]
+    rtsp = next(x for x in r("live_rtsp.json")["rows"] if x["mode"] == "live")
 
     def span(evidence: str, key: str, fmt: str) -> str:
         v = sorted(run[evidence][key] for run in loaded if evidence in run)
@@ -518,10 +535,12 @@ def _live_headline(r: Results, prefix: str) -> list:
             f"{quiet['latency_ms_median']:.0f} ms median / {quiet['latency_ms_p95']:.0f} ms p95 (background "
             f"subtraction, the machine to itself); {span('background', 'fps_held', '.1f')} fps, "
             f"{span('background', 'dropped_pct', '.1f')} % dropped while shared ({len(loaded)} runs); "
+            f"RTSP (H.264) streams {rtsp['fps_held']:.1f} fps, {rtsp['dropped_pct']:.1f} % dropped; "
             f"learned evidence {span('all', 'fps_held', '.1f')} fps, the person lost")
     return ["`swarmcap live`, four MJPEG streams of a 480x270 lab take at 25 fps, RAPSO "
             f"{quiet['particles']}x{quiet['iterations']}", text,
-            f"[live_quiet.json]({prefix}bench/results/live_quiet.json), [live.json]({prefix}bench/results/live.json), "
+            f"[live_quiet.json]({prefix}bench/results/live_quiet.json), [live_rtsp.json]({prefix}bench/results/live_rtsp.json), "
+            f"[live.json]({prefix}bench/results/live.json), "
             f"[Live]({prefix}docs/live.md#figures)",
             short(r("live_quiet.json")["metadata"]["commit"])]
 
