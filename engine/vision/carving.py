@@ -5,6 +5,7 @@ height standing on z = 0) and to find a subject in a take.
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -89,32 +90,39 @@ class VoxelGrid:
         self.axes = [np.arange(lo + voxel / 2, hi, voxel) for lo, hi in zip(lower, upper)]
         self.shape = tuple(len(a) for a in self.axes)
         self.centres = np.stack(np.meshgrid(*self.axes, indexing="ij"), axis=-1).reshape(-1, 3)
-        self.pixels, self.visible, self.radius = [], [], []
-        for cam in cameras:
-            w, h = cam.size
-            local = cam.to_camera(self.centres)
-            depth = local[:, 2]
-            front = depth > 100.0
-            # only the centres whose pinhole projection lands within an image's size of the
-            # image go through the lens model (cv2.projectPoints, the slow part): a lens
-            # does not bend the others into the picture, and far outside the picture a
-            # polynomial distortion model folds points back into it that are not there
-            K = cam.matrix
-            with np.errstate(divide="ignore", invalid="ignore"):
-                u0 = K[0, 0] * local[:, 0] / depth + K[0, 2]
-                v0 = K[1, 1] * local[:, 1] / depth + K[1, 2]
-            near = front & (u0 > -w) & (u0 < 2 * w) & (v0 > -h) & (v0 < 2 * h)
-            uv = np.full((len(self.centres), 2), -1.0)
-            uv[near] = cam.project(self.centres[near])
-            px = np.round(uv).astype(np.int64)
-            inside = front & (px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h)
-            self.pixels.append(np.where(inside, px[:, 1] * w + px[:, 0], 0))
-            self.visible.append(inside)
-            f = 0.5 * (cam.matrix[0, 0] + cam.matrix[1, 1])
-            self.radius.append(max(1, int(np.ceil(0.5 * f * voxel / max(np.median(depth[inside]), 1.0))))
-                               if inside.any() else 1)
+        # one camera per thread: cv2.projectPoints, the slow part, releases the GIL
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=min(len(cameras), os.cpu_count() or 1)) as pool:
+            views = list(pool.map(self._project, cameras))
+        self.pixels = [v[0] for v in views]
+        self.visible = [v[1] for v in views]
+        self.radius = [v[2] for v in views]
         self.visible = np.stack(self.visible)          # (V, M)
         self.seen_by = self.visible.sum(axis=0)        # (M,)
+
+    def _project(self, cam):
+        """``(pixels (M,), inside (M,), radius px)`` of the centres in camera ``cam``."""
+        w, h = cam.size
+        local = cam.to_camera(self.centres)
+        depth = local[:, 2]
+        front = depth > 100.0
+        # only the centres whose pinhole projection lands within an image's size of the
+        # image go through the lens model (cv2.projectPoints): a lens does not bend the
+        # others into the picture, and far outside the picture a polynomial distortion
+        # model folds points back into it that are not there
+        K = cam.matrix
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u0 = K[0, 0] * local[:, 0] / depth + K[0, 2]
+            v0 = K[1, 1] * local[:, 1] / depth + K[1, 2]
+        near = front & (u0 > -w) & (u0 < 2 * w) & (v0 > -h) & (v0 < 2 * h)
+        uv = np.full((len(self.centres), 2), -1.0)
+        uv[near] = cam.project(self.centres[near])
+        px = np.round(uv).astype(np.int64)
+        inside = front & (px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h)
+        f = 0.5 * (cam.matrix[0, 0] + cam.matrix[1, 1])
+        radius = max(1, int(np.ceil(0.5 * f * self.voxel / max(np.median(depth[inside]), 1.0)))) if inside.any() else 1
+        return np.where(inside, px[:, 1] * w + px[:, 0], 0), inside, radius
 
     @classmethod
     def around_cameras(cls, cameras: CameraGroup, voxel: float = 50.0, floor: float = -300.0,
