@@ -246,7 +246,7 @@ def test_two_people_tracked_together(pair_dir):
     assert all(np.array_equal(a.poses, b.poses) for a, b in zip(res.people, again.people))
 
 
-def test_track_command_writes_a_folder_per_person(pair_dir, tmp_path):
+def test_track_command_writes_a_folder_per_person(pair_dir, tmp_path, capsys):
     from swarmcap.app.cli import main
     from swarmcap.export.run import load_run
 
@@ -266,6 +266,10 @@ def test_track_command_writes_a_folder_per_person(pair_dir, tmp_path):
     assert main(["track", str(pair_dir), "--out", str(one), "--frames", "2", "--scale", "1", "--particles", "60",
                  "--iterations", "4", "--people", "1", "--quiet"]) == 0
     assert not (one / "person0").exists() and "people" not in json.loads((one / "summary.json").read_text())
+    # several people on worker daemons are refused, not silently tracked as one
+    assert main(["track", str(pair_dir), "--out", str(tmp_path / "w"), "--people", "2", "--local-workers", "2",
+                 "--quiet"]) == 2
+    assert "--people 2 with --workers" in capsys.readouterr().err and not (tmp_path / "w").exists()
 
 
 def test_an_interrupted_run_of_two_people_resumes_to_the_same_poses(pair_dir, tmp_path):

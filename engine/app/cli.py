@@ -101,6 +101,9 @@ def _track(args: argparse.Namespace) -> int:
         take.body = load_body(args.body)
         extra["body"] = str(Path(args.body).resolve())
     out = Path(args.out)
+    if (args.workers or args.local_workers) and args.people is not None and args.people > 1:
+        raise ValueError(f"--people {args.people} with --workers: on worker daemons one person is tracked (the worker "
+                         f"protocol carries one body); track several people without --workers")
     people = None if (args.workers or args.local_workers) else _people(args, take, config)
     if people is not None and people != 1:
         return _track_people(args, take, config, out, extra, found=people or None)
