@@ -85,56 +85,19 @@ class RtspServer(PlayedTake):
             with lock:
                 sock.sendall(data)
 
-        cam, playing, buf = None, None, b""
+        state = {"cam": None, "playing": False}
+        buf = b""
         try:
             while not self.closed:
                 chunk = sock.recv(4096)
                 if not chunk:
                     return
-                buf += chunk
-                while True:
-                    if buf[:1] == b"$":                       # the client's interleaved RTCP: read past it
-                        if len(buf) < 4:
-                            break
-                        n = struct.unpack(">H", buf[2:4])[0]
-                        if len(buf) < 4 + n:
-                            break
-                        buf = buf[4 + n:]
-                        continue
-                    end = buf.find(b"\r\n\r\n")
-                    if end < 0:
-                        if len(buf) > MAX_REQUEST:
-                            return
-                        break
-                    head, buf = buf[:end].decode("latin-1"), buf[end + 4:]
-                    lines = head.split("\r\n")
-                    method, url = (lines[0].split(" ") + ["", ""])[:2]
-                    fields = {k.strip().lower(): v.strip() for k, _, v in (ln.partition(":") for ln in lines[1:])}
-                    cseq = fields.get("cseq", "0")
-                    name = url.split("/")[3] if url.count("/") >= 3 else ""
-                    if method == "OPTIONS":
-                        send(_reply(cseq, "Public: OPTIONS, DESCRIBE, SETUP, PLAY, TEARDOWN"))
-                    elif name not in self.names:
-                        send(_reply(cseq, status="404 Not Found"))
-                    elif method == "DESCRIBE":
-                        cam = self.names.index(name)
-                        send(_reply(cseq, f"Content-Base: rtsp://127.0.0.1:{self.port}/{name}/\r\n"
-                                          f"Content-Type: application/sdp", SDP))
-                    elif method == "SETUP":
-                        cam = self.names.index(name)
-                        if "TCP" not in fields.get("transport", ""):
-                            send(_reply(cseq, status="461 Unsupported Transport"))
-                        else:
-                            send(_reply(cseq, "Transport: RTP/AVP/TCP;unicast;interleaved=0-1\r\nSession: 1"))
-                    elif method == "PLAY" and cam is not None and playing is None:
-                        send(_reply(cseq, "Session: 1\r\nRange: npt=0.000-"))
-                        playing = threading.Thread(target=self._play, args=(cam, send), daemon=True)
-                        playing.start()
-                    elif method == "TEARDOWN":
-                        send(_reply(cseq, "Session: 1"))
+                requests, buf = _split_requests(buf + chunk)
+                if buf is None:                       # a request longer than MAX_REQUEST
+                    return
+                for method, url, fields in requests:
+                    if not self._answer(method, url, fields, state, send):
                         return
-                    else:
-                        send(_reply(cseq, status="455 Method Not Valid in This State"))
         except OSError:
             return
         finally:
@@ -142,6 +105,35 @@ class RtspServer(PlayedTake):
                 sock.close()
             except OSError:
                 pass
+
+    def _answer(self, method: str, url: str, fields: dict, state: dict, send) -> bool:
+        """Answer one request; False when the session ends (TEARDOWN)."""
+        cseq = fields.get("cseq", "0")
+        name = url.split("/")[3] if url.count("/") >= 3 else ""
+        if method == "OPTIONS":
+            send(_reply(cseq, "Public: OPTIONS, DESCRIBE, SETUP, PLAY, TEARDOWN"))
+        elif name not in self.names:
+            send(_reply(cseq, status="404 Not Found"))
+        elif method == "DESCRIBE":
+            state["cam"] = self.names.index(name)
+            send(_reply(cseq, f"Content-Base: rtsp://127.0.0.1:{self.port}/{name}/\r\n"
+                              f"Content-Type: application/sdp", SDP))
+        elif method == "SETUP":
+            state["cam"] = self.names.index(name)
+            if "TCP" not in fields.get("transport", ""):
+                send(_reply(cseq, status="461 Unsupported Transport"))
+            else:
+                send(_reply(cseq, "Transport: RTP/AVP/TCP;unicast;interleaved=0-1\r\nSession: 1"))
+        elif method == "PLAY" and state["cam"] is not None and not state["playing"]:
+            send(_reply(cseq, "Session: 1\r\nRange: npt=0.000-"))
+            state["playing"] = True
+            threading.Thread(target=self._play, args=(state["cam"], send), daemon=True).start()
+        elif method == "TEARDOWN":
+            send(_reply(cseq, "Session: 1"))
+            return False
+        else:
+            send(_reply(cseq, status="455 Method Not Valid in This State"))
+        return True
 
     def _play(self, cam: int, send) -> None:
         """Encode and send camera ``cam``'s frames, one per tick, until the client goes."""
@@ -175,6 +167,27 @@ class RtspServer(PlayedTake):
 
     def _frame(self, cam: int, tick: int) -> np.ndarray:
         return cv2.imdecode(np.frombuffer(self.jpeg_at(cam, tick), np.uint8), cv2.IMREAD_COLOR)
+
+
+def _split_requests(buf: bytes) -> tuple[list[tuple[str, str, dict]], bytes | None]:
+    """The whole requests at the start of ``buf`` as ``(method, url, fields)`` (field names
+    lower-case), the client's interleaved ``$`` frames (its RTCP) skipped, and the bytes
+    left; None left when an unfinished request is over ``MAX_REQUEST``."""
+    out = []
+    while True:
+        if buf[:1] == b"$":
+            n = struct.unpack(">H", buf[2:4])[0] if len(buf) >= 4 else None
+            if n is None or len(buf) < 4 + n:
+                return out, buf
+            buf = buf[4 + n:]
+            continue
+        end = buf.find(b"\r\n\r\n")
+        if end < 0:
+            return out, (None if len(buf) > MAX_REQUEST else buf)
+        head, buf = buf[:end].decode("latin-1"), buf[end + 4:]
+        lines = head.split("\r\n")
+        method, url = (lines[0].split(" ") + ["", ""])[:2]
+        out.append((method, url, {k.strip().lower(): v.strip() for k, _, v in (ln.partition(":") for ln in lines[1:])}))
 
 
 def _reply(cseq: str, headers: str = "", body: str = "", status: str = "200 OK") -> bytes:

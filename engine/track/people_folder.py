@@ -12,8 +12,6 @@ every ``save_every_s``, so that the same command resumes an interrupted run.
 """
 from __future__ import annotations
 
-import hashlib
-import json
 import logging
 import os
 import time
@@ -26,7 +24,7 @@ from ..world.take import Take
 from .config import TrackerConfig
 from .people_checkpoint import load_state, save_state
 from .people_run import PeopleResult, PersonResult, take_truths, track_people
-from .whole_take import TrackResult, _optimisation_counts, for_take, track_errors
+from .whole_take import TrackResult, _optimisation_counts, for_take, run_settings, track_errors, tracking_settings
 
 log = logging.getLogger(__name__)
 
@@ -80,8 +78,7 @@ def write_people_run(out: str | os.PathLike, take: Take, config: TrackerConfig, 
                                  raw_joints=r.joints, poses=r.poses, body=p.body,
                                  fitness=r.fitness, observation_ms=r.observation_ms, optimisation_ms=r.optimisation_ms,
                                  summary=own, entry=entry))
-    tracking = {k: v for k, v in config.to_dict().items() if k != "warnings"}
-    base = {"take": str(Path(take.path).resolve()), "config": tracking, **(extra_settings or {}),
+    base = {"take": str(Path(take.path).resolve()), "config": tracking_settings(config), **(extra_settings or {}),
             "fps": take.fps, "smoothing": smoothing.spec(), "max_gap": max_gap,
             "frames_total": result.frames if frames_total is None else int(frames_total),
             "complete": bool(complete), **_optimisation_counts(config),
@@ -121,15 +118,11 @@ class PeopleRun:
     def __init__(self, out: str | os.PathLike, take: Take, config: TrackerConfig, frames: int | None = None,
                  extra_settings: dict | None = None, save_every_s: float = 2.0, found: int | None = None,
                  smoothing=None, max_gap: int | None = None):
-        from .smoothing import DEFAULT_MAX_GAP, Smoothing
+        from .smoothing import output_smoothing
 
         self.out = Path(out)
         # smoothing changes what the poses.csv files hold, not the tracking: it stays out of the key
-        self.smoothing = smoothing or Smoothing()
-        self.smoothing.check(take.fps)
-        self.max_gap = DEFAULT_MAX_GAP if max_gap is None else int(max_gap)
-        if self.max_gap < 0:
-            raise ValueError(f"--max-gap must be 0 or more frames, got {self.max_gap}")
+        self.smoothing, self.max_gap = output_smoothing(smoothing, max_gap, take.fps)
         self.take = take
         self.config = for_take(config, take)
         self.frames = take.frame_count if frames is None else min(int(frames), take.frame_count)
@@ -137,10 +130,7 @@ class PeopleRun:
         self.found = found
         self.save_every_s = float(save_every_s)
         self._last_save = -float("inf")
-        tracking = {k: v for k, v in self.config.to_dict().items() if k != "warnings"}
-        settings = {"take": str(Path(take.path).resolve()), "config": tracking, "frames": self.frames,
-                    "people": True, **self.extra}
-        self.key = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
+        self.key = run_settings(take, self.config, self.frames, {"people": True, **self.extra})[1]
 
     @property
     def checkpoint(self) -> Path:

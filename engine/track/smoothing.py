@@ -174,3 +174,14 @@ def smoothed_joints(poses: np.ndarray, body, fps: float, smoothing: Smoothing,
         joints[ok] = forward_kinematics(smoothed[ok], body).joints
     return joints
 
+
+def output_smoothing(smoothing: Smoothing | None, max_gap: int | None, fps: float) -> tuple[Smoothing, int]:
+    """A run's ``--smooth`` (None: none) and ``--max-gap`` (None: ``DEFAULT_MAX_GAP``),
+    checked against the take's ``fps``."""
+    smoothing = smoothing or Smoothing()
+    smoothing.check(fps)
+    max_gap = DEFAULT_MAX_GAP if max_gap is None else int(max_gap)
+    if max_gap < 0:
+        raise ValueError(f"--max-gap must be 0 or more frames, got {max_gap}")
+    return smoothing, max_gap
+

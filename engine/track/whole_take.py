@@ -281,21 +281,31 @@ class _Columns:
 
 # ---------------------------------------------------------------- resumable output folder
 
+def tracking_settings(config: TrackerConfig) -> dict:
+    """``config`` as a dict without the warnings' thresholds, which do not change the tracking."""
+    return {k: v for k, v in config.to_dict().items() if k != "warnings"}
+
+
+def run_settings(take: Take, config: TrackerConfig, frames: int, extra: dict | None = None) -> tuple[dict, str]:
+    """The settings a run's checkpoint belongs to, and their key: the take, the tracking
+    settings, the frame count (a start learned from the recording depends on it) and
+    ``extra``."""
+    settings = {"take": str(Path(take.path).resolve()), "config": tracking_settings(config), "frames": frames,
+                **(extra or {})}
+    return settings, hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
+
+
 class TrackRun:
     """A run's output folder: ``poses.csv``, ``summary.json`` and a ``checkpoint.npz`` to resume from."""
 
     def __init__(self, out: str | os.PathLike, take: Take, config: TrackerConfig, frames: int | None,
                  save_every_s: float = 2.0, extra_settings: dict | None = None, smoothing=None,
                  max_gap: int | None = None):
-        from .smoothing import DEFAULT_MAX_GAP, Smoothing
+        from .smoothing import output_smoothing
 
         self.out = Path(out)
         # smoothing changes what poses.csv holds, not the tracking: it stays out of the checkpoint's key
-        self.smoothing = smoothing or Smoothing()
-        self.smoothing.check(take.fps)
-        self.max_gap = DEFAULT_MAX_GAP if max_gap is None else int(max_gap)
-        if self.max_gap < 0:
-            raise ValueError(f"--max-gap must be 0 or more frames, got {self.max_gap}")
+        self.smoothing, self.max_gap = output_smoothing(smoothing, max_gap, take.fps)
         # checkpoints are written at most every ``save_every_s`` seconds (and at the end), so
         # that a long run's I/O stays small; a resumed run redoes at most that much work
         self.save_every_s = float(save_every_s)
@@ -303,13 +313,7 @@ class TrackRun:
         self.take = take
         self.config = config = for_take(config, take)
         self.frames = take.frame_count if frames is None else min(frames, take.frame_count)
-        # the frame count is a setting: a start learned from the recording depends on it
-        # the warnings' thresholds do not change the tracking: they stay out of the checkpoint's key
-        tracking = {k: v for k, v in config.to_dict().items() if k != "warnings"}
-        settings = {"take": str(Path(take.path).resolve()), "config": tracking, "frames": self.frames,
-                    **(extra_settings or {})}
-        self.settings = settings
-        self.key = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
+        self.settings, self.key = run_settings(take, config, self.frames, extra_settings)
         self.body = start_body(take)[0]      # the body tracked; a searched start sets it in run()
 
     @property
