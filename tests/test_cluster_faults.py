@@ -373,17 +373,52 @@ def test_a_peer_best_outside_the_joint_limits_is_dropped_and_counted():
         assert rx.stats.dropped["outside_limits"] == 1
 
 
-def _fake_worker(endpoint: str, answer, stop: threading.Event):
-    """A worker that sets up every session and answers each frame with ``answer(frame) -> (pose, fitness)``."""
-    ctx = zmq.Context.instance()
-    sock = ctx.socket(zmq.ROUTER)
-    sock.setsockopt(zmq.LINGER, 0)
-    sock.bind(endpoint)
-    status = {"state": "idle", "busy_session": "", "publish_port": 5999, "publish_host": "127.0.0.1",
-              "public_key": None}
-    owner = ""
-    try:
-        while not stop.is_set():
+class FakeWorker:
+    """A worker in a thread that sets up every session and answers each frame with
+    ``answer(frame) -> (pose, fitness)``.
+
+    Its socket is bound on a port of the system's choosing before ``__enter__`` returns:
+    a port picked first and bound later could be taken in between, even by the
+    coordinator's own reconnecting socket (a TCP self-connect on loopback).
+    """
+
+    def __init__(self, answer):
+        self.answer = answer
+        self.endpoint = ""
+        self.error: BaseException | None = None
+        self._bound = threading.Event()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def __enter__(self) -> "FakeWorker":
+        self._thread.start()
+        assert self._bound.wait(5.0), "the fake worker did not bind"
+        assert self.error is None, self.error
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join(5.0)
+        assert self.error is None, f"the fake worker failed: {self.error!r}"
+
+    def _run(self) -> None:
+        sock = zmq.Context.instance().socket(zmq.ROUTER)
+        sock.setsockopt(zmq.LINGER, 0)
+        try:
+            self.endpoint = f"tcp://127.0.0.1:{sock.bind_to_random_port('tcp://127.0.0.1')}"
+            self._bound.set()
+            self._serve(sock)
+        except BaseException as exc:          # noqa: BLE001 -- reported by __exit__
+            self.error = exc
+            self._bound.set()
+        finally:
+            sock.close(0)
+
+    def _serve(self, sock) -> None:
+        status = {"state": "idle", "busy_session": "", "publish_port": 5999, "publish_host": "127.0.0.1",
+                  "public_key": None}
+        owner = ""
+        while not self._stop.is_set():
             if not sock.poll(50):
                 continue
             ident, *frames = sock.recv_multipart()
@@ -396,7 +431,7 @@ def _fake_worker(endpoint: str, answer, stop: threading.Event):
             elif h["kind"] == "heartbeat":
                 sock.send_multipart([ident, *pack("heartbeat", owner)])
             elif h["kind"] == "frame":
-                pose, fitness = answer(h["frame"])
+                pose, fitness = self.answer(h["frame"])
                 sock.send_multipart([ident, *pack("result", owner, {
                     "frame": h["frame"], "attempt": h["attempt"], "swarm_ids": h["swarm_ids"], "fitness": fitness,
                     "init_fitness": [fitness], "evaluations": 1, "ms": {"decode": 0.0, "optimise": 0.0},
@@ -404,15 +439,11 @@ def _fake_worker(endpoint: str, answer, stop: threading.Event):
             elif h["kind"] == "end":
                 sock.send_multipart([ident, *pack("ended", owner, {"frames": 0})])
                 owner = ""
-    finally:
-        sock.close(0)
 
 
 def test_the_coordinator_rescores_the_chosen_answer_and_drops_poses_outside_the_limits(take, worker):
     """One honest worker and one that claims a near-perfect fitness for a wrong pose (or
     sends a pose outside the joint limits): the honest answer is taken, both counted."""
-    liar = f"tcp://127.0.0.1:{free_port()}"
-    stop = threading.Event()
     start = LAYOUT.clip(np.zeros(LAYOUT.size))
     outside = start.copy()
     outside[6] = LAYOUT.upper[6] + 0.5
@@ -420,16 +451,11 @@ def test_the_coordinator_rescores_the_chosen_answer_and_drops_poses_outside_the_
     def answer(frame):
         return (outside, 1e-6) if frame % 2 else (start, 1e-6)
 
-    thread = threading.Thread(target=_fake_worker, args=(liar, answer, stop), daemon=True)
-    thread.start()
-    try:
+    with FakeWorker(answer) as liar:
         config = cluster_config(2, deadline_ms=1500.0)
-        with make_tracker(take, config, remote=on_workers([worker.control, liar])) as tracker:
+        with make_tracker(take, config, remote=on_workers([worker.control, liar.endpoint])) as tracker:
             result = track_take(take, config, frames=4, tracker=tracker)
         summary = tracker.remote.summary()
-    finally:
-        stop.set()
-        thread.join(5.0)
     assert all(f.best_worker == worker.control for f in tracker.remote.frames)
     assert summary["fitness_mismatches"] == 2 and summary["answers_outside_limits"] == 2, summary
     assert np.all(result.fitness > 1e-3)
