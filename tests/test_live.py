@@ -651,16 +651,62 @@ def test_rtsp_frames_arrive_at_the_take_rate_and_look_like_it(live_take):
     assert best > 28, best
 
 
+def test_four_rtsp_cameras_open_together(live_take):
+    """Each open waits about 1.2 s for a key frame; OpenCV's FFmpeg back end opens one
+    stream at a time (4.6 s for four), the PyAV reader opens them in parallel."""
+    from swarmcap.live.capture import CameraCapture
+    from swarmcap.live.rtsp_server import RtspServer
+
+    server = RtspServer.from_take(live_take, scale=2 / 3).start()
+    caps = []
+    try:
+        t0 = time.monotonic()
+        caps = [CameraCapture(c.name, url, c.size, c.size).start() for c, url in zip(live_take.cameras, server.urls)]
+        first = [None] * len(caps)
+        while None in first and time.monotonic() - t0 < 15:
+            for k, cap in enumerate(caps):
+                if first[k] is None and cap.received:
+                    first[k] = time.monotonic() - t0
+            time.sleep(0.01)
+    finally:
+        for cap in caps:
+            cap.stop()
+        server.close()
+    assert None not in first, first
+    assert max(first) < 3.0, f"the four streams delivered after {first} s"
+    assert max(first) - min(first) < 1.0, first
+
+
+def test_a_stream_that_cannot_be_opened_says_why_and_is_retried(tmp_path):
+    from swarmcap.live.capture import LOST, CameraCapture
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    cap = CameraCapture("cam1", f"rtsp://127.0.0.1:{port}/cam1", (160, 90), (160, 90), reconnect_s=0.1).start()
+    try:
+        t0 = time.monotonic()
+        while cap.opens == 0 and cap.error == "" and time.monotonic() - t0 < 10:
+            time.sleep(0.02)
+        time.sleep(0.5)
+        assert cap.state == LOST and cap.received == 0
+        assert cap.error.startswith(f"camera cam1: cannot open rtsp://127.0.0.1:{port}/cam1: "), cap.error
+        assert "refused" in cap.error.lower(), cap.error
+        assert cap._thread.is_alive()        # a stream is retried until stopped
+    finally:
+        cap.stop()
+    assert not cap._thread.is_alive()
+
+
 def test_live_on_rtsp_streams_tracks_the_person(live_take, tmp_path):
     from swarmcap.live.rtsp_server import RtspServer
     from swarmcap.live.session import LiveSession
     from swarmcap.track.whole_take import take_body
 
     config, live = _session(live_take, tmp_path)
-    # OpenCV opens streams one after another, each waiting for a key frame (about 1.2 s
-    # here): the empty scene lasts until all four are open (twice that) and the plates'
-    # second is over
-    server = RtspServer.from_take(live_take, scale=2 / 3, lead_in_s=10.0, bounce=True).start()
+    # each stream's open waits for a key frame (about 1.2 s here, the four together): the
+    # empty scene lasts until all four are open and the plates' second is over, with room
+    server = RtspServer.from_take(live_take, scale=2 / 3, lead_in_s=5.0, bounce=True).start()
     got = []
     session = LiveSession(live_take.cameras, server.urls, config, live.with_(http_port=-1), tmp_path / "run",
                           on_estimate=lambda est, info: got.append(est), body=take_body(live_take))

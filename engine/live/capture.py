@@ -1,9 +1,10 @@
 """One camera's capture thread, keeping only its newest frame and the time it arrived.
 
-A source is what OpenCV's FFmpeg or V4L2 back ends open: a device (``/dev/video0``, or
-its index ``0``), a stream (``rtsp://``, ``http://`` MJPEG, ...), or a video file, which
-is played at its own frame rate (for tests and demos) and ends at its end. A stream that
-fails is reopened every ``reconnect_s`` until ``stop()``; a device or file that fails ends.
+A source is a device (``/dev/video0``, or its index ``0``) or a video file, opened by
+OpenCV, or a stream (``rtsp://``, ``http://`` MJPEG, ...), opened by PyAV (see
+``stream_reader``). A file is played at its own frame rate (for tests and demos) and
+ends at its end. A stream that fails is reopened every ``reconnect_s`` until ``stop()``;
+a device or file that fails ends.
 
 Each frame is resized in this thread to the tracker's working size (area averaging), so
 the tracking thread gets small images; ``latest()`` gives the newest ``Frame``, and a
@@ -19,6 +20,8 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+
+from .stream_reader import StreamReader
 
 log = logging.getLogger(__name__)
 
@@ -54,11 +57,14 @@ def source_kind(source: str) -> str:
     return "file"
 
 
-def open_capture(source: str) -> cv2.VideoCapture:
-    """A ``cv2.VideoCapture`` of ``source`` (not checked for being open)."""
+def open_capture(source: str):
+    """``source`` opened (not checked for being open): a stream by PyAV (``StreamReader``,
+    which opens streams in parallel), a device or file by ``cv2.VideoCapture``."""
     kind = source_kind(source)
     if kind == "device":
         return cv2.VideoCapture(int(source) if source.isdigit() else source)
+    if kind == "stream":
+        return StreamReader(source, OPEN_TIMEOUT_MS / 1e3, READ_TIMEOUT_MS / 1e3)
     params = [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, OPEN_TIMEOUT_MS, cv2.CAP_PROP_READ_TIMEOUT_MSEC, READ_TIMEOUT_MS,
               cv2.CAP_PROP_N_THREADS, 1]
     return cv2.VideoCapture(source, cv2.CAP_FFMPEG, params)
@@ -146,7 +152,8 @@ class CameraCapture:
             cap = open_capture(self.source)
             if not cap.isOpened():
                 cap.release()
-                self.state, self.error = LOST, f"camera {self.name}: cannot open {self.source}"
+                why = getattr(cap, "error", "") or f"cannot open {self.source}"
+                self.state, self.error = LOST, f"camera {self.name}: {why}"
                 if self.kind != "stream":      # a device or file that will not open: ended
                     self.state = ENDED
                     log.warning("%s", self.error)

@@ -1,0 +1,82 @@
+"""A network stream read with PyAV, behind the part of ``cv2.VideoCapture`` a capture uses.
+
+OpenCV's FFmpeg back end opens one stream at a time (it holds a process-wide lock while
+FFmpeg probes), and an H.264 stream's probe waits for a key frame, about 1.2 s for a
+camera with a 1 s key-frame interval: four cameras opened through OpenCV deliver about
+5 s after the start. PyAV releases the lock while it opens and decodes, so four streams
+open together (about 1.2 s for all four).
+
+The decoder runs on one thread, so that a frame leaves it as soon as its packets are in
+(a threaded decoder holds back a frame per thread). RTSP is read over TCP (interleaved),
+which loses no packets and passes firewalls; almost every IP camera offers it.
+"""
+from __future__ import annotations
+
+import logging
+
+import av
+import cv2
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+
+class StreamReader:
+    """The stream at ``url``, opened now; ``isOpened()``, ``read()``, ``get(cv2.CAP_PROP_FPS)``
+    and ``release()`` as ``cv2.VideoCapture``'s. open_timeout_s / read_timeout_s: seconds
+    to wait for the stream's answer and for each packet. ``error``: why it failed, if it did."""
+
+    def __init__(self, url: str, open_timeout_s: float, read_timeout_s: float):
+        self.url, self.error = url, ""
+        self._container = None
+        self._packets = None
+        self._frames: list | None = None        # decoded, not yet read
+        self._fps = 0.0
+        self.corrupt = 0                        # packets the decoder refused (skipped, as OpenCV does)
+        options = {"rtsp_transport": "tcp"} if url.lower().startswith(("rtsp://", "rtsps://")) else {}
+        try:
+            self._container = av.open(url, options=options, timeout=(open_timeout_s, read_timeout_s))
+            if not self._container.streams.video:
+                raise ValueError("no video in the stream")
+            stream = self._container.streams.video[0]
+            stream.codec_context.thread_count = 1
+            rate = stream.average_rate or stream.guessed_rate
+            self._fps = float(rate) if rate else 0.0
+            self._packets = self._container.demux(stream)
+            self._frames = []
+        except (av.FFmpegError, OSError, ValueError) as exc:
+            self.error = f"cannot open {url}: {exc}"
+            self.release()
+
+    def isOpened(self) -> bool:            # noqa: N802 -- cv2.VideoCapture's name
+        return self._frames is not None
+
+    def get(self, prop: int) -> float:
+        """The frame rate the stream reports (Hz; 0 if none) for ``cv2.CAP_PROP_FPS``, else 0."""
+        return self._fps if prop == cv2.CAP_PROP_FPS else 0.0
+
+    def read(self) -> tuple[bool, np.ndarray | None]:
+        """``(True, image (H, W, 3) uint8 BGR)``, or ``(False, None)`` once the stream fails or ends."""
+        if self._frames is None:
+            return False, None
+        try:
+            while not self._frames:
+                packet = next(self._packets)
+                try:
+                    self._frames = packet.decode()
+                except av.InvalidDataError:
+                    self.corrupt += 1
+            return True, self._frames.pop(0).to_ndarray(format="bgr24")
+        except StopIteration:
+            self.error = f"{self.url} ended"
+        except (av.FFmpegError, OSError, ValueError) as exc:
+            self.error = f"{self.url}: {exc}"
+        return False, None
+
+    def release(self) -> None:
+        if self._container is not None:
+            try:
+                self._container.close()
+            except (av.FFmpegError, OSError):
+                pass
+        self._container, self._packets, self._frames = None, None, None
