@@ -290,7 +290,6 @@ def live_take(tmp_path_factory):
 
 def _session(live_take, tmp_path, **kw):
     from swarmcap.app.live_cmd import load_settings
-    from swarmcap.live.session import LiveSession
 
     (tmp_path / "live.toml").write_text(LIVE_TOML)
     config, live = load_settings(tmp_path / "live.toml")
