@@ -697,6 +697,36 @@ def test_a_stream_that_cannot_be_opened_says_why_and_is_retried(tmp_path):
     assert not cap._thread.is_alive()
 
 
+def test_a_stream_that_drops_out_is_reopened_when_it_returns(live_take):
+    from swarmcap.live.capture import LIVE, LOST, CameraCapture
+    from swarmcap.live.mjpeg_server import MjpegServer
+
+    cam = live_take.cameras[0]
+
+    def wait(cond, seconds):
+        end = time.monotonic() + seconds
+        while not cond() and time.monotonic() < end:
+            time.sleep(0.02)
+        return cond()
+
+    server = MjpegServer.from_take(live_take).start()
+    port = server.port
+    cap = CameraCapture(cam.name, server.urls[0], cam.size, cam.size, reconnect_s=0.2).start()
+    try:
+        assert wait(lambda: cap.received >= 10, 10), cap.received
+        server.close()                                # the camera goes away
+        assert wait(lambda: cap.state == LOST, 10), cap.state
+        n = cap.received
+        time.sleep(0.5)
+        assert cap.received == n and cap._thread.is_alive()
+        server = MjpegServer.from_take(live_take, port=port).start()     # and comes back
+        assert wait(lambda: cap.received >= n + 10, 10), (cap.received, cap.error)
+        assert cap.state == LIVE and cap.opens >= 2
+    finally:
+        cap.stop()
+        server.close()
+
+
 def test_live_on_rtsp_streams_tracks_the_person(live_take, tmp_path):
     from swarmcap.live.rtsp_server import RtspServer
     from swarmcap.live.session import LiveSession
