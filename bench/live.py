@@ -20,6 +20,17 @@ frames once; its wall time per frame is the rate it could hold.
 Settings: the tracker's defaults but ``--particles`` x ``--iterations`` and no limb-swap
 check (``[recovery] swaps = []``), sized for 25 fps on two cores; they were chosen
 for speed on this take, not for accuracy.
+
+``--recording DIR`` serves a real recording instead (a Pose2Sim folder with its markerless
+reference TRC): the frames its reference covers, at 1 / ``--scale`` of
+their size as a camera's substream would be, at the recording's frame rate. It has no
+empty scene, so the plates are learned with the person in them (the hull passes cut them
+out) and the person is found by the landmarks. Errors are over the 12 limb joints against
+the reference, as ``bench.real`` scores them; the files row starts from nothing, as
+``swarmcap track`` does.
+
+    python -m swarmcap.bench.live --recording engine/data/pose2sim_balancing --evidence all \
+        --json bench/results/live_real.json
 """
 from __future__ import annotations
 
@@ -47,10 +58,16 @@ def _config(args, evidence: str):
     return config
 
 
-def _errors(take, frames: np.ndarray, joints: np.ndarray) -> np.ndarray:
+def _errors(take, frames: np.ndarray, joints: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
+    """Mean joint error per frame (mm): against the take's ground truth, or over the limb
+    joints against ``reference (T, 15, 3)`` at ``frames``."""
+    from swarmcap.track.metrics import limb_errors
     from swarmcap.track.whole_take import ground_truth_errors
 
-    return ground_truth_errors(take, frames, joints)
+    if reference is None:
+        return ground_truth_errors(take, frames, joints)
+    frames = np.asarray(frames, int)
+    return np.nanmean(limb_errors(joints, reference[frames]), axis=1)
 
 
 def _stat(x, q):
@@ -59,35 +76,39 @@ def _stat(x, q):
     return float(np.percentile(x, q)) if len(x) else None
 
 
-def from_files(take, config) -> dict:
+def from_files(take, config, frames: int | None = None, reference: np.ndarray | None = None) -> dict:
     from swarmcap.track.whole_take import track_take
 
-    r = track_take(take, config, pipeline=True)
+    r = track_take(take, config, frames=frames, pipeline=True)
     wall = r.wall_ms[1:]               # the first frame's includes the start
+    errors = r.errors if reference is None else _errors(take, r.frames, r.joints, reference)
     return {"mode": "files", "evidence": config.evidence.kind, "frames": int(len(r.frames)),
             "wall_ms_median": _stat(wall, 50), "wall_ms_p95": _stat(wall, 95),
             "fps_possible": 1000.0 / _stat(wall, 50),
-            "error_mm_mean": float(np.nanmean(r.errors)) if r.errors is not None else None,
-            "error_mm_median": _stat(r.errors, 50)}
+            "error_mm_mean": float(np.nanmean(errors)) if errors is not None else None,
+            "error_mm_median": _stat(errors, 50) if errors is not None else None}
 
 
-def live(take, config, args) -> dict:
+def live(take, config, args, reference: np.ndarray | None = None) -> dict:
     from swarmcap.live.config import LiveConfig
     from swarmcap.live.session import LiveSession
     from swarmcap.track.whole_take import take_body
 
-    server = subprocess.Popen([sys.executable, "-m", "swarmcap.live.mjpeg_server", str(take.path),
-                               "--lead-in", str(args.lead_in), "--bounce", *(["--rtsp"] if args.protocol == "rtsp" else [])],
+    served = ["--lead-in", str(args.lead_in)]
+    if reference is not None:          # a recording: its reference's frames, no empty scene, a substream
+        served = ["--frames", str(len(reference)), "--scale", f"{1.0 / args.scale:g}"]
+    server = subprocess.Popen([sys.executable, "-m", "swarmcap.live.mjpeg_server", str(take.path), *served,
+                               "--bounce", *(["--rtsp"] if args.protocol == "rtsp" else [])],
                               stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                               text=True)
     hello = json.loads(server.stdout.readline())
     got = []
     try:
-        cfg = LiveConfig(plate_seconds=args.plate_seconds, http_port=-1, view_fps=0.0)
+        cfg = LiveConfig(fps=hello["fps"], plate_seconds=args.plate_seconds, http_port=-1, view_fps=0.0)
         with tempfile.TemporaryDirectory() as out:
             session = LiveSession(take.cameras, hello["urls"], config, cfg, Path(out) / "run",
-                                  body=take_body(take), on_estimate=lambda est, info: got.append((est, info)),
-                                  record_views=False)
+                                  body=take_body(take) if reference is None else None,
+                                  on_estimate=lambda est, info: got.append((est, info)), record_views=False)
             figures = session.run(duration_s=args.seconds)
     finally:
         server.stdin.close()
@@ -102,7 +123,7 @@ def live(take, config, args) -> dict:
         shown = np.array([-1 if t - lag < hello["lead_in_ticks"]
                           else frame_shown(t - lag - hello["lead_in_ticks"], hello["frames"], True) for t in ticks])
         ok = shown >= 0
-        return _errors(take, shown[ok], joints[ok]) if ok.any() else np.array([])
+        return _errors(take, shown[ok], joints[ok], reference) if ok.any() else np.array([])
 
     err = errors_sent_before(0)
     # the transport's delay (network, decoder) hides from the capture times: the lag whose
@@ -127,6 +148,18 @@ def live(take, config, args) -> dict:
                                 and lat["median"] <= 80.0 and lat["p95"] <= 150.0)}
 
 
+def _recording(folder: str):
+    """The recording and its markerless reference ``(T, 15, 3)`` mm (its ``reference*.trc``)."""
+    from swarmcap.mocap.keypoints import read_keypoints
+    from swarmcap.world.take import load_take
+
+    take = load_take(folder)
+    trcs = sorted(Path(folder).glob("reference*.trc"))
+    if not trcs:
+        raise SystemExit(f"{folder}: no reference*.trc to score against")
+    return take, read_keypoints(trcs[0], take.cameras).as_model_joints()
+
+
 def main(argv: list[str] | None = None) -> int:
     from swarmcap.lab.standard_takes import standard_take
     from swarmcap.world.take import load_take
@@ -134,6 +167,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m swarmcap.bench.live", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--take", default="cmu_diagonal")
+    p.add_argument("--recording", help="a real recording's folder (Pose2Sim, with its reference TRC) instead of "
+                   "a lab take")
+    p.add_argument("--scale", type=int, default=4, help="with --recording: work on (and serve) 1/N of its size")
     p.add_argument("--evidence", default="background,all", help="comma-separated --evidence settings")
     p.add_argument("--particles", type=int, default=150)
     p.add_argument("--iterations", type=int, default=10)
@@ -147,16 +183,26 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cache", default="runs/takes")
     p.add_argument("--json")
     args = p.parse_args(argv)
-    take = load_take(standard_take(args.take, args.cache, render_scale=0.25, image_format="jpeg"))
+    reference = None
+    if args.recording:
+        take, reference = _recording(args.recording)
+        name = Path(args.recording).name
+    else:
+        take = load_take(standard_take(args.take, args.cache, render_scale=0.25, image_format="jpeg"))
+        name = args.take
     load_before = os.getloadavg()[0]
     rows = []
     for evidence in [e.strip() for e in args.evidence.split(",") if e.strip()]:
         config = _config(args, evidence)
+        if reference is not None:
+            config = config.with_(scale=1.0 / args.scale)
         print(f"{evidence}: live for {args.seconds:g} s", flush=True)
-        rows.append({"take": args.take, "particles": args.particles, "iterations": args.iterations, **live(take, config, args)})
+        rows.append({"take": name, "particles": args.particles, "iterations": args.iterations,
+                     **live(take, config, args, reference)})
         print(f"{evidence}: from files", flush=True)
-        rows.append({"take": args.take, "particles": args.particles, "iterations": args.iterations,
-                     **from_files(take, config)})
+        frames = None if reference is None else len(reference)
+        rows.append({"take": name, "particles": args.particles, "iterations": args.iterations,
+                     **from_files(take, config, frames, reference)})
     print_table(rows, [("mode", "mode", "s"), ("evidence", "evidence", "s"), ("frames", "frames", "d"),
                        ("fps_held", "fps held", ".1f"), ("fps_possible", "fps (files)", ".1f"),
                        ("latency_ms_median", "latency ms", ".0f"), ("latency_ms_p95", "p95", ".0f"),
@@ -164,6 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         meta = metadata()
         meta.update({"code": code_digest(__file__), "load_before": round(load_before, 2), "protocol": args.protocol,
+                     "recording": args.recording, "scale": 1.0 / args.scale if args.recording else None,
                      "take_frames": take.frame_count, "take_size": list(take.cameras[0].size), "fps": take.fps,
                      "settings": {"particles": args.particles, "iterations": args.iterations, "swaps": [],
                                   "plate_seconds": args.plate_seconds, "seconds": args.seconds,

@@ -379,6 +379,7 @@ def test_live_streams_in_poses_out_and_a_stalled_camera_survived(live_take, tmp_
             server.stall("cam2", 1.2)
             stalled["at"] = len(got)
         if len(got) == 80:                        # then the plates re-learnt, as the key or signal asks
+            stalled["plates"] = [p.copy() for p in session.plates]
             session.relearn()
             stalled["relearn"] = len(got)
 
@@ -420,6 +421,8 @@ def test_live_streams_in_poses_out_and_a_stalled_camera_survived(live_take, tmp_
     # re-learnt once, and tracking went on afterwards
     assert figures["relearned"] == 1 and len(got) - stalled["relearn"] >= 10
     assert any(m.startswith("learning the plates") for m in messages[2:])
+    # from the new frames (the person walking through them), not the first plates again
+    assert any(np.abs(a.astype(int) - b).mean() > 1.0 for a, b in zip(stalled["plates"], session.plates))
     # to the receivers: OSC, VMC and the page's WebSocket (frames and pictures of the view)
     assert len(osc.datagrams) >= 0.9 * len(got) and len(vmc.datagrams) >= 0.9 * len(got)
     assert OscBundle(osc.datagrams[-1]).content(0).address == "/swarmcap/frame"
@@ -648,6 +651,43 @@ def test_rtsp_frames_arrive_at_the_take_rate_and_look_like_it(live_take):
     assert img.shape == (135, 240, 3)
     best = max(cv2.PSNR(img, live_take.images(i)[1]) for i in range(live_take.frame_count))
     assert best > 28, best
+
+
+def test_a_live_start_with_the_person_in_view_masks_them_out_of_the_plates(live_take, tmp_path):
+    """An empty scene gives its plates as they are; a window the person is in from the
+    start gets a recording's model passes: the model masks them out of the plates."""
+    from dataclasses import replace
+
+    from swarmcap.live.start import PERSON_SEEN, learn_start
+    from swarmcap.track.whole_take import take_body
+
+    config, _ = _session(live_take, tmp_path)
+    config = config.with_(background=replace(config.background, samples=12, hull_passes=1, model_passes=1))
+    size = (round(live_take.cameras[0].size[0] * config.scale), round(live_take.cameras[0].size[1] * config.scale))
+    truth = [cv2.resize(b, size, interpolation=cv2.INTER_AREA) for b in live_take.backgrounds()]
+    body = take_body(live_take)
+
+    empty = learn_start(live_take.cameras, [truth] * 12, config, 25.0, tmp_path / "a", body=body)
+    assert empty.report["person_in_window"] == 0.0
+    assert [p["source"] for p in empty.report["background"]["passes"]] == ["median", "hull pass 1"]
+
+    # the subject stands in view (the take's first frames over and over): the median keeps them
+    window = [[cv2.resize(img, size, interpolation=cv2.INTER_AREA) for img in live_take.images(i % 12)]
+              for i in range(24)]
+    ls = learn_start(live_take.cameras, window, config, 25.0, tmp_path / "b", body=body)
+    assert ls.report["person_in_window"] >= PERSON_SEEN
+    assert [p["source"] for p in ls.report["background"]["passes"]] == ["median", "hull pass 1", "model pass 1"]
+    assert ls.start.pose is None and ls.start.always is not None
+    # the pixels the person never left count as foreground: within where they were, not elsewhere
+    def off(img, t):
+        return np.abs(img.astype(int) - t).max(axis=2) > 25
+
+    kernel = np.ones((5, 5), np.uint8)
+    for k, always in enumerate(ls.start.always):
+        where = np.any([off(g[k], truth[k]) for g in window], axis=0)
+        near = cv2.dilate(where.astype(np.uint8), kernel) > 0
+        assert always.shape == where.shape and always[where].any()
+        assert always[~near].mean() < 0.01, (k, always[~near].mean())
 
 
 def test_four_rtsp_cameras_open_together(live_take):

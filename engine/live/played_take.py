@@ -155,6 +155,8 @@ def serve_main(argv: list[str] | None = None) -> int:
     p.add_argument("--lead-in", type=float, default=0.0, dest="lead_in",
                    help="seconds of the take's empty-scene plates before the take")
     p.add_argument("--frames", type=int, help="serve only the first N frames (looped)")
+    p.add_argument("--scale", type=float, help="serve the views at this share of their size (as a camera's "
+                   "substream; the same aspect ratio)")
     p.add_argument("--bounce", action="store_true", help="play forwards then backwards instead of looping")
     p.add_argument("--rtsp", action="store_true", help="RTSP streams (H.264 over RTP) instead of HTTP MJPEG")
     args = p.parse_args(argv)
@@ -162,8 +164,10 @@ def serve_main(argv: list[str] | None = None) -> int:
         from .rtsp_server import RtspServer as server_class
     else:
         from .mjpeg_server import MjpegServer as server_class
-    server = server_class.from_take(load_take(args.take), frames=args.frames, lead_in_s=args.lead_in,
-                                    port=args.port, bounce=args.bounce)
+    if args.scale is not None and not 0 < args.scale <= 1:
+        p.error(f"--scale must be in (0, 1], got {args.scale:g}")
+    server = server_class.from_take(load_take(args.take), frames=args.frames, scale=args.scale,
+                                    lead_in_s=args.lead_in, port=args.port, bounce=args.bounce)
     server.start()
     while server.tick < 0:
         time.sleep(0.001)

@@ -21,9 +21,16 @@ from ..track.bootstrap import Start
 from ..track.config import TrackerConfig
 from ..world.body import Body
 from ..world.cameras import CameraGroup
-from ..world.take import Take
+from ..world.take import Take, TakeError
 
 log = logging.getLogger(__name__)
+
+#: the most samples of the plates' window a live start's model passes track (each is a
+#: tracking step; a recording's start tracks every frame up to its last sample)
+MODEL_STEPS = 16
+#: a window in which the hull passes see a person in at least this share of the samples
+#: is learned with the model passes
+PERSON_SEEN = 0.5
 
 
 def work_size(cameras: CameraGroup, scale: float) -> tuple[int, int]:
@@ -84,24 +91,56 @@ def learn_start(cameras: CameraGroup, window: Sequence[Sequence[np.ndarray]], co
                 path: Path, body: Body | None = None, device: str | None = None, progress: bool = False) -> LiveStart:
     """Plates from ``window`` (groups of working-size images) and the tracker made from
     them (not yet started: ``find_now`` finds the person, and their body when ``body`` is
-    None, in the newest frames). The plates are the median and hull passes of
-    ``[background]``; the model passes of a recording's start are not run live. A window
-    in which nobody is seen (the scene empty at the start) gives its plates too."""
-    from ..track.bootstrap import learn_plates
+    None, in the newest frames).
+
+    The plates are the median and hull passes of ``[background]``. When the hull passes
+    see a person in the window (the subject was in view from the start), a recording's
+    model passes follow, as its start runs them, on at most ``MODEL_STEPS`` of the samples:
+    the person is found in the window, tracked, and their projected model masks them out
+    of the plates; the pixels they never left count as foreground, and the body's widths
+    are fitted to the silhouettes. A window of an empty scene gives its plates directly.
+    """
+    from ..track.bootstrap import learn_plates, prepare
     from ..track.tracker import Tracker
     from ..world.body import default_body
 
     take = window_take(cameras, window, config.scale, fps, path, body=body)
     # "auto" evidence is resolved for a recording without plates: the learned evidence
     config = config.for_recording(False)
-    _, plates, _, plate_report = learn_plates(take, config, progress)
+    learned = learn_plates(take, config, progress, cache=False)
+    bg, plates, covered, plate_report = learned
+    seen = person_seen(covered)
+    if seen >= PERSON_SEEN and config.background.model_passes:
+        picks = np.unique(np.linspace(0, len(bg.frames) - 1, min(MODEL_STEPS, len(bg.frames))).round().astype(int))
+        try:
+            start = prepare(take, config, device=device, progress=progress, learned=learned,
+                            model_frames=[int(bg.frames[i]) for i in picks])
+        except TakeError as exc:          # nobody found there after all: the hull plates serve
+            log.warning("the person in the plates' window could not be tracked there (%s); keeping the hull "
+                        "passes' plates", exc)
+        else:
+            start.pose = None              # found again in the newest frames
+            start.report["start"] = {"method": "found in the live frames", "window": start.report.get("start")}
+            tracker = Tracker(cameras, start.body, config, backgrounds=start.plates, device=device,
+                              always_foreground=start.always)
+            report = {**start.report, "window_frames": len(window), "person_in_window": seen}
+            return LiveStart(start=start, config=config, tracker=tracker, report=report)
     # no start is searched for in the window: the person has moved on by the time it is
     # found, and find_now looks for them (and scales their body) in the newest frames
     start = Start(pose=None, body=body, plates=plates, report={"background": plate_report,
                                                                "start": {"method": "found in the live frames"}})
     tracker = Tracker(cameras, start.body or default_body(), config, backgrounds=start.plates, device=device)
-    report = {**start.report, "window_frames": len(window)}
+    report = {**start.report, "window_frames": len(window), "person_in_window": seen}
     return LiveStart(start=start, config=config, tracker=tracker, report=report)
+
+
+def person_seen(covered: np.ndarray | None) -> float:
+    """The share of samples in which the hull passes masked a person in at least two views
+    (``covered (K, V, H, W)`` bool; 0 without hull passes)."""
+    if covered is None or not len(covered):
+        return 0.0
+    views = covered.reshape(covered.shape[0], covered.shape[1], -1).any(axis=2).sum(axis=1)
+    return float(np.mean(views >= 2))
 
 
 def hull_centre(tracker, images: Sequence[np.ndarray]) -> np.ndarray | None:

@@ -76,10 +76,13 @@ def _margin(config: TrackerConfig, size: tuple[int, int]) -> int:
 _LEARNED: dict = {}
 
 
-def learn_plates(take: Take, config: TrackerConfig, progress: bool = False):
+def learn_plates(take: Take, config: TrackerConfig, progress: bool = False, cache: bool = True):
     """Plates from frames sampled over the whole recording: the median, then the hull
     passes. Returns the samples, the plates, the last pass' person masks ``(K, V, H, W)``
-    (None without hull passes) and the report."""
+    (None without hull passes) and the report. ``cache``: the last recording's are kept
+    (by its path, frame count and settings); frames held in memory are learned afresh."""
+    if not cache:
+        return _learn_plates(take, config, progress)
     key = (str(Path(take.path).resolve()), take.frame_count, tuple(take.cameras.names), config.scale,
            config.background, config.preprocess)
     if key not in _LEARNED:
@@ -285,9 +288,13 @@ def _from_landmarks(tracker, take: Take, config: TrackerConfig, body: Body | Non
 
 
 def prepare(take: Take, config: TrackerConfig, device: str | None = None, progress: bool = False,
-            frames: int | None = None) -> Start:
+            frames: int | None = None, learned=None, model_frames=None) -> Start:
     """Plates, body and start pose for tracking the first ``frames`` frames of ``take`` (all
-    by default; see the module docstring)."""
+    by default; see the module docstring).
+
+    learned: ``learn_plates``' result for ``take``, when already learned. model_frames: the
+    frames the model passes track, in order (default: every frame up to the last sample;
+    a live start tracks only some samples, for time)."""
     from .tracker import Tracker
 
     config = config.for_recording(not needs_plates(take))
@@ -295,7 +302,7 @@ def prepare(take: Take, config: TrackerConfig, device: str | None = None, progre
     plates = None
     bg = hull_covered = None
     if needs_plates(take):
-        bg, plates, hull_covered, report["background"] = learn_plates(take, config, progress)
+        bg, plates, hull_covered, report["background"] = learned or learn_plates(take, config, progress)
     else:
         report["background"] = {"source": "background/ plates" if take.backgrounds() is not None else "masks/"}
     body, body_source = start_body(take)
@@ -320,12 +327,17 @@ def prepare(take: Take, config: TrackerConfig, device: str | None = None, progre
     if bg is not None and config.background.model_passes:
         # the tracked frames' samples are masked by the model, the others keep the hull's masks
         last = take.frame_count if frames is None else min(int(frames), take.frame_count)
-        sampled = set(int(f) for f in bg.frames if f < last) or {0}
+        if model_frames is None:
+            sampled = set(int(f) for f in bg.frames if f < last) or {0}
+            steps = range(int(max(sampled)) + 1)
+        else:
+            steps = [int(f) for f in model_frames]
+            sampled = set(steps)
         margin = _margin(config, bg.cameras[0].size)
         for p in range(config.background.model_passes):
             tracker.start(pose=pose, frame=0)
             poses = {}
-            for i in _progress(range(int(max(sampled)) + 1), progress, desc=f"background pass {p + 1}", unit="frame"):
+            for i in _progress(steps, progress, desc=f"background pass {p + 1}", unit="frame"):
                 est = tracker.step(take.images(i, scale=config.scale), take.masks(i))
                 if i in sampled:
                     poses[i] = est.pose
