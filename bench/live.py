@@ -26,8 +26,9 @@ reference TRC): the frames its reference covers, at 1 / ``--scale`` of
 their size as a camera's substream would be, at the recording's frame rate. It has no
 empty scene, so the plates are learned with the person in them (the hull passes cut them
 out) and the person is found by the landmarks. Errors are over the 12 limb joints against
-the reference, as ``bench.real`` scores them; the files row starts from nothing, as
-``swarmcap track`` does.
+the reference, as ``bench.real`` scores them; the files rows start from nothing, as
+``swarmcap track`` does: every frame, then every N-th frame of the served sequence, N the
+input rate over the rate the live session held (what live tracking saw).
 
     python -m swarmcap.bench.live --recording engine/data/pose2sim_balancing --evidence all \
         --json bench/results/live_real.json
@@ -87,6 +88,27 @@ def from_files(take, config, frames: int | None = None, reference: np.ndarray | 
             "fps_possible": 1000.0 / _stat(wall, 50),
             "error_mm_mean": float(np.nanmean(errors)) if errors is not None else None,
             "error_mm_median": _stat(errors, 50) if errors is not None else None}
+
+
+def from_files_every(take, config, reference: np.ndarray, every: int, ticks: int) -> dict:
+    """The recording tracked from files as the live session saw it: every ``every``-th of
+    ``ticks`` frames of the served sequence (its reference's frames, forwards then
+    backwards), from nothing."""
+
+    from swarmcap.live.played_take import frame_shown
+    from swarmcap.live.start import window_take
+    from swarmcap.track.whole_take import track_take
+
+    shown = np.array([frame_shown(k, len(reference), True) for k in range(0, ticks, every)])
+    with tempfile.TemporaryDirectory() as tmp:
+        sub = window_take(take.cameras, [take.images(int(f), scale=config.scale) for f in shown], config.scale,
+                          take.fps / every, Path(tmp) / "every")
+        r = track_take(sub, config, pipeline=True)
+    errors = _errors(take, shown, r.joints, reference)
+    return {"mode": "files", "evidence": config.evidence.kind, "frames": int(len(r.frames)), "every": every,
+            "wall_ms_median": _stat(r.wall_ms[1:], 50), "wall_ms_p95": _stat(r.wall_ms[1:], 95),
+            "fps_possible": 1000.0 / _stat(r.wall_ms[1:], 50),
+            "error_mm_mean": float(np.nanmean(errors)), "error_mm_median": _stat(errors, 50)}
 
 
 def live(take, config, args, reference: np.ndarray | None = None) -> dict:
@@ -203,6 +225,12 @@ def main(argv: list[str] | None = None) -> int:
         frames = None if reference is None else len(reference)
         rows.append({"take": name, "particles": args.particles, "iterations": args.iterations,
                      **from_files(take, config, frames, reference)})
+        held = rows[-2]["fps_held"]
+        if reference is not None and held:
+            every = max(1, round(take.fps / held))
+            print(f"{evidence}: from files, every {every}th frame as live", flush=True)
+            rows.append({"take": name, "particles": args.particles, "iterations": args.iterations,
+                         **from_files_every(take, config, reference, every, rows[-2]["frames"] * every)})
     print_table(rows, [("mode", "mode", "s"), ("evidence", "evidence", "s"), ("frames", "frames", "d"),
                        ("fps_held", "fps held", ".1f"), ("fps_possible", "fps (files)", ".1f"),
                        ("latency_ms_median", "latency ms", ".0f"), ("latency_ms_p95", "p95", ".0f"),
