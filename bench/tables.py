@@ -340,6 +340,33 @@ def t_live(r: Results, prefix: str) -> str:
                      "--json FILE"))
 
 
+def t_live_real(r: Results, prefix: str) -> str:
+    """``swarmcap live`` on the real recording, beside it from files: every frame, and as live saw it."""
+    data = r("live_real.json")
+    m = data["metadata"]
+    rows = []
+    for x in data["rows"]:
+        if x["mode"] == "live":
+            rows.append([f"live (MJPEG), {x['evidence']}", x["frames"], f"{x['fps_held']:.1f} of {x['fps_in']:g}",
+                         f"{x['dropped_pct']:.1f} %",
+                         f"{x['latency_ms_median']:.0f} / {x['latency_ms_p95']:.0f}", f"{x['error_mm_mean']:.1f}"])
+        else:
+            which = f"every {x['every']}th frame, as live saw it" if x.get("every") else "every frame"
+            rows.append([f"files, {x['evidence']}, {which}", x["frames"], f"({x['fps_possible']:.1f} possible)", "-",
+                         "-", f"{x['error_mm_mean']:.1f}"])
+    s = m["settings"]
+    return (table(["mode", "frames", "fps held", "dropped", "latency ms median / p95", "limb joint error mm"], rows)
+            + f"\n\nPose2Sim's balancing trial (1088x1920 at {m['fps']:g} fps), the frames its reference covers "
+              f"served forwards then backwards as four MJPEG streams at 1/{round(1 / m['scale'])} of their size, "
+              f"by another process on loopback; RAPSO {s['particles']}x{s['iterations']} without the limb-swap "
+              f"check, {s['seconds']:g} s tracked; no empty scene: the plates learned over the first "
+              f"{s['plate_seconds']:g} s with the person in view, the person found by the landmarks. Error: the 12 "
+              "limb joints against Pose2Sim's markerless reference. Files: from nothing, in the same run (one run). This "
+              "trial is not held out (see [real recordings](real-recordings.md)).\n"
+            + source(r, prefix, "live_real.json", command="python -m swarmcap.bench.live --recording "
+                     "engine/data/pose2sim_balancing --evidence all --json bench/results/live_real.json"))
+
+
 def t_kernels_f3(r: Results, prefix: str) -> str:
     """The fitness with and without the landmark term f3, the same run."""
     ev = {(x["resolution"], str(x["w3"])): x for x in r("kernels_f3.json")["rows"] if x["stage"] == "evaluate"}
@@ -527,6 +554,8 @@ def _live_headline(r: Results, prefix: str) -> list:
     runs = [{x["evidence"]: x for x in r(n)["rows"] if x["mode"] == "live"} for n in LIVE_FILES if n != "live_rtsp.json"]
     quiet, loaded = runs[0]["background"], [run for run in runs[1:]]
     rtsp = next(x for x in r("live_rtsp.json")["rows"] if x["mode"] == "live")
+    real = next(x for x in r("live_real.json")["rows"] if x["mode"] == "live")
+    real_every = next(x for x in r("live_real.json")["rows"] if x.get("every"))
 
     def span(evidence: str, key: str, fmt: str) -> str:
         v = sorted(run[evidence][key] for run in loaded if evidence in run)
@@ -537,11 +566,13 @@ def _live_headline(r: Results, prefix: str) -> list:
             f"subtraction, the machine to itself); {span('background', 'fps_held', '.1f')} fps, "
             f"{span('background', 'dropped_pct', '.1f')} % dropped while shared ({len(loaded)} runs); "
             f"RTSP (H.264) streams {rtsp['fps_held']:.1f} fps, {rtsp['dropped_pct']:.1f} % dropped; "
-            f"learned evidence {span('all', 'fps_held', '.1f')} fps, the person lost")
+            f"learned evidence {span('all', 'fps_held', '.1f')} fps, the person lost; on the real trial (60 fps in) "
+            f"{real['fps_held']:.1f} fps, {real['error_mm_mean']:.0f} mm (from files at that rate "
+            f"{real_every['error_mm_mean']:.0f} mm)")
     return ["`swarmcap live`, four MJPEG streams of a 480x270 lab take at 25 fps, RAPSO "
             f"{quiet['particles']}x{quiet['iterations']}", text,
             f"[live_quiet.json]({prefix}bench/results/live_quiet.json), [live_rtsp.json]({prefix}bench/results/live_rtsp.json), "
-            f"[live.json]({prefix}bench/results/live.json), "
+            f"[live.json]({prefix}bench/results/live.json), [live_real.json]({prefix}bench/results/live_real.json), "
             f"[Live]({prefix}docs/live.md#figures)",
             short(r("live_quiet.json")["metadata"]["commit"])]
 
@@ -665,7 +696,7 @@ TABLES: dict[str, Callable[[Results, str], str]] = {
     "real": t_real, "real_joints": t_real_joints, "person": t_person, "kernels_f3": t_kernels_f3,
     "frame_recording": t_frame_recording, "parsec": t_parsec, "parsec_tracked": t_parsec_tracked, "kernels": t_kernels, "frame_e2e": t_frame_e2e, "frame_e2e_loaded": t_frame_e2e_loaded, "cpu": t_cpu,
     "cluster_speed": t_cluster_speed, "cluster_accuracy": t_cluster_accuracy, "cluster_model": t_cluster_model,
-    "iou": t_iou, "people": t_people, "live": t_live,
+    "iou": t_iou, "people": t_people, "live": t_live, "live_real": t_live_real,
 }
 
 
