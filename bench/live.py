@@ -24,8 +24,8 @@ for speed on this take, not for accuracy.
 ``--recording DIR`` serves a real recording instead (a Pose2Sim folder with its markerless
 reference TRC): the frames its reference covers, at 1 / ``--scale`` of
 their size as a camera's substream would be, at the recording's frame rate. It has no
-empty scene, so the plates are learned with the person in them (the hull passes cut them
-out) and the person is found by the landmarks. Errors are over the 12 limb joints against
+empty scene, so the plates are learned with the person in them (the hull and model passes
+cut them out) and the person is found by the landmarks. Errors are over the 12 limb joints against
 the reference, as ``bench.real`` scores them; the files rows start from nothing, as
 ``swarmcap track`` does: every frame, then every N-th frame of the served sequence, N the
 input rate over the rate the live session held (what live tracking saw).
@@ -94,7 +94,6 @@ def from_files_every(take, config, reference: np.ndarray, every: int, ticks: int
     """The recording tracked from files as the live session saw it: every ``every``-th of
     ``ticks`` frames of the served sequence (its reference's frames, forwards then
     backwards), from nothing."""
-
     from swarmcap.live.played_take import frame_shown
     from swarmcap.live.start import window_take
     from swarmcap.track.whole_take import track_take
