@@ -328,7 +328,7 @@ def t_live(r: Results, prefix: str) -> str:
               f"{m['plate_seconds']:g} s of an empty scene, {m['seconds']:g} s tracked per row. Latency: capture "
               "time of a group's oldest frame to the pose sent. Targets: 25 fps held with at most 5 % dropped, "
               "latency at most 80 ms median and 150 ms p95. Files: the same take and settings through `track_take` "
-              "from its start joints, in the same run. The first two files' runs (MJPEG and RTSP, one after the other) "
+              "from its start joints, in the same run. The first two files' runs (MJPEG and RTSP) "
               "had no other work on the machine; the two cores were shared with other work during the others. RTSP: "
               "the same views as H.264 over RTP (`--protocol rtsp`, a 6 s lead-in: 1.2 s while the four streams "
               "open, then the 3 s of plates); "
