@@ -411,6 +411,8 @@ def test_live_streams_in_poses_out_and_a_stalled_camera_survived(live_take, tmp_
     assert np.median(fits) < 0.5, np.median(fits)
     # the stalled camera: reported, tracked without, taken back
     messages = [e["message"] for e in figures["events"]]
+    # (MJPEG declares no frame rate: it was measured over the plates' second)
+    assert any(m.startswith("the streams declare no frame rate: 25 fps measured") for m in messages), messages
     assert any("cam2 stalled" in m for m in messages) and any("cam2 is back" in m for m in messages), messages
     without = [info for _, info in got[stalled["at"]:] if info["missing"] == ["cam2"]]
     assert len(without) >= 15, "tracking went on with three views"
@@ -735,6 +737,32 @@ def test_a_stream_that_cannot_be_opened_says_why_and_is_retried(tmp_path):
     finally:
         cap.stop()
     assert not cap._thread.is_alive()
+
+
+def test_a_stream_that_declares_no_frame_rate_is_measured(live_take):
+    """MJPEG over HTTP declares no rate (FFmpeg guesses 25 whatever comes): a 50 fps
+    stream is measured as 50, and an RTSP stream's declared rate is taken as it is."""
+    from swarmcap.live.capture import CameraCapture, measured_rate
+    from swarmcap.live.mjpeg_server import MjpegServer
+    from swarmcap.live.rtsp_server import RtspServer
+
+    for server_class, scale in ((MjpegServer, None), (RtspServer, 2 / 3)):
+        server = server_class.from_take(live_take, scale=scale)
+        server.fps = 50.0
+        server.start()
+        caps = [CameraCapture(c.name, u, c.size, c.size).start() for c, u in zip(live_take.cameras, server.urls)]
+        try:
+            end = time.monotonic() + 10
+            while not all(c.received for c in caps) and time.monotonic() < end:
+                time.sleep(0.02)
+            declared = [c.fps for c in caps]
+            rate = measured_rate(caps, 1.5)
+        finally:
+            for c in caps:
+                c.stop()
+            server.close()
+        assert rate == 50.0, (server_class.__name__, rate)
+        assert declared == ([None] * 4 if server_class is MjpegServer else [50.0] * 4), declared
 
 
 def test_a_stream_that_drops_out_is_reopened_when_it_returns(live_take):

@@ -37,7 +37,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="TOML settings: the tracker's tables and [live], merged over the defaults")
     p.add_argument("--plate-seconds", type=float, dest="plate_seconds",
                    help="seconds at the start to learn the plates from (default 3)")
-    p.add_argument("--fps", type=float, help="the cameras' frame rate (default: as the first camera reports, else 25)")
+    p.add_argument("--fps", type=float, help="the cameras' frame rate (default: as the first camera declares it, else "
+                   "measured from the frames' arrivals)")
     p.add_argument("--osc", help="send each frame's joints as plain OSC to HOST:PORT")
     p.add_argument("--vmc", help="send the VMC protocol (Unity, VSeeFace, Blender VMC add-ons) to HOST:PORT "
                                  "(VMC's usual port: 39539)")

@@ -17,6 +17,7 @@ import os
 import threading
 import time
 from dataclasses import dataclass
+from typing import Sequence
 
 import cv2
 import numpy as np
@@ -32,6 +33,10 @@ READ_TIMEOUT_MS = 3000
 #: aspect ratio is refused (a downscaled stream of the same camera is accepted)
 ASPECT_TOLERANCE = 0.02
 STREAM_PREFIXES = ("rtsp://", "rtsps://", "rtmp://", "http://", "https://", "udp://", "tcp://", "srt://")
+
+#: frame rates (Hz) a rate measured from arrivals is taken as, when within RATE_TOLERANCE
+STANDARD_RATES = (10.0, 12.0, 15.0, 20.0, 24.0, 25.0, 30.0, 48.0, 50.0, 60.0, 90.0, 100.0, 120.0)
+RATE_TOLERANCE = 0.03
 
 #: states of a capture
 OPENING, LIVE, LOST, ENDED = "opening", "live", "lost", "ended"
@@ -197,3 +202,28 @@ class CameraCapture:
             self.state = LIVE
             self._publish(small, t)
         return True
+
+
+def measured_rate(captures, seconds: float = 1.5, settle_s: float = 0.5, wait=time.sleep,
+                  clock=time.monotonic) -> float | None:
+    """The cameras' frame rate (Hz) from the frames that arrive over ``seconds``, after
+    ``settle_s`` (a stream just opened may first deliver what it buffered while opening);
+    see ``arrival_rate``. ``wait(seconds)`` sleeps (a stop event's ``wait`` ends it early)."""
+    wait(settle_s)
+    counts, t0 = [c.received for c in captures], clock()
+    wait(seconds)
+    return arrival_rate(captures, counts, t0, clock)
+
+
+def arrival_rate(captures, counts: Sequence[int], since: float, clock=time.monotonic) -> float | None:
+    """The cameras' frame rate (Hz) from the frames that arrived since ``since`` (``clock``
+    seconds), when they had received ``counts``: the median over the cameras, taken as
+    the nearest of ``STANDARD_RATES`` when within ``RATE_TOLERANCE`` of it; None when
+    fewer than two frames came."""
+    dt = clock() - since
+    rates = [(c.received - n) / dt for c, n in zip(captures, counts) if c.received - n >= 2] if dt > 0 else []
+    if not rates:
+        return None
+    rate = float(np.median(rates))
+    near = min(STANDARD_RATES, key=lambda r: abs(r - rate))
+    return near if abs(near - rate) <= RATE_TOLERANCE * near else round(rate, 2)

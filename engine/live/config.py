@@ -11,8 +11,8 @@ from ..world.settings import check_keys
 class LiveConfig:
     """How ``swarmcap live`` captures, starts and sends.
 
-    fps: the cameras' frame rate (Hz); None takes it from the first camera that reports one
-    (a stream that reports none: 25). plate_seconds: seconds of the start from which the
+    fps: the cameras' frame rate (Hz); None takes it from the first camera that declares
+    one, else measures it from the frames' arrivals (MJPEG over HTTP declares none). plate_seconds: seconds of the start from which the
     plates are learned and the person found. stall_s: a camera with no new frame for this
     long is reported stalled and tracked without until it delivers again.
     reconnect_s: wait between attempts to reopen a stream that failed.

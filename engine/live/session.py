@@ -27,7 +27,7 @@ import numpy as np
 from ..track.config import TrackerConfig
 from ..world.body import Body
 from ..world.cameras import CameraGroup
-from .capture import ENDED, CameraCapture
+from .capture import ENDED, CameraCapture, arrival_rate
 from .config import LiveConfig, parse_endpoint
 from .grouping import Grouper
 from .missing_views import over_present_views, without_views
@@ -39,6 +39,8 @@ log = logging.getLogger(__name__)
 RECENT = 250
 #: longest wait for every camera's first frame at the start (s)
 FIRST_FRAME_TIMEOUT_S = 30.0
+#: the frame period's rate until it is measured, when no stream declares one
+PROVISIONAL_FPS = 25.0
 #: fewest views a frame is tracked with
 MIN_VIEWS = 2
 #: what ``[evidence] kind = "auto"`` means live
@@ -136,6 +138,7 @@ class LiveSession:
         self.record = None
         self.tracker = None
         self.fps = live.fps
+        self._measuring = False          # the rate is measured over the first plates
         self._grid = None
 
     # ------------------------------------------------------------ control (any thread)
@@ -192,7 +195,10 @@ class LiveSession:
             self._open_outputs()
             self._wait_first_frames()
             if self.fps is None:
-                self.fps = next((c.fps for c in self.captures if c.fps), None) or 25.0
+                self.fps = next((c.fps for c in self.captures if c.fps), None)
+            if self.fps is None:
+                # no stream declares its rate (MJPEG over HTTP): measured over the plates' seconds
+                self.fps, self._measuring = PROVISIONAL_FPS, True
             grouper = Grouper(self.captures, 1.0 / self.fps, self.live.stall_s, clock=self.clock)
             self._loop(grouper, duration_s, frames)
         finally:
@@ -214,10 +220,11 @@ class LiveSession:
                 raise OSError(f"no frames at the start: {why}")
             time.sleep(0.02)
 
-    def _collect(self, grouper: Grouper, count: int) -> list[list[np.ndarray]]:
-        """``count`` complete groups (groups missing a camera are skipped)."""
+    def _collect(self, grouper: Grouper, count: int, until: float | None = None) -> list[list[np.ndarray]]:
+        """``count`` complete groups, or those until ``until`` (``clock`` seconds) when given
+        (groups missing a camera are skipped)."""
         out = []
-        while len(out) < count and not self._stop.is_set():
+        while (len(out) < count if until is None else self.clock() < until) and not self._stop.is_set():
             g = grouper.next(timeout=1.0)
             self._events(grouper)
             if g is None or g.missing:
@@ -228,10 +235,21 @@ class LiveSession:
         return out
 
     def _learn(self, grouper: Grouper) -> None:
-        n = max(2, int(round(self.live.plate_seconds * self.fps)))
-        self._status("learning", f"learning the plates from the next {self.live.plate_seconds:g} s ({n} frames)")
-        window = self._collect(grouper, n)
-        if self._stop.is_set():
+        if self._measuring:
+            self._status("learning", f"learning the plates from the next {self.live.plate_seconds:g} s")
+            counts, since = [c.received for c in self.captures], self.clock()
+            window = self._collect(grouper, 0, until=since + self.live.plate_seconds)
+            rate = arrival_rate(self.captures, counts, since, self.clock)
+            if rate is not None:
+                self.fps, self._measuring = rate, False
+                grouper.period = 1.0 / rate
+                self._status("learning", f"the streams declare no frame rate: {rate:g} fps measured from their "
+                             "frames (--fps sets it)")
+        else:
+            n = max(2, int(round(self.live.plate_seconds * self.fps)))
+            self._status("learning", f"learning the plates from the next {self.live.plate_seconds:g} s ({n} frames)")
+            window = self._collect(grouper, n)
+        if self._stop.is_set() or len(window) < 2:
             return
         t = self.clock()
         path = self.out if self.out is not None else Path(".")

@@ -40,7 +40,9 @@ class StreamReader:
                 raise ValueError("no video in the stream")
             stream = self._container.streams.video[0]
             stream.codec_context.thread_count = 1
-            rate = stream.average_rate or stream.guessed_rate
+            # only a rate the stream declares: for MJPEG over HTTP FFmpeg guesses 25 fps,
+            # whatever the camera sends (the session measures the arrivals instead)
+            rate = stream.average_rate
             self._fps = float(rate) if rate else 0.0
             self._packets = self._container.demux(stream)
             self._frames = []
