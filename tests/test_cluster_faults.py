@@ -373,72 +373,71 @@ def test_a_peer_best_outside_the_joint_limits_is_dropped_and_counted():
         assert rx.stats.dropped["outside_limits"] == 1
 
 
-class FakeWorker:
-    """A worker in a thread that sets up every session and answers each frame with
-    ``answer(frame) -> (pose, fitness)``.
+#: a worker that sets up every session and answers frame t with poses[t % len(poses)] and
+#: a near-perfect fitness; it prints its endpoint, then serves until stdin closes, and
+#: prints the kinds of the messages it got at the end
+_LIAR = r"""
+import json, sys, threading
+import numpy as np, zmq
+from swarmcap.net.protocol import pack
+poses = [np.asarray(p, "<f8") for p in json.loads(sys.argv[1])]
+ctx = zmq.Context()
+sock = ctx.socket(zmq.ROUTER)
+sock.setsockopt(zmq.LINGER, 0)
+print(f"tcp://127.0.0.1:{sock.bind_to_random_port('tcp://127.0.0.1')}", flush=True)
+stop = threading.Event()
+threading.Thread(target=lambda: (sys.stdin.read(), stop.set()), daemon=True).start()
+status = {"state": "idle", "busy_session": "", "publish_port": 5999, "publish_host": "127.0.0.1", "public_key": None}
+owner, got = "", []
+while not stop.is_set():
+    if not sock.poll(50):
+        continue
+    ident, *frames = sock.recv_multipart()
+    h = json.loads(frames[0])
+    got.append(h["kind"])
+    if h["kind"] == "hello":
+        sock.send_multipart([ident, *pack("status", h["session"], {**status, "busy_session": owner})])
+    elif h["kind"] == "session":
+        owner = h["session"]
+        sock.send_multipart([ident, *pack("ready", owner, {"setup_ms": 1.0})])
+    elif h["kind"] == "heartbeat":
+        sock.send_multipart([ident, *pack("heartbeat", owner)])
+    elif h["kind"] == "frame":
+        sock.send_multipart([ident, *pack("result", owner, {
+            "frame": h["frame"], "attempt": h["attempt"], "swarm_ids": h["swarm_ids"], "fitness": 1e-6,
+            "init_fitness": [1e-6], "evaluations": 1, "ms": {"decode": 0.0, "optimise": 0.0},
+            "exchange": {"s": 0.0, "received": 0}}, [poses[h["frame"] % len(poses)]])])
+    elif h["kind"] == "end":
+        sock.send_multipart([ident, *pack("ended", owner, {"frames": 0})])
+        owner = ""
+print(json.dumps(got), flush=True)
+"""
 
-    Its socket is bound on a port of the system's choosing before ``__enter__`` returns:
-    a port picked first and bound later could be taken in between, even by the
-    coordinator's own reconnecting socket (a TCP self-connect on loopback).
+
+class FakeWorker:
+    """``_LIAR`` in a process of its own, answering frame t with ``poses[t % len(poses)]``.
+
+    A process, as the honest worker is: in a thread of the test's process, a fake worker
+    sometimes answered nothing for seconds after this file's earlier tests (a hello from
+    another context went unanswered for 10 s, in about 1 run in 10). ``received``: the
+    kinds of the messages it got, once it has ended.
     """
 
-    def __init__(self, answer):
-        self.answer = answer
-        self.endpoint = ""
-        self.error: BaseException | None = None
-        self._bound = threading.Event()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
+    def __init__(self, poses):
+        self.poses = [np.asarray(p, float).tolist() for p in poses]
+        self.received: list[str] = []
 
     def __enter__(self) -> "FakeWorker":
-        self._thread.start()
-        assert self._bound.wait(5.0), "the fake worker did not bind"
-        assert self.error is None, self.error
+        self.process = subprocess.Popen([sys.executable, "-c", _LIAR, json.dumps(self.poses)],
+                                        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        self.endpoint = self.process.stdout.readline().strip()
+        assert self.endpoint.startswith("tcp://"), f"the fake worker did not start: {self.endpoint!r}"
         return self
 
     def __exit__(self, *exc) -> None:
-        self._stop.set()
-        self._thread.join(5.0)
-        assert self.error is None, f"the fake worker failed: {self.error!r}"
-
-    def _run(self) -> None:
-        sock = zmq.Context.instance().socket(zmq.ROUTER)
-        sock.setsockopt(zmq.LINGER, 0)
-        try:
-            self.endpoint = f"tcp://127.0.0.1:{sock.bind_to_random_port('tcp://127.0.0.1')}"
-            self._bound.set()
-            self._serve(sock)
-        except BaseException as exc:          # noqa: BLE001 -- reported by __exit__
-            self.error = exc
-            self._bound.set()
-        finally:
-            sock.close(0)
-
-    def _serve(self, sock) -> None:
-        status = {"state": "idle", "busy_session": "", "publish_port": 5999, "publish_host": "127.0.0.1",
-                  "public_key": None}
-        owner = ""
-        while not self._stop.is_set():
-            if not sock.poll(50):
-                continue
-            ident, *frames = sock.recv_multipart()
-            h = json.loads(frames[0])
-            if h["kind"] == "hello":
-                sock.send_multipart([ident, *pack("status", h["session"], {**status, "busy_session": owner})])
-            elif h["kind"] == "session":
-                owner = h["session"]
-                sock.send_multipart([ident, *pack("ready", owner, {"setup_ms": 1.0})])
-            elif h["kind"] == "heartbeat":
-                sock.send_multipart([ident, *pack("heartbeat", owner)])
-            elif h["kind"] == "frame":
-                pose, fitness = self.answer(h["frame"])
-                sock.send_multipart([ident, *pack("result", owner, {
-                    "frame": h["frame"], "attempt": h["attempt"], "swarm_ids": h["swarm_ids"], "fitness": fitness,
-                    "init_fitness": [fitness], "evaluations": 1, "ms": {"decode": 0.0, "optimise": 0.0},
-                    "exchange": {"s": 0.0, "received": 0}}, [np.ascontiguousarray(pose, "<f8")])])
-            elif h["kind"] == "end":
-                sock.send_multipart([ident, *pack("ended", owner, {"frames": 0})])
-                owner = ""
+        out, _ = self.process.communicate("", timeout=10)
+        self.received = json.loads(out.strip().splitlines()[-1]) if out.strip() else []
+        assert self.process.returncode == 0, f"the fake worker failed (exit {self.process.returncode})"
 
 
 def test_the_coordinator_rescores_the_chosen_answer_and_drops_poses_outside_the_limits(take, worker):
@@ -448,14 +447,12 @@ def test_the_coordinator_rescores_the_chosen_answer_and_drops_poses_outside_the_
     outside = start.copy()
     outside[6] = LAYOUT.upper[6] + 0.5
 
-    def answer(frame):
-        return (outside, 1e-6) if frame % 2 else (start, 1e-6)
-
-    with FakeWorker(answer) as liar:
+    with FakeWorker([start, outside]) as liar:          # odd frames: outside the limits
         config = cluster_config(2, deadline_ms=1500.0)
         with make_tracker(take, config, remote=on_workers([worker.control, liar.endpoint])) as tracker:
             result = track_take(take, config, frames=4, tracker=tracker)
         summary = tracker.remote.summary()
+    assert "session" in liar.received, (liar.received, tracker.remote.unusable())
     assert all(f.best_worker == worker.control for f in tracker.remote.frames)
     assert summary["fitness_mismatches"] == 2 and summary["answers_outside_limits"] == 2, summary
     assert np.all(result.fitness > 1e-3)
