@@ -204,24 +204,26 @@ class CameraCapture:
         return True
 
 
-def measured_rate(captures, seconds: float = 1.5, settle_s: float = 0.5, wait=time.sleep,
-                  clock=time.monotonic) -> float | None:
+def measured_rate(captures, seconds: float = 1.5, settle_s: float = 0.5, wait=time.sleep) -> float | None:
     """The cameras' frame rate (Hz) from the frames that arrive over ``seconds``, after
     ``settle_s`` (a stream just opened may first deliver what it buffered while opening);
     see ``arrival_rate``. ``wait(seconds)`` sleeps (a stop event's ``wait`` ends it early)."""
     wait(settle_s)
-    counts, t0 = [c.received for c in captures], clock()
+    first = [c.latest() for c in captures]
     wait(seconds)
-    return arrival_rate(captures, counts, t0, clock)
+    return arrival_rate(captures, first)
 
 
-def arrival_rate(captures, counts: Sequence[int], since: float, clock=time.monotonic) -> float | None:
-    """The cameras' frame rate (Hz) from the frames that arrived since ``since`` (``clock``
-    seconds), when they had received ``counts``: the median over the cameras, taken as
-    the nearest of ``STANDARD_RATES`` when within ``RATE_TOLERANCE`` of it; None when
-    fewer than two frames came."""
-    dt = clock() - since
-    rates = [(c.received - n) / dt for c, n in zip(captures, counts) if c.received - n >= 2] if dt > 0 else []
+def arrival_rate(captures, first: Sequence["Frame | None"]) -> float | None:
+    """The cameras' frame rate (Hz) from their frames since ``first`` (each camera's newest
+    frame then): frames between the two newest over the time between their arrivals, the
+    median over the cameras, taken as the nearest of ``STANDARD_RATES`` when within
+    ``RATE_TOLERANCE`` of it; None when no camera had two frames."""
+    rates = []
+    for c, f0 in zip(captures, first):
+        f1 = c.latest()
+        if f0 is not None and f1 is not None and f1.seq - f0.seq >= 2 and f1.time > f0.time:
+            rates.append((f1.seq - f0.seq) / (f1.time - f0.time))
     if not rates:
         return None
     rate = float(np.median(rates))

@@ -237,9 +237,9 @@ class LiveSession:
     def _learn(self, grouper: Grouper) -> None:
         if self._measuring:
             self._status("learning", f"learning the plates from the next {self.live.plate_seconds:g} s")
-            counts, since = [c.received for c in self.captures], self.clock()
+            first, since = [c.latest() for c in self.captures], self.clock()
             window = self._collect(grouper, 0, until=since + self.live.plate_seconds)
-            rate = arrival_rate(self.captures, counts, since, self.clock)
+            rate = arrival_rate(self.captures, first)
             if rate is not None:
                 self.fps, self._measuring = rate, False
                 grouper.period = 1.0 / rate
