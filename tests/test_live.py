@@ -746,7 +746,7 @@ def test_a_stream_that_cannot_be_opened_says_why_and_is_retried(tmp_path):
 def test_a_stream_that_declares_no_frame_rate_is_measured(live_take):
     """MJPEG over HTTP declares no rate (FFmpeg guesses 25 whatever comes): a 50 fps
     stream is measured as 50, and an RTSP stream's declared rate is taken as it is."""
-    from swarmcap.live.capture import CameraCapture, measured_rate
+    from swarmcap.live.capture import CameraCapture, arrival_rate
     from swarmcap.live.mjpeg_server import MjpegServer
     from swarmcap.live.rtsp_server import RtspServer
 
@@ -760,7 +760,10 @@ def test_a_stream_that_declares_no_frame_rate_is_measured(live_take):
             while not all(c.received for c in caps) and time.monotonic() < end:
                 time.sleep(0.02)
             declared = [c.fps for c in caps]
-            rate = measured_rate(caps, 1.5)
+            time.sleep(0.5)                 # what a stream buffered while opening comes first
+            first = [c.latest() for c in caps]
+            time.sleep(1.5)
+            rate = arrival_rate(caps, first)
         finally:
             for c in caps:
                 c.stop()

@@ -204,16 +204,6 @@ class CameraCapture:
         return True
 
 
-def measured_rate(captures, seconds: float = 1.5, settle_s: float = 0.5, wait=time.sleep) -> float | None:
-    """The cameras' frame rate (Hz) from the frames that arrive over ``seconds``, after
-    ``settle_s`` (a stream just opened may first deliver what it buffered while opening);
-    see ``arrival_rate``. ``wait(seconds)`` sleeps (a stop event's ``wait`` ends it early)."""
-    wait(settle_s)
-    first = [c.latest() for c in captures]
-    wait(seconds)
-    return arrival_rate(captures, first)
-
-
 def arrival_rate(captures, first: Sequence["Frame | None"]) -> float | None:
     """The cameras' frame rate (Hz) from their frames since ``first`` (each camera's newest
     frame then): frames between the two newest over the time between their arrivals, the
