@@ -115,11 +115,6 @@ def test_programs_are_built_once_per_context():
     np.testing.assert_allclose(out[:, 15, 2], -L["thigh"], atol=1e-4)                  # knee_l height
 
 
-def test_device_summary():
-    info = ocl.device_summary(ocl.select_device("cpu"))
-    assert info["type"] == "cpu" and info["compute_units"] >= 1 and info["device"]
-
-
 def test_cpu_build_options_only_for_avx512_pocl_cpus():
     import platform
 
@@ -172,3 +167,31 @@ def test_avx512_variant_compiles_on_any_x86_pocl_cpu(extra):
     built = ocl.get_program(ctx, ("kinematics", "project", "raster"),
                             ("-cl-fast-relaxed-math", "-DSC_X86_AVX512", "-DSC_X86_VPOPCNT") + extra)
     assert "score" in built.kernels
+
+
+class _FakePlatform:
+    def __init__(self, name, version):
+        self.name, self.version = name, version
+
+
+class _FakeDevice:
+    def __init__(self, name, int_ptr):
+        self.name, self.int_ptr, self.type = name, int_ptr, ocl.cl.device_type.CPU
+
+
+def test_the_default_device_skips_a_pocl_whose_compiler_does_not_know_this_cpu(monkeypatch, caplog):
+    old = (_FakePlatform("Portable Computing Language", "PoCL 3.0-rc2 LLVM 14"), _FakeDevice("pthread-old", 1))
+    new = (_FakePlatform("Portable Computing Language", "PoCL 3.1 LLVM 15"), _FakeDevice("pthread-new", 2))
+    found = [(0, 0, *old), (1, 0, *new)]
+    why = {1: "error: unknown target CPU 'generic'", 2: ""}
+    monkeypatch.setattr(ocl, "compiler_failure", lambda d: why[d.int_ptr])
+    with caplog.at_level("INFO", logger="swarmcap.fitness.opencl"):
+        assert ocl._default_device(found) is new[1]
+    assert "unknown target CPU" in caplog.text and "pthread-new" in caplog.text
+    why[2] = "error: something else"
+    with pytest.raises(ocl.DeviceNotFound, match="(?s)unknown target CPU.*something else.*pocl-opencl-icd"):
+        ocl._default_device(found)
+
+
+def test_the_compiler_probe_passes_on_the_device_in_use():
+    assert ocl.compiler_failure(ocl.select_device()) == ""

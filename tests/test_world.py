@@ -275,3 +275,14 @@ def test_limb_errors_score_the_twelve_limb_joints_over_the_common_frames():
     np.testing.assert_allclose(e[0], [10.0 * JOINT_NAMES.index(n) for n in LIMB_JOINTS])
     with pytest.raises(ValueError, match=r"\(T, 15, 3\)"):
         limb_errors(est[:, :12], ref)
+
+
+def test_every_random_stream_has_a_tag_of_its_own_and_an_unknown_use_is_refused():
+    from swarmcap.world.random_streams import STREAMS, stream
+
+    assert len(set(STREAMS.values())) == len(STREAMS)
+    a, b = stream(3, 5, "swap_check").random(4), stream(3, 5, "start_heading").random(4)
+    assert not np.allclose(a, b)
+    np.testing.assert_array_equal(a, stream(3, 5, "swap_check").random(4))
+    with pytest.raises(ValueError, match="unknown random stream 'nope'"):
+        stream(0, 0, "nope")

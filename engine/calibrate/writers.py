@@ -23,7 +23,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..world.atomic import publish_permissions, write_text_atomic
+from ..world.atomic import current_umask, publish_permissions, write_text_atomic
 from ..world.calibration import calibration_toml
 from ..world.cameras import CameraGroup
 from ..world.qualisys import SUBPIXELS
@@ -77,17 +77,11 @@ def write_easymocap(group: CameraGroup, folder: Path) -> None:
                 os.replace(p, folder / p.name)
             work.rmdir()
         else:
-            os.chmod(work, 0o777 & ~_umask())
+            os.chmod(work, 0o777 & ~current_umask())
             os.replace(work, folder)
     except BaseException:
         shutil.rmtree(work, ignore_errors=True)
         raise
-
-
-def _umask() -> int:
-    m = os.umask(0)
-    os.umask(m)
-    return m
 
 
 def qualisys_text(group: CameraGroup) -> str:

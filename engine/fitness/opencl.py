@@ -1,7 +1,10 @@
 """OpenCL plumbing: device choice, contexts and a per-context program cache.
 
 ``select_device(spec)`` picks a device: ``None`` uses ``PYOPENCL_CTX`` when set, else
-PoCL's CPU device (else any CPU device, else the first device found); ``"cpu"`` /
+PoCL's CPU device (else any CPU device, else the first device found) whose compiler
+builds a one-line kernel: PoCL 3.0 from pip (LLVM 14) cannot compile for CPUs newer than
+its LLVM ("unknown target CPU 'generic'" on AMD Zen 5), and a system PoCL (Debian's
+``pocl-opencl-icd``) beside it is then taken instead, said in the log; ``"cpu"`` /
 ``"gpu"`` / ``"accelerator"`` pick by type; ``"P:D"`` picks platform P device D by
 index; any other string is a case-insensitive substring of ``"platform / device"``.
 A ``pyopencl.Device`` is used as given. Nothing matching raises ``DeviceNotFound``
@@ -87,6 +90,46 @@ def _is_pocl(plat) -> bool:
     return "portable computing language" in plat.name.lower() or "pocl" in plat.name.lower()
 
 
+_PROBE = "__kernel void swarmcap_probe(__global float *a) { a[get_global_id(0)] *= 2.0f; }"
+_probed: dict[int, str] = {}
+
+
+def compiler_failure(device: "cl.Device") -> str:
+    """Why ``device``'s OpenCL compiler cannot build a one-line kernel ("" when it can);
+    asked once per device and process."""
+    key = device.int_ptr
+    if key not in _probed:
+        try:
+            cl.Program(cl.Context([device]), _PROBE).build()
+            _probed[key] = ""
+        except cl.Error as exc:
+            lines = [ln.strip() for ln in str(exc).splitlines() if "error" in ln.lower() and ln.strip()]
+            _probed[key] = lines[-1] if lines else str(exc).strip() or type(exc).__name__
+    return _probed[key]
+
+
+def _default_device(found) -> "cl.Device":
+    """PoCL's CPU device, else any CPU device, else the first device, whose compiler works."""
+    order = []
+    for want in (lambda p, d: _is_pocl(p) and d.type & cl.device_type.CPU,
+                 lambda p, d: d.type & cl.device_type.CPU,
+                 lambda p, d: True):
+        order += [(p, d) for _, _, p, d in found if want(p, d) and all(d != o for _, o in order)]
+    refused = []
+    for plat, dev in order:
+        why = compiler_failure(dev)
+        if not why:
+            if refused:
+                log.info("OpenCL: using %s / %s (%s); %s", plat.name.strip(), dev.name.strip(),
+                         plat.version.strip(), "; ".join(refused))
+            return dev
+        refused.append(f"{plat.version.strip()} / {dev.name.strip()} cannot compile here: {why}")
+    raise DeviceNotFound("no OpenCL device here can compile a kernel:\n  " + "\n  ".join(refused) +
+                         "\nPoCL 3.0 from pip (LLVM 14) does not know CPUs newer than its LLVM (AMD Zen 5, "
+                         "for one); install a newer PoCL beside it, e.g. Debian's `apt install "
+                         "pocl-opencl-icd`, which swarmcap then uses")
+
+
 def select_device(spec=None) -> "cl.Device":
     """The OpenCL device for ``spec`` (see the module docstring)."""
     if isinstance(spec, cl.Device):
@@ -97,12 +140,7 @@ def select_device(spec=None) -> "cl.Device":
         if env:
             spec = env
         else:
-            for want in (lambda p, d: _is_pocl(p) and d.type & cl.device_type.CPU,
-                         lambda p, d: d.type & cl.device_type.CPU,
-                         lambda p, d: True):
-                for _, _, plat, dev in found:
-                    if want(plat, dev):
-                        return dev
+            return _default_device(found)
     if not isinstance(spec, str):
         raise TypeError(f"device must be None, a string or a pyopencl.Device, got {type(spec).__name__}")
     key = spec.strip().lower()
@@ -251,15 +289,3 @@ def cpu_build_options(device: "cl.Device", environ=os.environ, flags: set[str] |
     if "avx512_vpopcntdq" in flags:
         opts += ("-DSC_X86_VPOPCNT",)
     return opts
-
-
-def device_summary(device: "cl.Device") -> dict:
-    """Platform, device, driver version and compute units of ``device`` (for reports)."""
-    return {
-        "platform": device.platform.name.strip(),
-        "platform_version": device.platform.version.strip(),
-        "device": device.name.strip(),
-        "type": _type_name(device),
-        "driver": device.driver_version.strip(),
-        "compute_units": int(device.max_compute_units),
-    }

@@ -56,11 +56,11 @@ class InitConfig:
 
     voxel: float = 40.0
     min_volume: float = 20.0
-    headings: int = 24
-    hypotheses: int = 4
-    rounds: int = 3
-    particles: int = 300
-    iterations: int = 30
+    headings: int = 36
+    hypotheses: int = 8
+    rounds: int = 5
+    particles: int = 600
+    iterations: int = 40
     wide_sigma: tuple[float, float, float] = (120.0, 0.35, 0.45)
     rivals: int = 3
     rival_margin: float = 0.03

@@ -29,6 +29,7 @@ from ..vision.carving import VoxelGrid
 from ..vision.preprocess import Preprocessor
 from ..world.body import Body, default_body, fit_body
 from ..world.pose import JOINT_NAMES
+from ..world.random_streams import stream
 from ..world.take import Take, TakeError
 from .config import TrackerConfig
 
@@ -225,7 +226,7 @@ def _fit_widths(tracker, take: Take, config: TrackerConfig, poses: dict, body: B
     frames = sorted(poses)
     picks = [frames[i] for i in np.unique(np.linspace(0, len(frames) - 1, min(8, len(frames))).round().astype(int))]
     observations = [tracker.preprocessor.observe(take.images(f, scale=config.scale), take.masks(f)) for f in picks]
-    rng = np.random.default_rng([config.seed, 0, 93])
+    rng = stream(config.seed, 0, "width_fit")
     fit = fit_widths(tracker.fitness, tracker.frame_optimiser, observations, [poses[f] for f in picks], body,
                      config.sigma_array * 0.7, rng)
     tracker.set_body(fit.body)
@@ -266,7 +267,7 @@ def _facing_travel(tracker, take: Take, config: TrackerConfig, found, obs) -> tu
     ahead = [h for h in hypotheses if _angle_gap(h.pose[3], yaw) < np.pi / 4]
     turned = hypotheses[0].pose.copy()
     turned[3] = yaw
-    rng = np.random.default_rng([config.seed, 0, 92])
+    rng = stream(config.seed, 0, "start_heading")
     f0 = float(tracker.fitness.evaluate(obs, turned[None])[0])
     h, _ = refine_pose(tracker.fitness, tracker.search_optimiser, obs, turned, f0, init, rng, init.rounds)
     return ahead + [h], info

@@ -70,15 +70,6 @@ def save_state(path: str | os.PathLike, state: PeopleState, key: str, views: int
     write_bytes_atomic(path, buf.getvalue())
 
 
-def is_people_checkpoint(path: str | os.PathLike) -> bool:
-    """Whether the checkpoint at ``path`` is one of several people (False when unreadable)."""
-    try:
-        with np.load(path) as z:
-            return "people_state" in z.files
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
-        return False
-
-
 def load_state(path: str | os.PathLike, key: str) -> PeopleState | None:
     """The state saved at ``path``, None when there is none; ``ValueError`` naming the file
     when it is unreadable, of one person, or of other settings."""

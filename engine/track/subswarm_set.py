@@ -13,6 +13,8 @@ from typing import Any, Callable, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
+from ..world.random_streams import frame_stream
+
 
 @dataclass(frozen=True)
 class SetStep:
@@ -79,7 +81,7 @@ class LocalSubSwarms:
             self.optimiser.frame = int(frame)      # sub-swarms tag their exchanges with the frame index
         fitness = self.fitness
         result = self.optimiser.step(lambda poses: fitness.evaluate(observation, poses), center, self.sigma,
-                                     np.random.default_rng([self.seed, int(frame)]))
+                                     frame_stream(self.seed, frame))
         return SetStep(pose=np.asarray(result.best, dtype=np.float64), fitness=float(result.best_fitness),
                        evaluations=int(result.evaluations))
 

@@ -48,7 +48,7 @@ class EvidenceConfig:
     in between, its landmarks weighted by ``held_weight``.
     """
 
-    kind: str = "background"
+    kind: str = "auto"
     fusion: str = "restrict"
     threshold: float = 0.5
     grow_px: float = 24.0

@@ -70,7 +70,7 @@ class PreprocessConfig:
     min_blob: float = 2e-4
     canny_low: float = 40.0
     canny_high: float = 110.0
-    edge_band_px: float = 0.0
+    edge_band_px: float = 40.0
     gain: bool = True
     fill_holes: bool = False
     threads: int = 2

@@ -6,7 +6,8 @@ import tempfile
 from pathlib import Path
 
 
-def _umask() -> int:
+def current_umask() -> int:
+    """The process's umask (read by setting and restoring it)."""
     mask = os.umask(0)
     os.umask(mask)
     return mask
@@ -14,7 +15,7 @@ def _umask() -> int:
 
 def publish_permissions(path: str | os.PathLike) -> None:
     """Give a file made by ``mkstemp`` (mode 0600) the mode an ordinary new file gets (0666 less the umask)."""
-    os.chmod(path, 0o666 & ~_umask())
+    os.chmod(path, 0o666 & ~current_umask())
 
 
 def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:

@@ -54,15 +54,6 @@ def _child(elem: ET.Element, tag: str, source: str, cam: str) -> ET.Element:
     return child
 
 
-def is_qualisys(path: str | os.PathLike) -> bool:
-    """Whether a file looks like a Qualisys calibration (XML with a ``<calibration>`` root)."""
-    try:
-        head = Path(path).read_bytes()[:512].decode("ascii", errors="replace")
-    except OSError:
-        return False
-    return head.lstrip().startswith("<?xml") and "<calibration" in head
-
-
 def read_qualisys(path: str | os.PathLike) -> CameraGroup:
     """Cameras of a ``.qca.txt``, in camera order of the file; active cameras only."""
     path = Path(path)

@@ -1,0 +1,51 @@
+"""One source for every default: each settings dataclass built with no arguments equals the
+same table built from ``data/tracker.toml``, field by field, so that the public API
+(``swarmcap.Preprocessor(cameras)``, ``InitConfig()``) sees what the tracker and the command
+line see."""
+from dataclasses import fields
+
+import pytest
+
+from swarmcap.fitness.host import FitnessConfig
+from swarmcap.swarm import SwarmConfig
+from swarmcap.track import config as C
+
+
+def _classes():
+    classes = dict(C._section_classes())
+    classes["fitness"] = FitnessConfig
+    return classes
+
+
+@pytest.mark.parametrize("table", sorted(_classes()))
+def test_a_settings_dataclass_default_equals_tracker_toml(table):
+    cls = _classes()[table]
+    from_toml = getattr(C.TrackerConfig(), table)
+    plain = cls()
+    if table == "fitness":     # w3 is [evidence] w3 where landmarks are used (TrackerConfig.__post_init__)
+        from dataclasses import replace
+        plain = replace(plain, w3=from_toml.w3)
+    differ = [f"{f.name}: {getattr(plain, f.name)!r} in the dataclass, {getattr(from_toml, f.name)!r} "
+              f"from tracker.toml" for f in fields(cls) if getattr(plain, f.name) != getattr(from_toml, f.name)]
+    assert not differ, f"[{table}] " + "; ".join(differ)
+
+
+def test_swarm_defaults_equal_tracker_toml():
+    plain = SwarmConfig()
+    from_toml = C.TrackerConfig().swarm_config()
+    differ = [f.name for f in fields(SwarmConfig) if getattr(plain, f.name) != getattr(from_toml, f.name)]
+    assert not differ, f"SwarmConfig defaults differ from tracker.toml in {differ}"
+
+
+def test_the_check_sees_a_disagreeing_default(monkeypatch):
+    """A default changed in tracker.toml alone is caught."""
+    real = C._defaults
+
+    def changed():
+        d = real()
+        d["init"] = {**d.get("init", {}), "headings": 7}
+        return d
+
+    monkeypatch.setattr(C, "_defaults", changed)
+    with pytest.raises(AssertionError, match="headings"):
+        test_a_settings_dataclass_default_equals_tracker_toml("init")
