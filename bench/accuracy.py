@@ -103,11 +103,11 @@ def append_row(path: Path, row: dict) -> None:
 def run_take(name: str, args, base, done: dict, results: Path, code: str, commit: str | None) -> list[dict]:
     """Run the missing (algorithm, budget, seed) jobs of one take with settings ``base`` and
     the code of digest ``code``; returns the take's rows (stored or new) that were asked for."""
-    from swarmcap.track.metrics import joint_errors, summarize
+    from swarmcap.evaluate.metrics import joint_errors, summarize
     from swarmcap.world.pose import JOINT_NAMES
     from swarmcap.lab.standard_takes import standard_take
     from swarmcap.world.take import load_take
-    from swarmcap.track.whole_take import ground_truth_errors, make_tracker, start_joints
+    from swarmcap.runs.whole_take import ground_truth_errors, make_tracker, start_joints
 
     folder = standard_take(name, args.cache, progress=not args.quiet)
     take = load_take(folder)

@@ -72,7 +72,7 @@ def _config(particles, iterations, swarms, seed=0, deadline_ms=30000.0, **cluste
 def run_speed(take, endpoints, args) -> list[dict]:
     """Every configuration runs ``--rounds`` blocks of ``--frames`` frames, the blocks of all
     configurations interleaved, so that the load of a shared machine falls on all alike."""
-    from swarmcap.track.whole_take import make_tracker, start_joints
+    from swarmcap.runs.whole_take import make_tracker, start_joints
 
     frames = args.frames + args.warmup
     images = [take.images(i % take.frame_count) for i in range(frames)]
@@ -149,7 +149,7 @@ def run_pair(take, pool, args) -> dict:
     each), frame by frame in turn, so that both see the same load of a shared machine.
     Besides wall time, each worker's CPU time per frame: with a core of its own, a frame
     takes at least its busiest worker's CPU time, whatever else runs on the machine."""
-    from swarmcap.track.whole_take import make_tracker, start_joints
+    from swarmcap.runs.whole_take import make_tracker, start_joints
 
     endpoints = [w.control for w in pool.workers]
     pids = [w.pid for w in pool.workers[:3]]
@@ -239,7 +239,7 @@ def run_ping(count: int = 2000, interval_s: float = 0.002) -> dict:
 # ---------------------------------------------------------------- bytes
 def run_bytes(take, frames: int = 5) -> dict:
     from swarmcap.net import compact
-    from swarmcap.track.whole_take import take_body
+    from swarmcap.runs.whole_take import take_body
     from swarmcap.vision.preprocess import Preprocessor
 
     config = _config(300, 20, 8)
@@ -278,7 +278,7 @@ def run_bytes(take, frames: int = 5) -> dict:
 
 # ---------------------------------------------------------------- accuracy (Table 4) and kill
 def _track(take, config, endpoints, on_frame=None):
-    from swarmcap.track.whole_take import make_tracker, track_take
+    from swarmcap.runs.whole_take import make_tracker, track_take
 
     tracker = make_tracker(take, config, remote=on_workers(endpoints))
     try:

@@ -47,7 +47,7 @@ def run(repeats: int = 9) -> dict:
     import cv2
 
     from swarmcap.fitness.host import Fitness
-    from swarmcap.lab.scenes import corner_cameras, model_observation, perturbed_poses
+    from swarmcap.lab.model_scenes import corner_cameras, model_observation, perturbed_poses
     from swarmcap.swarm import make_optimiser
     from swarmcap.track.config import TrackerConfig
     from swarmcap.vision.preprocess import PreprocessConfig, Preprocessor

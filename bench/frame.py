@@ -187,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
     from swarmcap.track.config import TrackerConfig
     from swarmcap.lab.standard_takes import standard_take
     from swarmcap.world.take import load_take
-    from swarmcap.track.whole_take import make_tracker, start_joints
+    from swarmcap.runs.whole_take import make_tracker, start_joints
 
     p = argparse.ArgumentParser(prog="python -m swarmcap.bench.frame", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)

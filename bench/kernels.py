@@ -56,7 +56,7 @@ def run(hypotheses: int = 6000, repeats: int = 15, warmup: int = 3, device=None,
     from swarmcap.vision.keypoints import KEYPOINTS
     from swarmcap.world.kinematics import forward_kinematics, rest_pose
     from swarmcap.world.pose import JOINT_INDEX
-    from swarmcap.lab.scenes import corner_cameras, model_observation, perturbed_poses
+    from swarmcap.lab.model_scenes import corner_cameras, model_observation, perturbed_poses
 
     body = default_body()
     cams = corner_cameras(*FULL_SIZE)

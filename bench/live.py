@@ -5,7 +5,7 @@ same take tracked from files in the same run.
     python -m swarmcap.bench.live --json bench/results/live.json
 
 The take (CMU 02_01 diagonal, 480x270 JPEG views) is served by
-``python -m swarmcap.live.mjpeg_server`` in a process of its own (as cameras are outside
+``python -m swarmcap.lab.serve_take`` in a process of its own (as cameras are outside
 the tracker's process): its empty-scene plates for ``--lead-in`` seconds, then the take,
 forwards then backwards (so the motion has no jump), every camera on one clock. ``swarmcap live`` learns the plates from its first
 ``--plate-seconds``, finds the person when they appear and tracks for ``--seconds``, once
@@ -62,8 +62,8 @@ def _config(args, evidence: str):
 def _errors(take, frames: np.ndarray, joints: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
     """Mean joint error per frame (mm): against the take's ground truth, or over the limb
     joints against ``reference (T, 15, 3)`` at ``frames``."""
-    from swarmcap.track.metrics import limb_errors
-    from swarmcap.track.whole_take import ground_truth_errors
+    from swarmcap.evaluate.metrics import limb_errors
+    from swarmcap.runs.whole_take import ground_truth_errors
 
     if reference is None:
         return ground_truth_errors(take, frames, joints)
@@ -78,7 +78,7 @@ def _stat(x, q):
 
 
 def from_files(take, config, frames: int | None = None, reference: np.ndarray | None = None) -> dict:
-    from swarmcap.track.whole_take import track_take
+    from swarmcap.runs.whole_take import track_take
 
     r = track_take(take, config, frames=frames, pipeline=True)
     wall = r.wall_ms[1:]               # the first frame's includes the start
@@ -94,9 +94,9 @@ def from_files_every(take, config, reference: np.ndarray, every: int, ticks: int
     """The recording tracked from files as the live session saw it: every ``every``-th of
     ``ticks`` frames of the served sequence (its reference's frames, forwards then
     backwards), from nothing."""
-    from swarmcap.live.played_take import frame_shown
+    from swarmcap.lab.played_take import frame_shown
     from swarmcap.live.start import window_take
-    from swarmcap.track.whole_take import track_take
+    from swarmcap.runs.whole_take import track_take
 
     shown = np.array([frame_shown(k, len(reference), True) for k in range(0, ticks, every)])
     with tempfile.TemporaryDirectory() as tmp:
@@ -113,12 +113,12 @@ def from_files_every(take, config, reference: np.ndarray, every: int, ticks: int
 def live(take, config, args, reference: np.ndarray | None = None) -> dict:
     from swarmcap.live.config import LiveConfig
     from swarmcap.live.session import LiveSession
-    from swarmcap.track.whole_take import take_body
+    from swarmcap.runs.whole_take import take_body
 
     served = ["--lead-in", str(args.lead_in)]
     if reference is not None:          # a recording: its reference's frames, no empty scene, a substream
         served = ["--frames", str(len(reference)), "--scale", f"{1.0 / args.scale:g}"]
-    server = subprocess.Popen([sys.executable, "-m", "swarmcap.live.mjpeg_server", str(take.path), *served,
+    server = subprocess.Popen([sys.executable, "-m", "swarmcap.lab.serve_take", str(take.path), *served,
                                "--bounce", *(["--rtsp"] if args.protocol == "rtsp" else [])],
                               stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                               text=True)
@@ -135,7 +135,7 @@ def live(take, config, args, reference: np.ndarray | None = None) -> dict:
         server.stdin.close()
         server.wait(10)
     ticks = np.array([round((info["captured"] - hello["t0"]) * hello["fps"]) for _, info in got])
-    from swarmcap.live.mjpeg_server import frame_shown
+    from swarmcap.lab.mjpeg_server import frame_shown
 
     joints = np.array([est.joints for est, _ in got])
 

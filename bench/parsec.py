@@ -33,7 +33,7 @@ from .common import metadata, print_table, write_json
 
 
 def _inside(cameras, masks, joints) -> dict:
-    from swarmcap.track.metrics import limb_points_inside
+    from swarmcap.evaluate.metrics import limb_points_inside
 
     f = limb_points_inside(cameras, masks, joints)     # (V, S)
     per_view = f.mean(axis=1)

@@ -9,7 +9,7 @@ across the path and passes in front of person 0 in two views, person 2 stands be
 path moving the arms. For each take and seed:
 
 - every person's mean joint error and worst frame, tracked together
-  (``swarmcap.track.people_run.track_people``, each started from their ``init.csv``);
+  (``swarmcap.runs.people_take.track_people``, each started from their ``init.csv``);
 - the identity swaps (tracks matched to the true people per frame);
 - each person's error **alone**: the same scene rendered with that person only
   (``make_take(alone=k)``: same placement, textures and noise), tracked by the
@@ -73,7 +73,7 @@ def _config(seed: int, count: int = 0):
 
 
 def together(name: str, cache: Path, seed: int, count: int = 0) -> dict:
-    from swarmcap.track.people_run import track_people
+    from swarmcap.runs.people_take import track_people
     from swarmcap.world.take import load_take
 
     take = load_take(render(name, cache))
@@ -93,7 +93,7 @@ def together(name: str, cache: Path, seed: int, count: int = 0) -> dict:
 
 def alone(name: str, cache: Path, k: int, seed: int) -> dict:
     from swarmcap.track.config import TrackerConfig
-    from swarmcap.track.whole_take import track_take
+    from swarmcap.runs.whole_take import track_take
     from swarmcap.world.take import load_take
 
     take = load_take(render(name, cache, alone=k))

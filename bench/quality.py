@@ -49,7 +49,7 @@ def lab_take(name: str, root: Path, frames: int | None) -> Path:
 
 
 def longest_run(flags: np.ndarray) -> int:
-    from ..track.quality import runs
+    from ..evaluate.quality import runs
 
     r = runs(flags, 1)
     return max((b - a + 1 for a, b in r), default=0)
@@ -90,7 +90,7 @@ def figures(result, cameras: list[str]) -> dict:
 
 def run_lab(name: str, root: Path, frames: int | None) -> dict:
     from ..track.config import TrackerConfig
-    from ..track.whole_take import track_take
+    from ..runs.whole_take import track_take
     from ..world.take import load_take
 
     take = load_take(lab_take(name, root, frames))
@@ -104,7 +104,7 @@ def run_lab(name: str, root: Path, frames: int | None) -> dict:
 
 def run_real(out: Path, frames: int | None) -> dict:
     from ..track.config import TrackerConfig
-    from ..track.whole_take import TrackRun
+    from ..runs.whole_take import TrackRun
     from ..world.recordings import bundled_recording
     from ..world.take import load_take
 

@@ -46,11 +46,11 @@ from .common import metadata, print_table, write_json
 
 #: What was chosen on this recording by scoring against the reference (frames 0-49).
 TUNED_ON = ("[init] headings, hypotheses and rounds (raised after scoring against the reference)",
-            "the width-fit grid (swarmcap.track.shape.GRID)")
+            "the width-fit grid (swarmcap.start.shape.GRID)")
 TUNED_LINE = "tuned on this trial (frames 0-49 of the reference): " + "; ".join(TUNED_ON)
 
-from swarmcap.track.metrics import LIMB_JOINTS as LIMBS  # noqa: E402
-from swarmcap.track.metrics import limb_errors  # noqa: E402
+from swarmcap.evaluate.metrics import LIMB_JOINTS as LIMBS  # noqa: E402
+from swarmcap.evaluate.metrics import limb_errors  # noqa: E402
 
 
 def _swarmcap(*args: str) -> tuple[float, subprocess.CompletedProcess]:
@@ -68,7 +68,7 @@ def decode_ms(take) -> float:
 
 def score(run: Path, reference: np.ndarray, fps: float) -> dict:
     """Errors of a run's poses against the reference ``(T, 15, 3)`` over the limb joints."""
-    from swarmcap.track.smoothing import Smoothing, smooth_poses
+    from swarmcap.world.smoothing import Smoothing, smooth_poses
     from swarmcap.world.body import load_body
     from swarmcap.world.joints_csv import read_joints_csv
     from swarmcap.world.kinematics import forward_kinematics
@@ -132,7 +132,7 @@ def fitness_gap(take, reference: np.ndarray, run: Path, config, every: int = 4) 
     the run's own plates and body and its settings ``config`` (a ``TrackerConfig``). If the tracked pose scores lower on a frame, the search
     found the fitness minimum there, and the distance to the reference comes from the
     observation and the model, not from the optimiser."""
-    from swarmcap.track.whole_take import read_start
+    from swarmcap.runs.whole_take import read_start
     from swarmcap.world.ik import inverse_kinematics
     from swarmcap.world.kinematics import forward_kinematics
 

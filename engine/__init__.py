@@ -9,9 +9,9 @@ from .world.take import load_take, Take, TakeError
 from .vision.observation import Observation
 from .track.config import TrackerConfig
 from .track.tracker import Tracker, FrameEstimate
-from .track.whole_take import track_take, TrackResult
+from .runs.whole_take import track_take, TrackResult
 from .track.people_tracker import PeopleTracker
-from .track.people_run import track_people, PeopleResult
+from .runs.people_take import track_people, PeopleResult
 from .swarm import make_optimiser, SwarmConfig
 from .mocap import load_motion, Motion
 from .mocap.retarget import retarget

@@ -1,4 +1,4 @@
-"""Sub-swarms on several processes or machines (stage 3 over the network).
+"""Sub-swarms on several processes or machines (the optimisers over the network).
 
 Takes: a coordinator's sessions and frames. Gives: each frame's best from sub-swarms on
 worker daemons that share their bests as they go.

@@ -21,7 +21,7 @@ from contextlib import ExitStack
 from typing import Sequence
 
 from ..track.tracker import Tracker
-from ..track.whole_take import TrackResult, TrackRun
+from ..runs.whole_take import TrackResult, TrackRun
 from ..world.atomic import write_text_atomic
 from .coordinator import ClusterError, on_workers, probe
 
@@ -52,7 +52,7 @@ def track_on_workers(run: TrackRun, workers: Sequence[str] = (), local_workers: 
     """Run (or resume) ``run`` on ``workers`` plus ``local_workers`` daemons started here
     (each with ``worker_threads`` PoCL threads); returns the result and the cluster counters.
     A whole take always sends observations (computed ahead on this machine, see
-    ``swarmcap.track.stream``); ``send = "images"`` is for ``Tracker.step(images)``."""
+    ``swarmcap.runs.stream``); ``send = "images"`` is for ``Tracker.step(images)``."""
     from .local import LocalWorkers
 
     if run.config.cluster.send != "observation":

@@ -151,7 +151,7 @@ def test_options_come_from_the_swarm_table(tmp_path):
 
 
 def test_the_iterations_run_are_stated_where_loop_adds_one():
-    from swarmcap.track.whole_take import _optimisation_counts
+    from swarmcap.runs.whole_take import _optimisation_counts
 
     config = TrackerConfig().with_(particles=50, iterations=5)
     assert _optimisation_counts(config) == {"iterations_run": 5, "evaluations_per_frame": 300}

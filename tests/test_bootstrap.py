@@ -17,9 +17,9 @@ from swarmcap.app.cli import main as cli_main
 from swarmcap.lab import make_take
 from swarmcap.mocap import bundled
 from swarmcap.mocap.keypoints import read_keypoints
-from swarmcap.track.auto_init import InitConfig, mirrored
-from swarmcap.track.bootstrap import prepare
-from swarmcap.track.metrics import limb_errors
+from swarmcap.start.auto_init import InitConfig, mirrored
+from swarmcap.runs.prepare import prepare
+from swarmcap.evaluate.metrics import limb_errors
 from swarmcap.track.recovery import FitMonitor, RecoveryConfig, swapped
 from swarmcap.vision.evidence import EvidenceConfig
 from swarmcap.vision.background import BackgroundConfig, RecordingBackground
@@ -93,7 +93,7 @@ def test_model_masking_removes_the_ghost_of_a_person_who_stays(walk):
     plain median keeps them there, and so do plates masked by the visual hull (subtracted
     from that ghost, the staying person is invisible); masking by the body model at each
     sample's pose shows the empty scene, and the pixels no sample showed free are reported."""
-    from swarmcap.track.bootstrap import _margin, hull_plates, model_covered
+    from swarmcap.runs.prepare import _margin, hull_plates, model_covered
 
     take = load_take(walk)
     config = TrackerConfig(**SMALL).with_(background=BackgroundConfig(hull_passes=1, hull_voxel=100))
@@ -204,9 +204,9 @@ def test_no_start_finds_the_person_and_tracks(walk, tmp_path):
 def test_front_and_back_are_told_apart_over_the_first_frames(walk, tmp_path):
     """The correct start and the same person turned around are both given as hypotheses;
     tracking over the first frames prefers the correct one."""
-    from swarmcap.track.auto_init import Hypothesis
-    from swarmcap.track.bootstrap import resolve
-    from swarmcap.track.whole_take import make_tracker, start_joints
+    from swarmcap.start.auto_init import Hypothesis
+    from swarmcap.runs.prepare import resolve
+    from swarmcap.runs.whole_take import make_tracker, start_joints
 
     take = load_take(walk)
     tracker = make_tracker(take, TrackerConfig(**SMALL))
@@ -234,7 +234,7 @@ def test_monitor_flags_a_jump_not_the_noise():
 
 
 def test_a_lost_tracker_is_re_initialised(walk):
-    from swarmcap.track.whole_take import make_tracker, start_joints
+    from swarmcap.runs.whole_take import make_tracker, start_joints
 
     take = load_take(walk)
     truth = take.ground_truth.as_model_joints()
@@ -282,7 +282,7 @@ def test_legs_swapped_left_for_right_are_swapped_back(walk, swaps):
     """A walker's legs put on the wrong sides mid-take cost the fit too little for the
     monitor (its search is off here); the swap check puts them back in that frame, and
     without it that frame's estimate keeps them swapped."""
-    from swarmcap.track.whole_take import make_tracker, start_joints
+    from swarmcap.runs.whole_take import make_tracker, start_joints
 
     take = load_take(walk)
     truth = take.ground_truth.as_model_joints()
@@ -337,7 +337,7 @@ def test_real_trial_from_the_reference_start(tmp_path):
 def test_real_trial_resumes_with_its_saved_start(tmp_path, monkeypatch):
     """A run killed after two frames goes on from its checkpoint with the plates and start
     it saved (they are not learned again), and ends with the poses of an uninterrupted run."""
-    import swarmcap.track.whole_take as whole
+    import swarmcap.runs.whole_take as whole
 
     cfg = tmp_path / "fast.toml"
     cfg.write_text("[tracker]\nparticles = 60\niterations = 4\n[background]\nsamples = 8\nhull_passes = 1\n"
@@ -380,8 +380,8 @@ def test_real_trial_resumes_with_its_saved_start(tmp_path, monkeypatch):
 def test_widths_are_fitted_to_silhouettes_of_a_known_body():
     """Silhouettes of the cone model itself with narrow shoulders and hips: starting from the
     default widths, the fit comes most of the way to the true ones."""
-    from swarmcap.lab.scenes import corner_cameras, model_observation
-    from swarmcap.track.shape import fit_widths
+    from swarmcap.lab.model_scenes import corner_cameras, model_observation
+    from swarmcap.start.shape import fit_widths
     from swarmcap.world.kinematics import rest_pose
 
     cams = corner_cameras(640, 360)

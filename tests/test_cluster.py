@@ -21,7 +21,7 @@ from swarmcap import TrackerConfig
 from swarmcap.net.local import start_worker, start_workers, stop_worker
 from swarmcap.net.protocol import TO_COORDINATOR, pack, unpack
 from swarmcap.net.coordinator import ClusterError, assign, on_workers
-from swarmcap.track.whole_take import make_tracker, track_take
+from swarmcap.runs.whole_take import make_tracker, track_take
 
 FAST = dict(algorithm="rapso", particles=120, iterations=8, scale=1.0, seed=2)
 
@@ -200,7 +200,7 @@ def test_a_dead_coordinator_loses_its_session_and_the_worker_serves_the_next(tmp
         import time
         from dataclasses import replace
         from swarmcap import TrackerConfig, default_body
-        from swarmcap.lab.scenes import corner_cameras
+        from swarmcap.lab.model_scenes import corner_cameras
         from swarmcap.net.coordinator import Coordinator
         base = TrackerConfig(particles=40, iterations=2, scale=1.0)
         config = base.with_(cluster=replace(base.cluster, heartbeat_s=0.2, timeout_s=1.0))
@@ -318,7 +318,7 @@ def test_plain_tcp_beyond_loopback_needs_insecure():
     assert worker_main(["--bind", "tcp://0.0.0.0:0"]) == 2
     with pytest.raises(ValueError, match="--insecure"):
         from swarmcap.net.coordinator import Coordinator
-        from swarmcap.lab.scenes import corner_cameras
+        from swarmcap.lab.model_scenes import corner_cameras
         from swarmcap import default_body
 
         Coordinator(["tcp://10.9.8.7:5601"], corner_cameras(480, 270), default_body(), TrackerConfig())

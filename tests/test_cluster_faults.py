@@ -19,13 +19,13 @@ import pytest
 import zmq
 
 from swarmcap import TrackerConfig, default_body
-from swarmcap.lab.scenes import corner_cameras
+from swarmcap.lab.model_scenes import corner_cameras
 from swarmcap.net import compact
 from swarmcap.net.coordinator import ClusterError, Coordinator, on_workers, session_fields
 from swarmcap.net.local import start_worker, stop_worker
 from swarmcap.net.protocol import TO_COORDINATOR, pack, unpack
 from swarmcap.net.security import ClientKeys, KeyFileError, NodeKeys, make_keys
-from swarmcap.track.whole_take import make_tracker, track_take
+from swarmcap.runs.whole_take import make_tracker, track_take
 from swarmcap.world.pose import LAYOUT
 
 FAST = dict(algorithm="rapso", particles=60, iterations=3, scale=1.0, seed=2)

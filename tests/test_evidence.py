@@ -148,7 +148,7 @@ def test_observation_gets_fused_masks_and_keypoints(real, evidence):
 
 def test_start_from_the_landmarks_of_the_real_trial(real):
     """From frame 0 alone: the person placed, sized and turned as the reference says."""
-    from swarmcap.track.landmark_start import landmark_start
+    from swarmcap.start.landmark_start import landmark_start
     from swarmcap.track.tracker import Tracker
     from swarmcap.vision.background import RecordingBackground
 
@@ -172,7 +172,7 @@ def test_start_from_the_landmarks_of_the_real_trial(real):
 
 
 def test_poor_fit_reads_the_silhouette_part_of_f():
-    from swarmcap.track.quality import silhouette_fitness, uncertain_start
+    from swarmcap.evaluate.quality import silhouette_fitness, uncertain_start
 
     f1f2 = np.array([0.70, 0.60, 0.50])                        # 1 - f(x) without landmarks
     agreement = np.array([[0.5, 0.5, np.nan, 0.5], [0.8, 0.6, 0.7, np.nan], [np.nan] * 4])

@@ -243,7 +243,7 @@ def test_smoothing_of_an_export(tmp_path):
     run_dir = write_run(tmp_path / "run", poses=noisy)
     truth = write_run(tmp_path / "truth", poses=poses)
     raw, smooth = load_run(run_dir).processed(), load_run(run_dir).processed(
-        __import__("swarmcap.track.smoothing", fromlist=["Smoothing"]).Smoothing.parse("butterworth:4"))
+        __import__("swarmcap.world.smoothing", fromlist=["Smoothing"]).Smoothing.parse("butterworth:4"))
     want = csv_joints(truth)
     e_raw = np.linalg.norm(raw.joints - want, axis=2)[5:-5].mean()
     e_smooth = np.linalg.norm(smooth.joints - want, axis=2)[5:-5].mean()

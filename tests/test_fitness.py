@@ -5,7 +5,7 @@ import cv2
 import numpy as np
 import pytest
 
-from swarmcap.lab.scenes import corner_cameras
+from swarmcap.lab.model_scenes import corner_cameras
 from swarmcap.world.body import default_body
 from swarmcap.world.cameras import CameraGroup
 from swarmcap.fitness.host import Fitness, FitnessConfig, FitnessTerms
@@ -315,10 +315,10 @@ def test_portable_build_from_a_fresh_kernel_cache(tmp_path):
     import sys
 
     code = ("import numpy as np\n"
-            "from swarmcap.lab.scenes import corner_cameras\n"
+            "from swarmcap.lab.model_scenes import corner_cameras\n"
             "from swarmcap.fitness import Fitness\n"
             "from swarmcap.world.kinematics import rest_pose\n"
-            "from swarmcap.lab.scenes import model_observation\n"
+            "from swarmcap.lab.model_scenes import model_observation\n"
             "cams = corner_cameras(320, 180)\n"
             "fit = Fitness(cams, build_options=('-DSC_PORTABLE',))\n"
             "obs = model_observation(cams, 0.5, rest_pose(fit.body), fit.body)\n"

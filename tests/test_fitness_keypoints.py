@@ -7,7 +7,7 @@ import pytest
 
 from swarmcap.fitness.host import Fitness, FitnessConfig
 from swarmcap.fitness.oracle import oracle_terms, render_silhouettes
-from swarmcap.lab.scenes import corner_cameras
+from swarmcap.lab.model_scenes import corner_cameras
 from swarmcap.vision.keypoints import (KEYPOINTS, KeypointMap, joint_sphere, keypoint_targets, load_keypoint_map)
 from swarmcap.vision.observation import Observation
 from swarmcap.world.body import default_body

@@ -10,7 +10,7 @@ from swarmcap.lab import make_take
 from swarmcap.mocap import bundled
 from swarmcap.world.pose import LAYOUT
 from swarmcap.vision.preprocess import Preprocessor
-from swarmcap.track.whole_take import take_body
+from swarmcap.runs.whole_take import take_body
 
 SIGMA = np.r_[[60.0, 60.0, 30.0], np.full(LAYOUT.size - 3, 0.12)]
 

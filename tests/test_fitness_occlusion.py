@@ -9,7 +9,7 @@ import pytest
 
 from swarmcap.fitness.host import Fitness, FitnessConfig
 from swarmcap.fitness.oracle import oracle_terms, render_silhouettes
-from swarmcap.lab.scenes import corner_cameras
+from swarmcap.lab.model_scenes import corner_cameras
 from swarmcap.track.config import TrackerConfig
 from swarmcap.vision.observation import Observation, pack_bits
 from swarmcap.world.body import default_body

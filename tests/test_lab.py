@@ -11,7 +11,7 @@ import pytest
 
 from swarmcap.lab import layout
 from swarmcap.lab.subject import PRESETS, build_subject, make_subject
-from swarmcap.lab.synth import fill_gaps, main, make_take, prepare_lab
+from swarmcap.lab.synth import fill_gaps_linearly, main, make_take, prepare_lab
 from swarmcap.mocap import bundled, load_motion
 from swarmcap.world.pose import JOINT_INDEX, JOINT_NAMES
 from swarmcap.world.take import load_take
@@ -132,7 +132,7 @@ def test_paths_follow_camera_axis_and_room_diagonal(source):
         assert abs(np.linalg.norm(placed[3, 0] - placed[3, 8]) - d0) < 1e-6 or np.isnan(d0)
     # the whole walk is in every camera's image for both paths
     for placed in (straight, diagonal):
-        pts = fill_gaps(placed).reshape(-1, 3)
+        pts = fill_gaps_linearly(placed).reshape(-1, 3)
         uv = cams.project(pts)
         assert np.all((uv[..., 0] > 0) & (uv[..., 0] < 1920) & (uv[..., 1] > 0) & (uv[..., 1] < 1080))
 

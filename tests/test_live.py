@@ -124,7 +124,7 @@ def test_a_left_out_view_leaves_the_fitness_a_monotone_function_of_the_others(ta
     ranks poses as it would with those views alone."""
     from swarmcap.fitness.host import Fitness
     from swarmcap.live.missing_views import without_views
-    from swarmcap.track.whole_take import take_body
+    from swarmcap.runs.whole_take import take_body
     from swarmcap.vision.observation import Observation, pack_bits
     from swarmcap.vision.preprocess import Preprocessor
     from swarmcap.world.cameras import CameraGroup
@@ -363,7 +363,7 @@ def test_live_streams_in_poses_out_and_a_stalled_camera_survived(live_take, tmp_
     from pythonosc.osc_bundle import OscBundle
 
     from swarmcap.export.run import load_run
-    from swarmcap.live.mjpeg_server import MjpegServer
+    from swarmcap.lab.mjpeg_server import MjpegServer
     from swarmcap.live.session import LiveSession
 
     config, live = _session(live_take, tmp_path)
@@ -383,7 +383,7 @@ def test_live_streams_in_poses_out_and_a_stalled_camera_survived(live_take, tmp_
             session.relearn()
             stalled["relearn"] = len(got)
 
-    from swarmcap.track.whole_take import take_body
+    from swarmcap.runs.whole_take import take_body
 
     session = LiveSession(live_take.cameras, server.urls, config, live, tmp_path / "run", on_estimate=on_estimate,
                           body=take_body(live_take))
@@ -451,7 +451,7 @@ def test_live_streams_in_poses_out_and_a_stalled_camera_survived(live_take, tmp_
 
 
 def test_a_slow_tracker_drops_frames_instead_of_lagging(live_take, tmp_path):
-    from swarmcap.live.mjpeg_server import MjpegServer
+    from swarmcap.lab.mjpeg_server import MjpegServer
     from swarmcap.live.session import LiveSession
 
     config, live = _session(live_take, tmp_path)
@@ -626,7 +626,7 @@ def _rtsp_request(port, text):
 
 def test_rtsp_frames_arrive_at_the_take_rate_and_look_like_it(live_take):
     from swarmcap.live.capture import CameraCapture
-    from swarmcap.live.rtsp_server import RtspServer
+    from swarmcap.lab.rtsp_server import RtspServer
 
     with pytest.raises(ValueError, match="even width and height.*240x135"):
         RtspServer.from_take(live_take, frames=5)
@@ -665,7 +665,7 @@ def test_a_live_start_with_the_person_in_view_masks_them_out_of_the_plates(live_
     from dataclasses import replace
 
     from swarmcap.live.start import PERSON_SEEN, learn_start
-    from swarmcap.track.whole_take import take_body
+    from swarmcap.runs.whole_take import take_body
 
     config, _ = _session(live_take, tmp_path)
     config = config.with_(background=replace(config.background, samples=12, hull_passes=1, model_passes=1))
@@ -700,7 +700,7 @@ def test_four_rtsp_cameras_open_together(live_take):
     """Each open waits about 1.2 s for a key frame; OpenCV's FFmpeg back end opens one
     stream at a time (4.6 s for four), the PyAV reader opens them in parallel."""
     from swarmcap.live.capture import CameraCapture
-    from swarmcap.live.rtsp_server import RtspServer
+    from swarmcap.lab.rtsp_server import RtspServer
 
     server = RtspServer.from_take(live_take, scale=2 / 3).start()
     caps = []
@@ -747,8 +747,8 @@ def test_a_stream_that_declares_no_frame_rate_is_measured(live_take):
     """MJPEG over HTTP declares no rate (FFmpeg guesses 25 whatever comes): a 50 fps
     stream is measured as 50, and an RTSP stream's declared rate is taken as it is."""
     from swarmcap.live.capture import CameraCapture, arrival_rate
-    from swarmcap.live.mjpeg_server import MjpegServer
-    from swarmcap.live.rtsp_server import RtspServer
+    from swarmcap.lab.mjpeg_server import MjpegServer
+    from swarmcap.lab.rtsp_server import RtspServer
 
     for server_class, scale in ((MjpegServer, None), (RtspServer, 2 / 3)):
         server = server_class.from_take(live_take, scale=scale)
@@ -774,7 +774,7 @@ def test_a_stream_that_declares_no_frame_rate_is_measured(live_take):
 
 def test_a_stream_that_drops_out_is_reopened_when_it_returns(live_take):
     from swarmcap.live.capture import LIVE, LOST, CameraCapture
-    from swarmcap.live.mjpeg_server import MjpegServer
+    from swarmcap.lab.mjpeg_server import MjpegServer
 
     cam = live_take.cameras[0]
 
@@ -803,9 +803,9 @@ def test_a_stream_that_drops_out_is_reopened_when_it_returns(live_take):
 
 
 def test_live_on_rtsp_streams_tracks_the_person(live_take, tmp_path):
-    from swarmcap.live.rtsp_server import RtspServer
+    from swarmcap.lab.rtsp_server import RtspServer
     from swarmcap.live.session import LiveSession
-    from swarmcap.track.whole_take import take_body
+    from swarmcap.runs.whole_take import take_body
 
     config, live = _session(live_take, tmp_path)
     # each stream's open waits for a key frame (about 1.2 s here, the four together): the

@@ -162,7 +162,7 @@ def test_subswarms_on_two_nodes_adopt_each_others_best():
 # ---------------------------------------------------------------- compact observations
 @pytest.fixture(scope="module")
 def lab_observation():
-    from swarmcap.lab.scenes import corner_cameras, model_observation
+    from swarmcap.lab.model_scenes import corner_cameras, model_observation
     from swarmcap.world.body import default_body
     from swarmcap.world.kinematics import rest_pose
 
@@ -174,7 +174,7 @@ def lab_observation():
 
 def test_compact_observation_scores_as_the_original(lab_observation):
     from swarmcap.fitness.host import Fitness
-    from swarmcap.lab.scenes import perturbed_poses
+    from swarmcap.lab.model_scenes import perturbed_poses
 
     cams, body, pose, obs = lab_observation
     for compress in ("none", "zlib"):

@@ -25,7 +25,7 @@ from swarmcap import TrackerConfig, load_take
 from swarmcap.net import on_workers
 from swarmcap.net.local import start_worker, stop_worker
 from swarmcap.net.security import ClientKeys, make_keys
-from swarmcap.track.whole_take import make_tracker, track_take
+from swarmcap.runs.whole_take import make_tracker, track_take
 
 DELAY_S = 0.02
 HOSTS = 3

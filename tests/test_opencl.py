@@ -63,7 +63,7 @@ def test_no_platform_is_a_clear_error(monkeypatch):
 
 
 def test_fitness_reports_a_bad_device():
-    from swarmcap.lab.scenes import corner_cameras
+    from swarmcap.lab.model_scenes import corner_cameras
     from swarmcap.fitness.host import Fitness
 
     with pytest.raises(ocl.DeviceNotFound, match="found"):

@@ -9,7 +9,7 @@ import pytest
 
 import swarmcap
 from swarmcap.app.cli import main
-from swarmcap.track.metrics import LIMB_SEGMENTS, limb_points_inside
+from swarmcap.evaluate.metrics import LIMB_SEGMENTS, limb_points_inside
 from swarmcap.world.ik import inverse_kinematics
 from swarmcap.world.joints_csv import read_joints_csv
 from swarmcap.world.kinematics import forward_kinematics

@@ -12,8 +12,8 @@ from swarmcap.fitness.oracle import render_silhouettes
 from swarmcap.lab.synth import make_take
 from swarmcap.mocap import bundled
 from swarmcap.track.config import TrackerConfig
-from swarmcap.track.find_people import PeopleConfig, find_people
-from swarmcap.track.people_run import Census, PersonResult, identity_check, track_people
+from swarmcap.start.find_people import PeopleConfig, find_people
+from swarmcap.runs.people_take import Census, PersonResult, identity_check, track_people
 from swarmcap.track.people_tracker import explain
 from swarmcap.vision.carving import VoxelGrid
 from swarmcap.vision.observation import Observation
@@ -186,14 +186,14 @@ def test_identity_check_counts_a_swap():
 
 
 def test_census_confirms_a_newcomer_after_three_looks_and_ends_a_leaver():
-    from swarmcap.track.auto_init import PersonHull
+    from swarmcap.start.auto_init import PersonHull
 
     class People:                      # no one tracked yet
         ids: list = []
 
     census = Census(PeopleConfig(rescan=5, leave=2))
     hull = PersonHull(np.array([[1000.0, 0, 100], [1000.0, 0, 1700]]), 60.0, 0)
-    from swarmcap.track.find_people import PeopleScan
+    from swarmcap.start.find_people import PeopleScan
 
     scan = PeopleScan([hull], np.zeros(4))
     got = [census.look(People(), scan, None, None, f)[0] for f in (5, 6, 7)]
@@ -208,7 +208,7 @@ def test_census_confirms_a_newcomer_after_three_looks_and_ends_a_leaver():
 
 
 def test_census_ends_the_worse_of_two_tracks_on_one_person():
-    from swarmcap.track.find_people import PeopleScan
+    from swarmcap.start.find_people import PeopleScan
 
     class Tr:
         def __init__(self, x):
@@ -274,9 +274,9 @@ def test_track_command_writes_a_folder_per_person(pair_dir, tmp_path, capsys):
 
 def test_an_interrupted_run_of_two_people_resumes_to_the_same_poses(pair_dir, tmp_path):
     from swarmcap.app.cli import main
-    from swarmcap.track.people_checkpoint import load_state
-    from swarmcap.track.people_folder import PeopleRun
-    from swarmcap.track.whole_take import TrackRun
+    from swarmcap.runs.people_checkpoint import load_state
+    from swarmcap.runs.people_folder import PeopleRun
+    from swarmcap.runs.whole_take import TrackRun
 
     take = load_take(pair_dir)
     cfg = TrackerConfig().with_(scale=1.0, particles=60, iterations=4, people=PeopleConfig(count=2))

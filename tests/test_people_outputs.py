@@ -21,7 +21,7 @@ from swarmcap.world.body import fit_body
 from swarmcap.world.ik import inverse_kinematics
 from swarmcap.world.joints_csv import joints_csv_text, people_csv_text, read_joints_csv, read_people_csv
 from swarmcap.world.kinematics import forward_kinematics
-from swarmcap.world.people_run import PERSON_COLOURS, PersonResult, colour_bgr, write_people_run
+from swarmcap.runs.people_layout import PERSON_COLOURS, PersonFiles, colour_bgr, write_people_layout
 from swarmcap.world.pose import JOINT_NAMES, LAYOUT
 from swarmcap.world.take import load_take
 
@@ -32,7 +32,7 @@ FIRST = {0: 0, 1: 1}
 
 @pytest.fixture(scope="module")
 def pair(tmp_path_factory):
-    """A two-person run written by ``write_people_run`` from the truth of a synthetic
+    """A two-person run written by ``write_people_layout`` from the truth of a synthetic
     two-person take: poses fitted to each person's true joints by inverse kinematics,
     joints from forward kinematics (what a tracker writes); truth kept for comparison."""
     root = tmp_path_factory.mktemp("people")
@@ -52,13 +52,13 @@ def pair(tmp_path_factory):
         fk = forward_kinematics(poses, body).joints
         rng = np.random.default_rng(k)
         n = len(poses)
-        people.append(PersonResult(id=k, frames=np.arange(f0, FRAMES), joints=fk, poses=poses, body=body,
+        people.append(PersonFiles(id=k, frames=np.arange(f0, FRAMES), joints=fk, poses=poses, body=body,
                                    fitness=0.1 + 0.05 * k + 0.01 * rng.random(n), observation_ms=10 + rng.random(n),
                                    optimisation_ms=30 + rng.random(n)))
         truth[k], joints[k] = J[f0:], fk
     summary = {"take": str(take_dir), "fps": 25.0, "smoothing": "none", "max_gap": 10,
                "config": {"algorithm": "rapso", "particles": 300, "iterations": 20}}
-    run_dir = write_people_run(root / "run", people, summary, identity_swaps=0)
+    run_dir = write_people_layout(root / "run", people, summary, identity_swaps=0)
     return {"run": run_dir, "take": take_dir, "truth": truth, "joints": joints, "people": people}
 
 
@@ -170,9 +170,9 @@ def test_load_people_and_load_run(pair, tmp_path):
 def test_writer_refuses_bad_people(tmp_path, pair):
     p = pair["people"][0]
     with pytest.raises(ValueError, match="person ids must be distinct"):
-        write_people_run(tmp_path / "r", [p, p])
+        write_people_layout(tmp_path / "r", [p, p])
     with pytest.raises(ValueError, match=r"joints must have shape \(6, 15, 3\)"):
-        write_people_run(tmp_path / "r", [PersonResult(id=0, frames=p.frames, joints=p.joints[:3])])
+        write_people_layout(tmp_path / "r", [PersonFiles(id=0, frames=p.frames, joints=p.joints[:3])])
     assert not (tmp_path / "r" / "summary.json").exists()
 
 

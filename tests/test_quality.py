@@ -1,4 +1,4 @@
-"""Saying when a run is bad (swarmcap.track.quality): the pure functions, the settings, the report."""
+"""Saying when a run is bad (swarmcap.evaluate.quality): the pure functions, the settings, the report."""
 from __future__ import annotations
 
 import json
@@ -10,7 +10,7 @@ import pytest
 from runfactory import write_run
 from swarmcap.app.cli import main
 from swarmcap.track.config import TrackerConfig
-from swarmcap.track.quality import (WarningsConfig, assess, poor_fit, runs, uncertain_start,
+from swarmcap.evaluate.quality import (WarningsConfig, assess, poor_fit, runs, uncertain_start,
                                     unexplained_foreground)
 
 CFG = WarningsConfig(poor_fitness=0.45, poor_frames=10, foreground_overlap=0.6, foreground_coverage=0.40,
@@ -88,7 +88,7 @@ def test_uncertain_start():
 
 def test_assess_logs_each_warning(caplog):
     f = np.full(30, 0.6)
-    with caplog.at_level(logging.WARNING, logger="swarmcap.track.quality"):
+    with caplog.at_level(logging.WARNING, logger="swarmcap.evaluate.quality"):
         out = assess(np.arange(30), f, start=_search([(0.3, 0.0, 0.30), (0.3, 180.0, 0.30)]), config=CFG)
     assert [w["kind"] for w in out] == ["uncertain_start", "poor_fit"]
     assert sum("poor fit" in r.message for r in caplog.records) == 1

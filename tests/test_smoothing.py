@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from swarmcap.track.smoothing import Smoothing, fill_gaps, missing_runs
+from swarmcap.world.smoothing import Smoothing, fill_gaps, missing_runs
 
 
 def sine(freq, fps=100.0, seconds=4.0):

@@ -1,7 +1,7 @@
 """A stage imports only the stages before it (read from the source with ``ast``, so that
 an import inside a function counts as much as one at the top).
 
-Stages in order: world, mocap, vision, fitness, swarm, track, net (``swarmcap.net``,
+Stages in order: world, mocap, vision, fitness, swarm, evaluate, start, track, runs, net (``swarmcap.net``,
 the cluster), lab, export, calibrate, live, app. ``swarmcap/__init__.py``, the public facade,
 may import any of them.
 """
@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-STAGES = ("world", "mocap", "vision", "fitness", "swarm", "track", "net", "lab", "export", "calibrate", "live", "app")
+STAGES = ("world", "mocap", "vision", "fitness", "swarm", "evaluate", "start", "track", "runs", "net", "lab", "export", "calibrate", "live", "app")
 #: stages that must never import the cluster code
 BEFORE_NET = STAGES[:STAGES.index("net")]
 
@@ -79,3 +79,66 @@ def test_no_stage_before_net_imports_the_cluster():
     bad = [f"{path.relative_to(ROOT)} imports {name}" for s, module, path in _modules() if s in BEFORE_NET
            for name in imported(module, path) if _stage_of(name) == "net"]
     assert not bad, "\n".join(sorted(set(bad)))
+
+
+def _import_graph():
+    """(top-level edges, edges of imports inside functions) between swarmcap modules."""
+    modules = {module: path for _, module, path in _modules()}
+    modules = {m.removesuffix(".__init__"): p for m, p in modules.items()}
+    top, inner = {m: set() for m in modules}, {m: set() for m in modules}
+    for module, path in modules.items():
+        dotted = module + (".__init__" if path.name == "__init__.py" else "")
+        tree = ast.parse(path.read_text(), str(path))
+        nested = {id(n) for f in ast.walk(tree) if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef))
+                  for n in ast.walk(f) if isinstance(n, (ast.Import, ast.ImportFrom))}
+        for node in ast.walk(tree):
+            if not isinstance(node, (ast.Import, ast.ImportFrom)):
+                continue
+            names = _names(dotted, path, node)
+            hits = {n for n in names if n in modules and n != module}
+            (inner if id(node) in nested else top)[module] |= hits
+    return top, inner
+
+
+def _names(module: str, path: Path, node) -> set[str]:
+    package = module.rsplit(".", 1)[0] if path.name != "__init__.py" else module.removesuffix(".__init__")
+    if isinstance(node, ast.Import):
+        return {a.name for a in node.names}
+    if node.level:
+        base = package.split(".")
+        base = base[:len(base) - node.level + 1]
+        name = ".".join(base + ([node.module] if node.module else []))
+    else:
+        name = node.module or ""
+    return {name} | {f"{name}.{a.name}" for a in node.names}
+
+
+def _reaches(graph, start, goal) -> bool:
+    seen, todo = set(), [start]
+    while todo:
+        m = todo.pop()
+        if m == goal:
+            return True
+        if m not in seen:
+            seen.add(m)
+            todo += graph.get(m, ())
+    return False
+
+
+def test_no_import_inside_a_function_hides_a_circle():
+    """An import inside a function is for a slow or optional dependency, never to break a
+    circle: moved to the top of its module, it would not close one."""
+    top, inner = _import_graph()
+    hidden = sorted(f"{a} imports {b} inside a function, and {b} imports {a}"
+                    for a, targets in inner.items() for b in targets if _reaches(top, b, a))
+    assert not hidden, "\n".join(hidden)
+
+
+def test_the_circle_check_sees_a_hidden_circle(tmp_path, monkeypatch):
+    a, b = tmp_path / "a.py", tmp_path / "b.py"
+    a.write_text("from . import b\n")
+    b.write_text("def f():\n    from . import a\n")
+    monkeypatch.setattr(__import__(__name__), "_modules",
+                        lambda: iter([("world", "swarmcap.world.a", a), ("world", "swarmcap.world.b", b)]))
+    with pytest.raises(AssertionError, match="swarmcap.world.b imports swarmcap.world.a inside a function"):
+        test_no_import_inside_a_function_hides_a_circle()

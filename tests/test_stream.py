@@ -11,8 +11,8 @@ import pytest
 from swarmcap import TakeError, TrackerConfig, load_take
 from swarmcap.lab.synth import _ViewWriter, build_parser, make_take
 from swarmcap.mocap import bundled
-from swarmcap.track.stream import FrameFeed, serial_frames
-from swarmcap.track.whole_take import make_tracker, track_take
+from swarmcap.runs.stream import FrameFeed, serial_frames
+from swarmcap.runs.whole_take import make_tracker, track_take
 from swarmcap.vision.preprocess import Preprocessor
 
 CMU = bundled("cmu_02_01/02_01.amc")

@@ -7,8 +7,8 @@ import pytest
 import swarmcap
 from swarmcap import JOINT_NAMES, TrackerConfig, load_take, read_joints_csv
 from swarmcap.app.cli import main as cli_main
-from swarmcap.track.metrics import frame_errors
-from swarmcap.track.whole_take import TrackRun, make_tracker, start_joints, take_body, track_take
+from swarmcap.evaluate.metrics import frame_errors
+from swarmcap.runs.whole_take import TrackRun, make_tracker, start_joints, take_body, track_take
 
 FAST = dict(particles=80, iterations=6, scale=1.0)
 
@@ -239,7 +239,7 @@ def check_demo_figures(out_dir, printed):
     import re
 
     from swarmcap.mocap.keypoints import read_keypoints
-    from swarmcap.track.metrics import limb_errors
+    from swarmcap.evaluate.metrics import limb_errors
     from swarmcap.world.recordings import bundled_recording
 
     def number(pattern):

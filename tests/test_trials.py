@@ -130,7 +130,7 @@ def test_keypoints_with_too_few_names_or_wrong_calibration(tmp_path, trial):
 # ---------------------------------------------------------------- small synthetic trials
 
 def _cameras(n=3, size=(64, 48)):
-    from swarmcap.lab.scenes import corner_cameras
+    from swarmcap.lab.model_scenes import corner_cameras
 
     return swarmcap.CameraGroup(corner_cameras(*size).cameras[:n])
 

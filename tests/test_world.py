@@ -262,7 +262,7 @@ def test_voxel_carving_of_parsec_gives_a_standing_person():
 
 
 def test_limb_errors_score_the_twelve_limb_joints_over_the_common_frames():
-    from swarmcap.track.metrics import LIMB_JOINTS, limb_errors
+    from swarmcap.evaluate.metrics import LIMB_JOINTS, limb_errors
     from swarmcap.world.pose import JOINT_NAMES
 
     rng = np.random.default_rng(3)

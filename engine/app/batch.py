@@ -349,7 +349,7 @@ def main(argv: list[str]) -> int:
                                report=None if args.no_report else max(0, args.overlays), scheduler=args.scheduler,
                                workers=args.workers, threads=args.threads, serial=args.serial,
                                progress=not args.quiet, timeout_s=args.timeout)
-        from ..track.smoothing import Smoothing
+        from ..world.smoothing import Smoothing
 
         Smoothing.parse(options.smooth)
         t0 = time.perf_counter()

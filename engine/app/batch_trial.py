@@ -143,8 +143,8 @@ def run_trial(task: TrialTask) -> dict:
     """Run one trial and return its record (``status`` "done" or "failed" with ``error``).
     Errors of the trial are caught and recorded; only the worker's death stops the task."""
     from ..track.config import TrackerConfig
-    from ..track.smoothing import Smoothing
-    from ..track.whole_take import TrackRun
+    from ..world.smoothing import Smoothing
+    from ..runs.whole_take import TrackRun
     from ..world.take import load_take
 
     t0 = time.perf_counter()

@@ -67,7 +67,7 @@ def _keys(args: argparse.Namespace) -> int:
 def _without_landmarks(config, take):
     """Settings for sub-swarms on workers: the compact observation they receive carries
     silhouettes and edges, not landmarks, so f3 is left out (masks stay in the silhouettes)."""
-    from ..track.whole_take import for_take
+    from ..runs.whole_take import for_take
 
     config = for_take(config, take)
     ev = config.evidence
@@ -81,7 +81,7 @@ def _without_landmarks(config, take):
 
 def _track(args: argparse.Namespace) -> int:
     from ..world.take import load_take
-    from ..track.whole_take import TrackRun
+    from ..runs.whole_take import TrackRun
 
     config = tracker_config_from_args(args)
     take = load_take(args.take, calibration=args.calibration)
@@ -107,7 +107,7 @@ def _track(args: argparse.Namespace) -> int:
     people = None if (args.workers or args.local_workers) else _people(args, take, config)
     if people is not None and people != 1:
         return _track_people(args, take, config, out, extra, found=people or None)
-    from ..track.smoothing import Smoothing
+    from ..world.smoothing import Smoothing
 
     run = TrackRun(out, take, config, frames=args.frames, extra_settings=extra, smoothing=Smoothing.parse(args.smooth),
                    max_gap=args.max_gap)
@@ -155,9 +155,9 @@ def _track(args: argparse.Namespace) -> int:
 
 def _people(args: argparse.Namespace, take, config) -> int:
     """How many people to track: 0 for "several, fixed by ``--people N`` or ``[people]
-    count``", else the number ``swarmcap.track.people_run.count_people`` finds (1: the
+    count``", else the number ``swarmcap.runs.people_take.count_people`` finds (1: the
     one-person tracker)."""
-    from ..track.people_run import count_people
+    from ..runs.people_take import count_people
 
     if args.people is not None:
         if args.people < 1:
@@ -177,14 +177,14 @@ def _people(args: argparse.Namespace, take, config) -> int:
 
 
 def _track_people(args: argparse.Namespace, take, config, out: Path, extra: dict, found: int | None = None) -> int:
-    """``swarmcap track`` with several people (``swarmcap.track.people_run``)."""
+    """``swarmcap track`` with several people (``swarmcap.runs.people_take``)."""
     from dataclasses import replace
 
-    from ..track.people_folder import PeopleRun
+    from ..runs.people_folder import PeopleRun
 
     if args.people is not None:
         config = config.with_(people=replace(config.people, count=args.people, max=max(config.people.max, args.people)))
-    from ..track.smoothing import Smoothing
+    from ..world.smoothing import Smoothing
 
     run = PeopleRun(out, take, config, frames=args.frames, extra_settings=extra, found=found,
                     smoothing=Smoothing.parse(args.smooth), max_gap=args.max_gap)

@@ -13,7 +13,7 @@ from ..world.atomic import write_bytes_atomic
 from ..track.config import TrackerConfig
 from .draw import mosaic, overlay
 from ..world.take import load_take
-from ..track.whole_take import TrackRun, take_body
+from ..runs.whole_take import TrackRun, take_body
 
 log = logging.getLogger(__name__)
 

@@ -17,7 +17,7 @@ import numpy as np
 import logging
 
 from ..export.run import Person, Run, RunError, load_people, load_run
-from ..track.smoothing import Smoothing
+from ..world.smoothing import Smoothing
 from ..world.atomic import write_bytes_atomic, write_text_atomic
 from ..world.pose import JOINT_NAMES
 

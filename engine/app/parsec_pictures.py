@@ -9,8 +9,8 @@ import cv2
 import numpy as np
 
 from ..track.config import TrackerConfig
-from ..track.metrics import limb_points_inside
-from ..track.whole_take import TrackRun, start_joints, take_body
+from ..evaluate.metrics import limb_points_inside
+from ..runs.whole_take import TrackRun, start_joints, take_body
 from ..world.ik import inverse_kinematics
 from ..world.take import bundled_parsec, load_take
 from .draw import mosaic, overlay

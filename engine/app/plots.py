@@ -5,7 +5,7 @@
 gait's step pattern); ``fitness``: the best particle's fitness per frame (0 is a perfect
 fit); ``ms_per_frame``: observation and optimisation time per frame (ms, stacked).
 ``people_plots``: the same for a run of several people, one line per person in the
-person's colour (``swarmcap.world.people_run.PERSON_COLOURS``).
+person's colour (``swarmcap.runs.people_layout.PERSON_COLOURS``).
 """
 from __future__ import annotations
 
@@ -109,7 +109,7 @@ def ik_errors(frames: np.ndarray, rms_cm: np.ndarray, max_cm: np.ndarray, limits
 
 def run_plots(run, truth: np.ndarray | None) -> Mapping[str, bytes]:
     """The plots of a run (``swarmcap.export.run.Run``), by file stem; ``truth (T, 15, 3)`` mm or None."""
-    from ..track.metrics import joint_errors
+    from ..evaluate.metrics import joint_errors
 
     out: dict[str, bytes] = {}
     f = run.frames
@@ -144,7 +144,7 @@ def _per_person(title: str, ylabel: str, lines, truth_lines=(), bottom_zero: boo
 def people_plots(people, truths: Mapping | None = None) -> Mapping[str, bytes]:
     """The plots of several people (``swarmcap.export.run.Person``), by file stem.
     ``truths``: id -> ``(truth person, (T, 15, 3) mm on the person's frames)`` or None."""
-    from ..track.metrics import frame_errors
+    from ..evaluate.metrics import frame_errors
 
     truths = truths or {}
     out: dict[str, bytes] = {}

@@ -11,8 +11,8 @@ import numpy as np
 
 from ..mocap.keypoints import read_keypoints
 from ..track.config import TrackerConfig
-from ..track.metrics import limb_errors
-from ..track.whole_take import TrackRun
+from ..evaluate.metrics import limb_errors
+from ..runs.whole_take import TrackRun
 from ..world.recordings import bundled_recording
 from ..world.take import load_take
 from .draw import mosaic, overlay

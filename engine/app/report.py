@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 
 from ..export.run import Run
-from ..track.metrics import frame_errors, joint_errors, summarize
+from ..evaluate.metrics import frame_errors, joint_errors, summarize
 from ..world.atomic import write_text_atomic
 from ..world.pose import JOINT_NAMES
 
@@ -97,7 +97,7 @@ def _summary_rows(run: Run, truth: np.ndarray | None, truth_label: str) -> list[
 
 
 def _warnings_section(warnings: list | None) -> str:
-    """The run's quality warnings (``swarmcap.track.quality``), one row per frame range."""
+    """The run's quality warnings (``swarmcap.evaluate.quality``), one row per frame range."""
     if warnings is None:
         return ""
     if not warnings:

@@ -1,4 +1,4 @@
-"""Stage 5, what users take away: a run in other tools' formats.
+"""What users take away: a run in other tools' formats.
 
 Takes: a run folder written by ``swarmcap track`` (``run``: ``poses.csv``,
 ``checkpoint.npz``, ``summary.json``, ``body.toml``; or one such folder per person,
@@ -6,5 +6,5 @@ Takes: a run folder written by ``swarmcap track`` (``run``: ``poses.csv``,
 C3D (``c3d_file``), BVH for Blender (``bvh``), JSON records and a CSV of joint angles
 (``tables``), and OpenSim's scaled model and inverse kinematics (``opensim``, with the
 optional ``opensim`` package). Gaps are filled and trajectories smoothed on the way
-(``swarmcap.track.smoothing``); the marker names and axes are in ``markers``.
+(``swarmcap.world.smoothing``); the marker names and axes are in ``markers``.
 """

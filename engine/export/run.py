@@ -1,6 +1,6 @@
 """A tracked run's folder, read back for exports, plots, videos and reports.
 
-``swarmcap track`` (``swarmcap.track.whole_take.TrackRun``) writes into its ``--out``:
+``swarmcap track`` (``swarmcap.runs.whole_take.TrackRun``) writes into its ``--out``:
 
 - ``poses.csv``: ``frame,person,joint,x,y,z`` in mm, person 0 (the user's file; smoothed if
   ``--smooth``; files of the older ``frame,joint,x,y,z`` layout are read as person 0);
@@ -12,7 +12,7 @@
 ``load_run`` reads what is there. Only ``poses.csv`` is required; exports that need
 pose vectors (BVH, joint angles) say so when ``checkpoint.npz`` is missing.
 
-A run of several people (``swarmcap.world.people_run``) holds all of them in the top
+A run of several people (``swarmcap.runs.people_layout``) holds all of them in the top
 ``poses.csv`` (with its ``person`` column) and one such folder per person,
 ``person<k>/``, listed in the top ``summary.json``'s ``people``. ``load_people`` reads
 every person of either kind of folder; ``load_run`` reads one (``person=k``).
@@ -28,11 +28,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..track.smoothing import DEFAULT_MAX_GAP, Smoothing, fill_gaps, missing_runs, smooth_poses
+from ..world.smoothing import DEFAULT_MAX_GAP, Smoothing, fill_gaps, missing_runs, smooth_poses
 from ..world.body import Body, load_body
 from ..world.joints_csv import read_joints_csv, read_people_csv
 from ..world.kinematics import forward_kinematics
-from ..world.people_run import PEOPLE_KEY, person_colour, person_folder
+from ..runs.people_layout import PEOPLE_KEY, person_colour, person_folder
 from ..world.pose import JOINT_NAMES, LAYOUT
 
 log = logging.getLogger(__name__)
@@ -172,7 +172,7 @@ def _body(run_dir: Path, summary: dict) -> Body | None:
         return load_body(run_dir / "body.toml")
     take = summary.get("take")
     if take and Path(take).exists():
-        from ..track.whole_take import take_body
+        from ..runs.whole_take import take_body
         from ..world.take import load_take
 
         try:

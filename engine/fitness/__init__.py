@@ -1,4 +1,4 @@
-"""Stage 2, the fitness: how well poses explain an observation.
+"""The fitness: how well poses explain an observation.
 
 Takes: an ``Observation`` (with optional 2D keypoints) and poses ``(N, 27)``. Gives:
 f(x) = 1 - f1^w1 f2^w2 f3^w3 per pose ``(N,)`` (and the per-view terms), computed by the

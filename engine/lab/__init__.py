@@ -5,7 +5,7 @@ plus ``truth_masks/``; with ``people=2`` or 3, companions from ``swarmcap.lab.pe
 their ground truth in ``people/person<k>/``) and ``main(argv)`` is the ``swarmcap synth`` command.
 """
 from .layout import FULL_SIZE, PATHS, Room, lab_cameras, path_direction, place_walk
-from .scene import NOISE_PRESETS, NoiseConfig
+from .room import NOISE_PRESETS, NoiseConfig
 from .subject import PRESETS, SubjectShape, build_subject, make_subject
 from .synth import LabRenderer, main, make_take, prepare_lab
 

@@ -41,7 +41,7 @@ from ..world.cameras import CameraGroup
 from ..world.pose import JOINT_INDEX, JOINT_NAMES
 from .layout import FULL_SIZE, PATHS, Room, image_scale, lab_cameras, place_walk
 from .render import Hits, ray_map, raycast, shadow_mask
-from .scene import (LIGHT_DIR, NoiseConfig, RoomTextures, Sensor, light_falloff, noise_config,
+from .room import (LIGHT_DIR, NoiseConfig, RoomTextures, Sensor, light_falloff, noise_config,
                     render_background, shade_subject)
 from .subject import MATERIALS, PRESETS, SubjectShape, body_frame, build_subject, make_subject
 
@@ -58,7 +58,7 @@ CODECS = ("h264", "mpeg4")
 PEOPLE_DIR = "people"
 
 
-def fill_gaps(joints: np.ndarray) -> np.ndarray:
+def fill_gaps_linearly(joints: np.ndarray) -> np.ndarray:
     """Joints ``(T, 15, 3)`` with NaN samples linearly interpolated in time (ends held).
 
     A head top never recorded (marker sets without a head-top marker) is put 0.5 of
@@ -107,7 +107,7 @@ class LabRenderer:
     def __init__(self, joints: np.ndarray, cameras: CameraGroup, scale: float, subject: SubjectShape,
                  noise: NoiseConfig, seed: int = 0, room: Room = Room(), fps: float = FPS,
                  others: Sequence[tuple[np.ndarray, SubjectShape]] = ()):
-        self.joints = fill_gaps(joints)
+        self.joints = fill_gaps_linearly(joints)
         self.cameras = cameras
         self.scale = float(scale)
         self.subject = subject
@@ -125,7 +125,7 @@ class LabRenderer:
         #: how ``prepare_lab`` placed them: dicts of companion, shape and motion
         self.companions: list[dict] = []
         for j, shape in others:
-            j = fill_gaps(j)
+            j = fill_gaps_linearly(j)
             if len(j) != len(self.joints):
                 raise ValueError(f"every person needs {len(self.joints)} frames, got {len(j)}")
             self.others.append((j, shape, walking_directions(j, fps)))

@@ -3,7 +3,7 @@
 
 ``--out`` holds ``poses.csv``, ``checkpoint.npz``, ``summary.json`` (its ``live`` object:
 sources, settings and the figures), ``body.toml`` and ``start/`` (the learned plates)
-through ``swarmcap.track.whole_take.TrackRun``; ``live.csv`` with one row per tracked
+through ``swarmcap.runs.whole_take.TrackRun``; ``live.csv`` with one row per tracked
 frame (capture times, latency, views); and ``take/``, the tracked frames as a take at
 the working size (``calibration.toml`` scaled to it, ``views/<camera>/NNNNNN.jpg``,
 ``background/`` the learned plates, ``meta.toml``), so that the session can be tracked
@@ -22,7 +22,7 @@ import numpy as np
 
 from ..track.config import TrackerConfig
 from ..track.tracker import FrameEstimate
-from ..track.whole_take import TrackResult, TrackRun
+from ..runs.whole_take import TrackResult, TrackRun
 from ..world.atomic import write_bytes_atomic, write_text_atomic
 from ..world.calibration import save_calibration
 from ..world.cameras import CameraGroup

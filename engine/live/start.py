@@ -1,11 +1,11 @@
 """The live start: plates learned from the first seconds, then the person found now.
 
 ``window_take`` wraps groups of working-size frames held in memory as a ``Take``, so
-that ``swarmcap.track.bootstrap.learn_plates`` learns the plates from them as it does
+that ``swarmcap.runs.prepare.learn_plates`` learns the plates from them as it does
 from a recording's first frames. Since that takes a while and the person moves
 meanwhile, ``find_now`` looks for them in the newest group, through the learned plates:
 from the landmarks when the settings use the learned evidence, else by the search of
-``swarmcap.track.auto_init``, with a body scaled to them unless one is given.
+``swarmcap.start.auto_init``, with a body scaled to them unless one is given.
 """
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from ..track.bootstrap import Start
+from ..runs.prepare import Start
 from ..track.config import TrackerConfig
 from ..world.body import Body
 from ..world.cameras import CameraGroup
@@ -100,7 +100,7 @@ def learn_start(cameras: CameraGroup, window: Sequence[Sequence[np.ndarray]], co
     of the plates; the pixels they never left count as foreground, and the body's widths
     are fitted to the silhouettes. A window of an empty scene gives its plates directly.
     """
-    from ..track.bootstrap import learn_plates, prepare
+    from ..runs.prepare import learn_plates, prepare
     from ..track.tracker import Tracker
     from ..world.body import default_body
 
@@ -146,7 +146,7 @@ def person_seen(covered: np.ndarray | None) -> float:
 def hull_centre(tracker, images: Sequence[np.ndarray]) -> np.ndarray | None:
     """The centre ``(3,)`` mm of the person's visual hull in one group, through the
     tracker's plates (its search grid), or None."""
-    from ..track.auto_init import find_hull
+    from ..start.auto_init import find_hull
 
     if tracker._grid is None:
         return None
@@ -170,7 +170,7 @@ def find_now(tracker, images: Sequence[np.ndarray], body: Body | None):
     """``(pose (D,), body, how)``: the person in one group of working-size ``images`` with
     the tracker's plates and evidence (body None: scaled to them, as at a recording's
     start); ``(None, None, why)`` when nobody is found."""
-    from ..track.landmark_start import landmark_start
+    from ..start.landmark_start import landmark_start
 
     obs = tracker.preprocessor.observe(list(images))
     if tracker.person is not None:

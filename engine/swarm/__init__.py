@@ -74,13 +74,9 @@ from .config import SwarmConfig
 from .exchange import Exchange, LocalExchange, NullExchange
 from .pso import PSO, StepResult, SwarmOptimiser
 from .rapso import RAPSO
+from .single import single_optimiser
 from .subswarms import SubSwarms
 
-_CLASSES = {"pso": PSO, "apso": APSO, "rapso": RAPSO, "apf": APF}
-
-
-def _single_optimiser(cfg: SwarmConfig, dim: int, lower, upper, periodic=None) -> SwarmOptimiser:
-    return _CLASSES[cfg.algorithm](cfg, dim, lower, upper, periodic)
 
 
 def make_optimiser(
@@ -95,7 +91,7 @@ def make_optimiser(
     (sharing through ``exchange``, default a new :class:`LocalExchange`)."""
     if cfg.swarms > 1:
         return SubSwarms(cfg, cfg.swarms, exchange, dim=dim, lower=lower, upper=upper, periodic=periodic)
-    return _single_optimiser(cfg, dim, lower, upper, periodic)
+    return single_optimiser(cfg, dim, lower, upper, periodic)
 
 
 __all__ = [

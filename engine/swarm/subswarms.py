@@ -23,6 +23,7 @@ import numpy as np
 from .config import SwarmConfig
 from .exchange import Exchange, LocalExchange
 from .pso import Fitness, StepResult, SwarmOptimiser, evaluate
+from .single import single_optimiser
 
 log = logging.getLogger(__name__)
 
@@ -53,8 +54,6 @@ class SubSwarms:
         periodic: np.ndarray | None = None,
         swarm_ids: list[int] | None = None,
     ) -> None:
-        from . import _single_optimiser
-
         self.cfg = cfg
         self.count = int(cfg.swarms if count is None else count)
         if not 1 <= self.count <= cfg.particles:
@@ -65,7 +64,7 @@ class SubSwarms:
             raise ValueError("need one swarm id per swarm")
         self.sizes = split_particles(cfg.particles, self.count)
         self.swarms: list[SwarmOptimiser] = [
-            _single_optimiser(cfg.with_(particles=n, swarms=1), dim, lower, upper, periodic) for n in self.sizes
+            single_optimiser(cfg.with_(particles=n, swarms=1), dim, lower, upper, periodic) for n in self.sizes
         ]
         self.dim = int(dim)
         self.n = int(cfg.particles)

@@ -1,13 +1,12 @@
-"""Stage 4, tracking: frames in, poses out.
+"""Tracking: the per-frame core, frames in, poses out.
 
-Takes: cameras, a body, a start and frames (images or observations). Gives: one
-``FrameEstimate`` per frame (``tracker``: the per-frame API), whole takes tracked into
-resumable output folders (``whole_take``, its frames read and observed ahead in threads
-by ``stream``), the settings (``config``, TOML merged over
-``data/tracker.toml``) and the accuracy measures (``metrics``). Stage 3, the optimisers
-it drives, is ``swarmcap.swarm``; ``subswarm_set`` is what the tracker asks of them, in
-this process or on worker daemons (``swarmcap.net``, which comes after this stage).
-Several people: ``find_people`` (the hull's people), ``people_tracker`` (one tracker
-each, the views explained jointly), ``people_run`` (a whole take: starts, who enters and
-leaves, identity) and ``people_folder`` (its run folder).
+Takes: cameras, a body, a start pose and frames (images or observations). Gives: one
+``FrameEstimate`` per frame (``tracker``: the per-frame API ``Tracker.step``), several
+people tracked together with the views explained jointly in depth order
+(``people_tracker``), the settings of a run (``config``, TOML merged over
+``data/tracker.toml``), the fit monitor and the limb-swap check (``recovery``) and what the
+tracker asks of the optimisers (``subswarm_set``: in this process or on worker daemons,
+``swarmcap.net``, which comes after this stage). The optimisers it drives
+are ``swarmcap.swarm``; the search it falls back on is ``swarmcap.start``; whole takes are
+``swarmcap.runs``.
 """

@@ -71,9 +71,9 @@ def _section_classes() -> dict[str, type]:
     from ..vision.background import BackgroundConfig
     from ..vision.evidence import EvidenceConfig
     from ..vision.preprocess import PreprocessConfig
-    from .auto_init import InitConfig
-    from .find_people import PeopleConfig
-    from .quality import WarningsConfig
+    from ..start.auto_init import InitConfig
+    from ..start.find_people import PeopleConfig
+    from ..evaluate.quality import WarningsConfig
     from .recovery import RecoveryConfig
 
     return {"preprocess": PreprocessConfig, "background": BackgroundConfig, "init": InitConfig,

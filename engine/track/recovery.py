@@ -5,7 +5,7 @@ fitness exceeds the recent median by more than ``jump`` (absolute) and by more t
 ``mads`` robust standard deviations (1.4826 MAD), or when the model covers less than
 ``min_coverage`` of the silhouette in at least half the views (the silhouettes disagree
 with the estimate). After ``patience`` degraded frames in a row the tracker searches the
-current frame for the person (``swarmcap.track.auto_init``, with the last estimate as one
+current frame for the person (``swarmcap.start.auto_init``, with the last estimate as one
 more candidate) and takes what it finds when that fits better: a re-initialisation.
 
 Losses that no verdict on the fitness alone can see: a pair of limbs swapped, left for

@@ -253,11 +253,11 @@ class Tracker:
         return best, best_fitness, spent, which
 
     def search(self, obs, around: np.ndarray | None = None, body: Body | None = None, seed: int = 0):
-        """Search one ``Observation`` for the person (``swarmcap.track.auto_init``); returns a
+        """Search one ``Observation`` for the person (``swarmcap.start.auto_init``); returns a
         ``StartSearch`` or None. body None: scaled to the visual hull (the tracker's body is
         then set to it); around: an extra candidate (e.g. the last estimate)."""
         from ..vision.carving import VoxelGrid
-        from .auto_init import search_start
+        from ..start.auto_init import search_start
 
         cfg = self.config
         init = cfg.init
@@ -377,7 +377,7 @@ class Tracker:
         from ..world.ik import inverse_kinematics
         from ..world.triangulate import triangulate
 
-        from .landmark_start import MAX_ERROR_PX, joints_from_keypoints
+        from ..start.landmark_start import MAX_ERROR_PX, joints_from_keypoints
 
         tri = triangulate(obs.cameras, obs.keypoints.astype(np.float64), obs.keypoint_weight,
                           max_error_px=MAX_ERROR_PX)

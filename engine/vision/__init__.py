@@ -1,4 +1,4 @@
-"""Stage 1, vision: camera images in, what the fitness sees out.
+"""Vision: camera images in, what the fitness sees out.
 
 Takes: one synchronised frame of images (``(H, W, 3)`` uint8 per camera) and the cameras.
 Gives: an ``Observation`` (silhouettes, bit-packed silhouettes, edge distances, optional 2D

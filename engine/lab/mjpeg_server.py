@@ -1,5 +1,5 @@
 """A take's views served as live MJPEG streams over HTTP on loopback, at the take's frame
-rate (``swarmcap.live.played_take``: one clock, lead-in, bounce, stalls).
+rate (``swarmcap.lab.played_take``: one clock, lead-in, bounce, stalls).
 
 ``MjpegServer(take)`` serves ``http://127.0.0.1:PORT/<camera>.mjpg`` for each camera
 (``multipart/x-mixed-replace``, which OpenCV's FFmpeg reads).
@@ -9,7 +9,7 @@ from __future__ import annotations
 import threading
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
-from .played_take import JPEG_QUALITY, PlayedTake, frame_shown, serve_main
+from .played_take import JPEG_QUALITY, PlayedTake, frame_shown
 
 __all__ = ["MjpegServer", "frame_shown", "JPEG_QUALITY"]
 
@@ -68,11 +68,3 @@ class MjpegServer(PlayedTake):
                 self.sent[cam] += 1
         except (BrokenPipeError, ConnectionResetError, OSError):
             return
-
-
-def main(argv: list[str] | None = None) -> int:
-    return serve_main(argv)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

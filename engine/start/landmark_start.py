@@ -16,7 +16,7 @@ person's front from their back and their left from their right in every view.
    BlazePose marks them on the body's outline), then inverse kinematics to them.
 
 ``None`` (with the reason) when the hull or too few joints are found: the caller falls
-back to the search of ``swarmcap.track.auto_init``.
+back to the search of ``swarmcap.start.auto_init``.
 """
 from __future__ import annotations
 
@@ -200,7 +200,7 @@ def landmark_start(tracker, images, observation, body: Body | None = None) -> La
             named["neck"] = neck
         fitted = fit_body(named, base=base)
         # BlazePose's hips and shoulders lie outside the joints: the widths stay the scaled
-        # default's (the silhouettes fit them later, swarmcap.track.shape)
+        # default's (the silhouettes fit them later, swarmcap.start.shape)
         body = fitted.with_lengths(**{k: base.lengths[k] for k in WIDTHS}).rounded()
         source = (f"limbs and trunk fitted to the triangulated landmarks, the default body scaled by their median "
                   f"ratio to its limbs ({scale:.3f})")

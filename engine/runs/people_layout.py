@@ -12,7 +12,7 @@ A multi-person run folder holds
   when unknown).
 
 A single-person run folder has no ``people`` key (or a list of one entry with folder
-``"."``). ``write_people_run`` writes the layout; readers are in ``swarmcap.export.run``.
+``"."``). ``write_people_layout`` writes the layout; readers are in ``swarmcap.export.run``.
 """
 from __future__ import annotations
 
@@ -25,10 +25,10 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .atomic import write_bytes_atomic, write_text_atomic
-from .body import Body
-from .joints_csv import joints_csv_text, people_csv_text
-from .pose import JOINT_NAMES, LAYOUT
+from ..world.atomic import write_bytes_atomic, write_text_atomic
+from ..world.body import Body
+from ..world.joints_csv import joints_csv_text, people_csv_text
+from ..world.pose import JOINT_NAMES, LAYOUT
 
 #: The summary key listing the people of a multi-person run folder.
 PEOPLE_KEY = "people"
@@ -62,8 +62,8 @@ def colour_bgr(colour: str) -> tuple[int, int, int]:
 
 
 @dataclass(frozen=True)
-class PersonResult:
-    """One person's results for ``write_people_run``.
+class PersonFiles:
+    """One person's results for ``write_people_layout``.
 
     id: the person id (0, 1, ...). frames: ``(T,)`` take frame indices, ascending, >= 0.
     joints: ``(T, 15, 3)`` mm, NaN where untracked. poses: ``(T, 27)`` pose vectors (mm,
@@ -88,7 +88,7 @@ class PersonResult:
     #: (``poses.csv``) are smoothed; None: ``joints``
     raw_joints: np.ndarray | None = None
 
-    def checked(self) -> "PersonResult":
+    def checked(self) -> "PersonFiles":
         if isinstance(self.id, bool) or not isinstance(self.id, (int, np.integer)) or self.id < 0:
             raise ValueError(f"person id must be a non-negative integer, got {self.id!r}")
         frames = np.asarray(self.frames)
@@ -113,7 +113,7 @@ class PersonResult:
         return self
 
 
-def _checkpoint_bytes(p: PersonResult) -> bytes:
+def _checkpoint_bytes(p: PersonFiles) -> bytes:
     """The single-person checkpoint: rows are frames 0..last, NaN where ``p`` has none."""
     n = int(p.frames[-1]) + 1
     rows = np.asarray(p.frames)
@@ -133,14 +133,14 @@ def _checkpoint_bytes(p: PersonResult) -> bytes:
     return buf.getvalue()
 
 
-def people_entry(p: PersonResult) -> dict:
+def people_entry(p: PersonFiles) -> dict:
     """The person's entry in the top ``summary.json``'s ``people`` list."""
     tracked = np.all(np.isfinite(np.asarray(p.joints, float)), axis=(1, 2))
     return {"id": int(p.id), "folder": person_folder(p.id), "first_frame": int(p.frames[0]),
             "last_frame": int(p.frames[-1]), "frames": int(tracked.sum()), "colour": person_colour(p.id)}
 
 
-def write_people_run(out: str | os.PathLike, people: Sequence[PersonResult], summary: Mapping | None = None,
+def write_people_layout(out: str | os.PathLike, people: Sequence[PersonFiles], summary: Mapping | None = None,
                      identity_swaps: int | None = None) -> Path:
     """Write a multi-person run folder (see the module docstring) into ``out``; returns it.
 
@@ -150,7 +150,7 @@ def write_people_run(out: str | os.PathLike, people: Sequence[PersonResult], sum
     """
     people = [p.checked() for p in people]
     if not people:
-        raise ValueError("write_people_run needs at least one person")
+        raise ValueError("write_people_layout needs at least one person")
     ids = [int(p.id) for p in people]
     if len(set(ids)) != len(ids):
         raise ValueError(f"person ids must be distinct, got {ids}")

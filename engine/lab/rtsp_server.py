@@ -2,7 +2,7 @@
 frame rate: what most IP cameras speak, for tests and demos of ``swarmcap live``.
 
 ``RtspServer(take)`` serves ``rtsp://127.0.0.1:PORT/<camera>`` for each camera; the clock,
-lead-in, bounce and stalls are ``swarmcap.live.played_take``'s. Each client gets its own H.264 encoder (libx264 through PyAV, no B-frames, a
+lead-in, bounce and stalls are ``swarmcap.lab.played_take``'s. Each client gets its own H.264 encoder (libx264 through PyAV, no B-frames, a
 key frame every second, the parameter sets in band), whose RTP packets FFmpeg's RTP muxer
 cuts (RFC 6184) and this module sends interleaved on the RTSP connection (RTSP 1.0,
 RFC 2326 section 10.12): RTP over TCP, which a client asking for UDP is told to use

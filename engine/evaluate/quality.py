@@ -242,8 +242,6 @@ def assess_result(result, config: WarningsConfig | None = None, cameras: Sequenc
     """``assess`` over a ``TrackResult`` (w3: the exponent of f3 in its fitness; the poor-fit
     check reads the silhouette part of f(x), ``silhouette_fitness``)."""
     if config is None:
-        from .config import TrackerConfig
-
-        config = TrackerConfig().warnings
+        config = WarningsConfig()      # equal to data/tracker.toml's [warnings] (tests/test_settings_defaults.py)
     fitness = silhouette_fitness(result.fitness, getattr(result, "agreement", None), w3)
     return assess(result.frames, fitness, result.overlap, result.coverage, result.start, config, cameras)

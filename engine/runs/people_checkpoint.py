@@ -23,7 +23,8 @@ import numpy as np
 from ..world.atomic import write_bytes_atomic
 from ..world.body import _from_tables, default_body
 from ..world.pose import JOINT_NAMES, LAYOUT
-from .tracker import FrameEstimate
+from ..track.tracker import FrameEstimate
+from .person_track import PersonResult
 
 #: marks a checkpoint as one of several people (a one-person checkpoint has no such entry)
 KIND = "people"
@@ -73,7 +74,6 @@ def save_state(path: str | os.PathLike, state: PeopleState, key: str, views: int
 def load_state(path: str | os.PathLike, key: str) -> PeopleState | None:
     """The state saved at ``path``, None when there is none; ``ValueError`` naming the file
     when it is unreadable, of one person, or of other settings."""
-    from .people_run import PersonResult
 
     path = Path(path)
     if not path.exists():

@@ -1,13 +1,13 @@
 """The run folder of several people, from ``track_people``'s result.
 
-The layout is ``swarmcap.world.people_run``'s: ``poses.csv`` with a person column, a
+The layout is ``swarmcap.runs.people_layout``'s: ``poses.csv`` with a person column, a
 ``summary.json`` listing the people (id, frames, colour, folder, height, error, start) with
 the identity swaps and what the hull scans found, and a single-person run folder
 ``person<k>/`` for each (``poses.csv``, ``checkpoint.npz``, ``summary.json``, ``body.toml``),
 which ``export``, ``report``, ``render`` and ``opensim`` open as they open one person's run.
 
 ``PeopleRun`` is that folder while the run goes on: a ``checkpoint.npz``
-(``swarmcap.track.people_checkpoint``) and the layout so far (``complete`` false) at most
+(``swarmcap.runs.people_checkpoint``) and the layout so far (``complete`` false) at most
 every ``save_every_s``, so that the same command resumes an interrupted run.
 """
 from __future__ import annotations
@@ -19,11 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..world.people_run import PersonResult as PersonFiles, write_people_run as write_layout
+from .people_layout import PersonFiles, write_people_layout as write_layout
 from ..world.take import Take
-from .config import TrackerConfig
+from ..track.config import TrackerConfig
 from .people_checkpoint import load_state, save_state
-from .people_run import PeopleResult, PersonResult, take_truths, track_people
+from .people_take import PeopleResult, PersonResult, take_truths, track_people
 from .whole_take import TrackResult, _optimisation_counts, for_take, run_settings, track_errors, tracking_settings
 
 log = logging.getLogger(__name__)
@@ -56,10 +56,10 @@ def write_people_run(out: str | os.PathLike, take: Take, config: TrackerConfig, 
                      frames_total: int | None = None, smoothing=None, max_gap: int | None = None) -> Path:
     """Write ``result`` into ``out`` (see the module docstring); returns ``out``. complete:
     False while the run goes on (``frames_total``: the frames it will have, default
-    ``result.frames``). smoothing, max_gap: as for one person (``swarmcap.track.smoothing``):
+    ``result.frames``). smoothing, max_gap: as for one person (``swarmcap.world.smoothing``):
     each person's joints in the ``poses.csv`` files are those of their smoothed poses; the
     checkpoints and the errors keep the raw estimates."""
-    from .smoothing import DEFAULT_MAX_GAP, Smoothing
+    from ..world.smoothing import DEFAULT_MAX_GAP, Smoothing
 
     smoothing = smoothing or Smoothing()
     max_gap = DEFAULT_MAX_GAP if max_gap is None else int(max_gap)
@@ -90,7 +90,7 @@ def _smoothed(r: TrackResult, body, fps: float, smoothing, max_gap: int) -> np.n
     """The joints ``(T, 15, 3)`` mm of ``r``'s poses smoothed (``r.joints`` when smoothing is off)."""
     if not smoothing.active:
         return r.joints
-    from .smoothing import smoothed_joints
+    from ..world.smoothing import smoothed_joints
 
     return smoothed_joints(r.poses, body, fps, smoothing, max_gap)
 
@@ -118,7 +118,7 @@ class PeopleRun:
     def __init__(self, out: str | os.PathLike, take: Take, config: TrackerConfig, frames: int | None = None,
                  extra_settings: dict | None = None, save_every_s: float = 2.0, found: int | None = None,
                  smoothing=None, max_gap: int | None = None):
-        from .smoothing import output_smoothing
+        from ..world.smoothing import output_smoothing
 
         self.out = Path(out)
         # smoothing changes what the poses.csv files hold, not the tracking: it stays out of the key

@@ -164,8 +164,8 @@ def smoothed_joints(poses: np.ndarray, body, fps: float, smoothing: Smoothing,
                     max_gap: int = DEFAULT_MAX_GAP) -> np.ndarray:
     """Joints ``(T, 15, 3)`` mm of the pose vectors ``(T, D)`` after ``smooth_poses``
     (their body's forward kinematics); NaN where a gap was too long to fill."""
-    from ..world.kinematics import forward_kinematics
-    from ..world.pose import JOINT_NAMES
+    from .kinematics import forward_kinematics
+    from .pose import JOINT_NAMES
 
     smoothed, _ = smooth_poses(poses, fps, smoothing, max_gap)
     ok = np.all(np.isfinite(smoothed), axis=1)

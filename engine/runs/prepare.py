@@ -11,7 +11,7 @@ frame 0, with a report of how each was obtained (it goes into ``summary.json``).
 - **Body**: the take's ``body.toml``; else fitted to the start joints (``init.csv`` or
   ``--init``); else the default body scaled to the height of the person's visual hull.
 - **Start**: inverse kinematics of the start joints; else the search of
-  ``swarmcap.track.auto_init`` on frame 0, whose hypotheses (the best and its distinct
+  ``swarmcap.start.auto_init`` on frame 0, whose hypotheses (the best and its distinct
   rivals) are each tracked over the first ``resolve_frames`` frames: the lowest mean
   fitness wins.
 """
@@ -31,7 +31,7 @@ from ..world.body import Body, default_body, fit_body
 from ..world.pose import JOINT_NAMES
 from ..world.random_streams import stream
 from ..world.take import Take, TakeError
-from .config import TrackerConfig
+from ..track.config import TrackerConfig
 
 log = logging.getLogger(__name__)
 
@@ -50,7 +50,7 @@ class Start:
 
     def tracker(self, take: Take, config: TrackerConfig, device: str | None = None, **kwargs):
         """A ``Tracker`` with this start's body, plates and always-foreground masks."""
-        from .tracker import Tracker
+        from ..track.tracker import Tracker
 
         return Tracker(take.cameras, self.body, config, backgrounds=self.plates or take.backgrounds(), device=device,
                        always_foreground=self.always, **kwargs)
@@ -220,8 +220,8 @@ def _search(tracker, take: Take, config: TrackerConfig, body: Body | None, body_
 
 
 def _fit_widths(tracker, take: Take, config: TrackerConfig, poses: dict, body: Body, report: dict) -> Body:
-    """Shoulder and hip widths from 8 of the tracked frames (``swarmcap.track.shape``)."""
-    from .shape import fit_widths
+    """Shoulder and hip widths from 8 of the tracked frames (``swarmcap.start.shape``)."""
+    from ..start.shape import fit_widths
 
     frames = sorted(poses)
     picks = [frames[i] for i in np.unique(np.linspace(0, len(frames) - 1, min(8, len(frames))).round().astype(int))]
@@ -239,7 +239,7 @@ def _facing_travel(tracker, take: Take, config: TrackerConfig, found, obs) -> tu
     """The hypotheses facing the way the person walks, when they walk: their hull's centre
     moves at least ``min_speed`` over the first ``travel_s`` seconds, in one direction (both
     halves of that time move the same way, within 45 degrees). Otherwise all hypotheses."""
-    from .auto_init import _angle_gap, find_hull, refine_pose, travel_yaw
+    from ..start.auto_init import _angle_gap, find_hull, refine_pose, travel_yaw
 
     init = config.init
     k = min(take.frame_count - 1, int(round(init.travel_s * take.fps)))
@@ -274,11 +274,11 @@ def _facing_travel(tracker, take: Take, config: TrackerConfig, found, obs) -> tu
 
 
 def _from_landmarks(tracker, take: Take, config: TrackerConfig, body: Body | None):
-    """The start from frame 0's landmarks (``swarmcap.track.landmark_start``) when the
+    """The start from frame 0's landmarks (``swarmcap.start.landmark_start``) when the
     settings use learned evidence; None (logged) when there is none."""
     if tracker.person is None:
         return None
-    from .landmark_start import landmark_start
+    from ..start.landmark_start import landmark_start
 
     images = take.images(0, scale=config.scale)
     found = landmark_start(tracker, images, tracker.preprocessor.observe(images, take.masks(0)), body)
@@ -296,7 +296,7 @@ def prepare(take: Take, config: TrackerConfig, device: str | None = None, progre
     learned: ``learn_plates``' result for ``take``, when already learned. model_frames: the
     frames the model passes track, in order (default: every frame up to the last sample;
     a live start tracks only some samples, for time)."""
-    from .tracker import Tracker
+    from ..track.tracker import Tracker
 
     config = config.for_recording(not needs_plates(take))
     report: dict = {}

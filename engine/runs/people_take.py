@@ -2,11 +2,11 @@
 
 ``track_people`` is the library call behind ``swarmcap track --people``:
 
-1. **Plates** as for one person (``swarmcap.track.bootstrap.learn_plates``) when the take
+1. **Plates** as for one person (``swarmcap.runs.prepare.learn_plates``) when the take
    brings none.
 2. **Who is there.** The take's own start joints when it has one per person (the lab's
    ``init.csv`` and ``people/person<k>/init.csv``); otherwise the people of frame 0's hull
-   (``swarmcap.track.find_people``), each started on their own blob: from their landmarks
+   (``swarmcap.start.find_people``), each started on their own blob: from their landmarks
    with the learned evidence, else by the heading search, with a body scaled to the blob.
    ``[people] count`` (``--people N``) keeps the N largest.
 3. **Tracking together** (``swarmcap.track.people_tracker.PeopleTracker``). Every
@@ -27,15 +27,16 @@ from pathlib import Path
 import numpy as np
 
 from ..vision.carving import VoxelGrid
-from ..world.body import Body, default_body, fit_body
+from ..world.body import default_body, fit_body
 from ..world.joints_csv import read_joints_csv
 from ..world.pose import JOINT_NAMES, LAYOUT
 from ..world.take import Take
-from .config import TrackerConfig
-from .find_people import PeopleScan, find_people, hull_mask
-from .metrics import frame_errors, summarize
-from .people_tracker import PeopleTracker, body_masks
-from .tracker import FrameEstimate
+from ..track.config import TrackerConfig
+from ..start.find_people import PeopleScan, find_people, hull_mask
+from ..evaluate.metrics import frame_errors, summarize
+from ..track.people_tracker import PeopleTracker, body_masks
+from .people_checkpoint import PeopleState
+from .person_track import PersonResult
 
 log = logging.getLogger(__name__)
 
@@ -45,37 +46,6 @@ MATCH_MM = 600.0
 GHOST_SHARE = 0.6
 #: two tracks standing closer than this (mm, floor) follow one person
 COLLAPSE_MM = 300.0
-
-
-@dataclass
-class PersonResult:
-    """One person's track: ``frames`` ``(T,)`` of the take where they were tracked, poses
-    ``(T, D)``, joints ``(T, 15, 3)`` mm, fitness ``(T,)``, ms per frame, how they started."""
-
-    id: int
-    body: Body
-    start: dict
-    frames: list = field(default_factory=list)
-    estimates: list = field(default_factory=list)
-
-    def add(self, est: FrameEstimate) -> None:
-        self.frames.append(int(est.frame))
-        self.estimates.append(est)
-
-    @property
-    def poses(self) -> np.ndarray:
-        return np.array([e.pose for e in self.estimates]).reshape(-1, LAYOUT.size)
-
-    @property
-    def joints(self) -> np.ndarray:
-        return np.array([e.joints for e in self.estimates]).reshape(-1, len(JOINT_NAMES), 3)
-
-    @property
-    def fitness(self) -> np.ndarray:
-        return np.array([e.fitness for e in self.estimates], float)
-
-    def column(self, name: str) -> np.ndarray:
-        return np.array([getattr(e, name) for e in self.estimates], float)
 
 
 @dataclass
@@ -117,7 +87,7 @@ def people_inits(take: Take) -> list[np.ndarray]:
     lab's ``people/person<k>/init.csv``; [] without them."""
     if take.init is None:
         return []
-    from .bootstrap import start_joints
+    from .prepare import start_joints
 
     out = [start_joints(take)]
     folder = Path(take.path) / "people"
@@ -149,7 +119,7 @@ def start_on_hull(tracker, images, observation, grid: VoxelGrid, scan: PeopleSca
     where = {"hull_centre_mm": [float(v) for v in hull.centre], "hull_height_mm": float(hull.height),
              "hull_litres": float(hull.volume_litres)}
     if tracker.person is not None:
-        from .landmark_start import landmark_start
+        from ..start.landmark_start import landmark_start
 
         found = landmark_start(tracker, images, obs, None)
         if not isinstance(found, str):
@@ -174,7 +144,7 @@ def count_people(take: Take, config: TrackerConfig, progress: bool = False) -> t
     explains covers over ``[people] min_area`` at the median)."""
     import statistics
 
-    from .bootstrap import learn_plates, needs_plates
+    from .prepare import learn_plates, needs_plates
     from .whole_take import for_take
     from ..vision.preprocess import Preprocessor
 
@@ -259,10 +229,10 @@ def track_people(take: Take, config: TrackerConfig | None = None, frames: int | 
     ``count_people`` gave for these settings (counted here when None).
 
     resume: the ``PeopleState`` of an interrupted run of the same settings
-    (``swarmcap.track.people_checkpoint``): tracking goes on after its last frame and gives
+    (``swarmcap.runs.people_checkpoint``): tracking goes on after its last frame and gives
     the poses of the uninterrupted run. ``on_state(frame, snapshot)`` is called after every
     frame; ``snapshot()`` builds the ``PeopleState`` so far (the command line checkpoints it)."""
-    from .bootstrap import learn_plates, needs_plates
+    from .prepare import learn_plates, needs_plates
     from .whole_take import for_take
 
     config = for_take(config or TrackerConfig(), take)
@@ -355,8 +325,7 @@ def track_people(take: Take, config: TrackerConfig | None = None, frames: int | 
         bar = tqdm(total=count, initial=first, unit="frame", desc=f"{len(results)} people, {take.path.name}")
 
     def snapshot(done: int):
-        from .people_checkpoint import PeopleState
-
+        
         return PeopleState(done=done, people=dict(results), active=people.resume_state(), census=census.state(),
                            scans=list(scans), wall_ms=list(wall))
 

@@ -16,7 +16,7 @@ From one frame's observation (silhouettes and edges at the working scale):
    person's front from their back, or the left leg from the right; every refined
    hypothesis is tried mirrored too, and the distinct poses that fit nearly as well as the
    best are kept as rivals: the caller tracks each over the first frames and keeps the one
-   that fits best over them (``swarmcap.track.bootstrap``). A person who walks (their hull
+   that fits best over them (``swarmcap.runs.prepare``). A person who walks (their hull
    moves one way over the first half second) faces where they go: the hypotheses facing
    away are dropped and the best one turned that way joins them.
 

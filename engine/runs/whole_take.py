@@ -2,10 +2,10 @@
 
 ``track_take`` is the library call; ``TrackRun`` adds the command line's resumable
 output folder (``poses.csv``, ``summary.json``, ``checkpoint.npz``). Frames are read and
-observed ahead of the optimiser in threads (``swarmcap.track.stream.FrameFeed``) unless
+observed ahead of the optimiser in threads (``swarmcap.runs.stream.FrameFeed``) unless
 ``pipeline=False``; every frame's wall time end to end is kept beside the split into
 reading, observation and optimisation. A finished run is assessed
-(``swarmcap.track.quality``): its warnings (poor fit, uncertain start, unexplained
+(``swarmcap.evaluate.quality``): its warnings (poor fit, uncertain start, unexplained
 foreground, per frame range) are logged and written to ``summary.json``'s ``warnings``.
 """
 from __future__ import annotations
@@ -24,13 +24,13 @@ import numpy as np
 
 from ..world.atomic import write_bytes_atomic, write_text_atomic
 from ..world.body import Body
-from .config import TrackerConfig
+from ..track.config import TrackerConfig
 from ..world.joints_csv import joints_csv_text
-from .metrics import frame_errors, summarize
+from ..evaluate.metrics import frame_errors, summarize
 from ..world.pose import JOINT_NAMES, LAYOUT
 from ..world.take import Take, TakeError
-from .bootstrap import Start, prepare, start_body, start_joints
-from .tracker import FrameEstimate, Tracker
+from .prepare import Start, prepare, start_body, start_joints
+from ..track.tracker import FrameEstimate, Tracker
 
 log = logging.getLogger(__name__)
 
@@ -38,7 +38,7 @@ log = logging.getLogger(__name__)
 def for_take(config: TrackerConfig, take: Take) -> TrackerConfig:
     """``config`` with ``[evidence] kind = "auto"`` made concrete for ``take``: background
     subtraction where the take brings plates or masks, learned evidence where it does not."""
-    from .bootstrap import needs_plates
+    from .prepare import needs_plates
 
     return config.for_recording(not needs_plates(take))
 
@@ -66,14 +66,14 @@ class TrackResult:
     wall_ms: np.ndarray | None = None  # (T,) end to end: from the previous frame's end to this one's
     #: (T,) per frame "" or, after a degraded fit, "adopted" / "kept", or "swapped" (see Tracker.step)
     recovery: np.ndarray | None = None
-    #: how tracking started: plates, body, start pose (``swarmcap.track.bootstrap``)
+    #: how tracking started: plates, body, start pose (``swarmcap.runs.prepare``)
     start: dict | None = None
     #: (T, V) the estimate's overlap o_v and coverage c_v per view (NaN where not scored)
     overlap: np.ndarray | None = None
     coverage: np.ndarray | None = None
     #: (T, V) its agreement with the landmarks (f3's per-view term; NaN without landmarks)
     agreement: np.ndarray | None = None
-    #: the run's quality warnings (``swarmcap.track.quality``), set by ``assess``
+    #: the run's quality warnings (``swarmcap.evaluate.quality``), set by ``assess``
     warnings: list | None = None
 
     def __post_init__(self) -> None:
@@ -122,9 +122,9 @@ class TrackResult:
 
     def assess(self, config=None, cameras=None, w3: float = 0.0) -> list:
         """Set and return ``warnings``: poor fit, uncertain start, unexplained foreground
-        (``swarmcap.track.quality``; config: a ``WarningsConfig``, default ``[warnings]``;
+        (``swarmcap.evaluate.quality``; config: a ``WarningsConfig``, default ``[warnings]``;
         cameras: the view names; w3: f3's exponent in the run's fitness)."""
-        from .quality import assess_result
+        from ..evaluate.quality import assess_result
 
         self.warnings = assess_result(self, config, cameras, w3=w3)
         return self.warnings
@@ -164,7 +164,7 @@ def track_take(take: Take, config: TrackerConfig | None = None, frames: int | No
                depth: int = 2) -> TrackResult:
     """Track ``frames`` frames of ``take`` (all by default).
 
-    Without a ``tracker``, the take is first prepared (``swarmcap.track.bootstrap``): plates
+    Without a ``tracker``, the take is first prepared (``swarmcap.runs.prepare``): plates
     learned from the recording when it has none, the body, and the start pose from its
     start joints or found by a search; ``start`` passes a prepared ``Start`` instead.
     With a ``tracker``, it starts from the take's start joints.
@@ -301,7 +301,7 @@ class TrackRun:
     def __init__(self, out: str | os.PathLike, take: Take, config: TrackerConfig, frames: int | None,
                  save_every_s: float = 2.0, extra_settings: dict | None = None, smoothing=None,
                  max_gap: int | None = None):
-        from .smoothing import output_smoothing
+        from ..world.smoothing import output_smoothing
 
         self.out = Path(out)
         # smoothing changes what poses.csv holds, not the tracking: it stays out of the checkpoint's key
@@ -359,7 +359,7 @@ class TrackRun:
         write_bytes_atomic(self.checkpoint, buf.getvalue())
         joints = result.joints
         if self.smoothing.active or not np.all(np.isfinite(result.poses)):
-            from .smoothing import smoothed_joints
+            from ..world.smoothing import smoothed_joints
 
             joints = smoothed_joints(result.poses, self.body, self.take.fps, self.smoothing, self.max_gap)
         write_text_atomic(self.out / "poses.csv", joints_csv_text(joints, JOINT_NAMES, result.frames))
