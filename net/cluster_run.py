@@ -15,13 +15,13 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import logging
 from contextlib import ExitStack
 from typing import Sequence
 
 from ..track.tracker import Tracker
 from ..runs.whole_take import TrackResult, TrackRun
+from ..runs.run_folder import update_summary
 from ..world.atomic import write_text_atomic
 from .coordinator import ClusterError, on_workers, probe
 
@@ -96,7 +96,5 @@ def track_on_workers(run: TrackRun, workers: Sequence[str] = (), local_workers: 
     writer.writeheader()
     writer.writerows(rows)
     write_text_atomic(run.out / "cluster.csv", buf.getvalue())
-    summary = json.loads((run.out / "summary.json").read_text())
-    summary["cluster"] = counters
-    write_text_atomic(run.out / "summary.json", json.dumps(summary, indent=2, default=str) + "\n")
+    update_summary(run.out, {"cluster": counters}, default=str)
     return result, counters

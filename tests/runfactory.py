@@ -1,19 +1,17 @@
 """Run folders made without tracking, for the export, plot and report tests.
 
 A smooth synthetic motion (walking-like sinusoids around the rest pose, within the joint
-limits) is written exactly as ``swarmcap track`` writes a run: ``poses.csv``,
-``checkpoint.npz``, ``summary.json`` and ``body.toml``.
+limits) is written by the run folder's own writers (``swarmcap.runs.run_folder``), as ``swarmcap
+track`` writes a run: ``poses.csv``, ``checkpoint.npz``, ``summary.json`` and ``body.toml``.
 """
 from __future__ import annotations
 
-import io
-import json
 from pathlib import Path
 
 import numpy as np
 
-from swarmcap import JOINT_NAMES, LAYOUT, default_body, forward_kinematics
-from swarmcap.world.joints_csv import joints_csv_text
+from swarmcap import LAYOUT, default_body, forward_kinematics
+from swarmcap.runs.run_folder import BODY, write_checkpoint, write_poses, write_summary
 
 
 def synthetic_poses(frames: int = 40, fps: float = 25.0, seed: int = 0) -> np.ndarray:
@@ -49,16 +47,14 @@ def write_run(path: Path, poses: np.ndarray | None = None, body=None, fps: float
     poses[drop] = np.nan
     joints[drop] = np.nan
     if with_checkpoint:
-        buf = io.BytesIO()
-        np.savez(buf, key=np.array("test"), poses=poses, joints=joints, fitness=fitness, observation_ms=obs,
-                 optimisation_ms=opt)
-        (path / "checkpoint.npz").write_bytes(buf.getvalue())
-    (path / "poses.csv").write_text(joints_csv_text(joints, JOINT_NAMES, np.arange(T)))
+        write_checkpoint(path, {"key": np.array("test"), "poses": poses, "joints": joints, "fitness": fitness,
+                                "observation_ms": obs, "optimisation_ms": opt})
+    write_poses(path, joints, np.arange(T))
     summary = {"take": take, "config": {"algorithm": "rapso", "particles": 300, "iterations": 20, "scale": 0.5},
                "frames": T, "fps": fps, "smoothing": "none", "max_gap": 10, "complete": True, "frames_total": T,
                "ms_per_frame": {"observation": float(np.median(obs)), "optimisation": float(np.median(opt)),
                                 "total": float(np.median(obs + opt)), "statistic": "median over frames"},
                "fitness_mean": float(fitness.mean())}
-    (path / "summary.json").write_text(json.dumps(summary, indent=2))
-    body.save(path / "body.toml")
+    write_summary(path, summary)
+    body.save(path / BODY)
     return path

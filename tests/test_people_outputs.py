@@ -21,7 +21,7 @@ from swarmcap.world.body import fit_body
 from swarmcap.world.ik import inverse_kinematics
 from swarmcap.world.joints_csv import joints_csv_text, people_csv_text, read_joints_csv, read_people_csv
 from swarmcap.world.kinematics import forward_kinematics
-from swarmcap.runs.people_layout import PERSON_COLOURS, PersonFiles, colour_bgr, write_people_layout
+from swarmcap.runs.run_folder import PERSON_COLOURS, PersonFiles, colour_bgr, write_people_layout
 from swarmcap.world.pose import JOINT_NAMES, LAYOUT
 from swarmcap.world.take import load_take
 
@@ -409,3 +409,44 @@ def test_opensim_of_people_without_opensim_says_how_and_writes_nothing(pair, tmp
     assert main(["opensim", str(pair["run"]), "--out", str(tmp_path / "o")]) == 3
     assert "pip install 'swarmcap[opensim]'" in capsys.readouterr().err
     assert not (tmp_path / "o").exists() and not list(tmp_path.glob(".o.*"))
+
+
+def test_the_run_folder_contract_reads_what_it_writes_and_names_a_bad_file(tmp_path):
+    from swarmcap.runs import run_folder as rf
+
+    run = tmp_path / "r"
+    rf.write_summary(run, {"frames": 3, "fps": 25.0})
+    rf.update_summary(run, {"live": {"fps_held": 24.9}})
+    assert rf.read_summary(run) == {"frames": 3, "fps": 25.0, "live": {"fps_held": 24.9}}
+    rf.write_checkpoint(run, {"key": np.array("k"), "fitness": np.arange(3.0)})
+    np.testing.assert_array_equal(rf.read_checkpoint(run)["fitness"], [0.0, 1.0, 2.0])
+    assert rf.read_summary(tmp_path / "none") == {} and rf.read_checkpoint(tmp_path / "none") is None
+    with pytest.raises(rf.RunError, match="no summary.json"):
+        rf.read_summary(tmp_path / "none", required=True)
+    (run / rf.SUMMARY).write_text("[1, 2]")
+    with pytest.raises(rf.RunError, match=r"summary\.json: expected a JSON object"):
+        rf.read_summary(run)
+    (run / rf.CHECKPOINT).write_bytes(b"not a zip")
+    with pytest.raises(rf.RunError, match=r"checkpoint\.npz: unreadable checkpoint"):
+        rf.read_checkpoint(run)
+    with pytest.raises(TypeError):
+        rf.write_summary(run, {"x": object()})          # no silent strings for unknown values
+
+
+def test_only_the_run_folder_module_names_the_run_files():
+    """Every writer and reader goes through ``swarmcap.runs.run_folder``: no other module of
+    the package spells out a run file's name."""
+    import ast
+
+    from swarmcap.runs import run_folder as rf
+
+    root = __import__("pathlib").Path(__file__).resolve().parents[1]
+    names = {rf.POSES, rf.SUMMARY, rf.CHECKPOINT, rf.LIVE}      # body.toml is a take's file too
+    found = []
+    for path in sorted((root / "engine").rglob("*.py")) + sorted((root / "net").rglob("*.py")):
+        if path.name == "run_folder.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Constant) and node.value in names:
+                found.append(f"{path.relative_to(root)}:{node.lineno} {node.value!r}")
+    assert not found, "\n".join(found)

@@ -20,6 +20,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from ..track.config import scale_argument
+from ..runs.run_folder import POSES, SUMMARY
 
 BENCHMARKS = ("kernels", "preprocess", "iou", "accuracy", "frame", "cluster", "parsec", "cpu", "real", "live")
 #: Commands with their own argument parser: name -> (module with main(argv), help).
@@ -147,9 +148,9 @@ def _track(args: argparse.Namespace) -> int:
               f"{(cluster['bytes_per_frame']['out_median'] or 0) / 1024:.0f} KiB sent per frame")
         for endpoint, why in cluster["unusable"].items():
             print(f"not used: {endpoint}: {why}")
-        print(f"wrote {out / 'poses.csv'}, {out / 'summary.json'} and {out / 'cluster.csv'}")
+        print(f"wrote {out / POSES}, {out / SUMMARY} and {out / 'cluster.csv'}")
     else:
-        print(f"wrote {out / 'poses.csv'} and {out / 'summary.json'}")
+        print(f"wrote {out / POSES} and {out / SUMMARY}")
     return 0
 
 
@@ -203,7 +204,7 @@ def _track_people(args: argparse.Namespace, take, config, out: Path, extra: dict
     if summary["identity_swaps"] is not None:
         print(f"identity swaps: {summary['identity_swaps']}")
     print(f"smoothing of poses.csv: {run.smoothing.describe(take.fps)}")
-    print(f"wrote {out / 'poses.csv'}, {out / 'summary.json'} and a folder per person ({out / 'person0'}, ...)")
+    print(f"wrote {out / POSES}, {out / SUMMARY} and a folder per person ({out / 'person0'}, ...)")
     return 0
 
 

@@ -14,6 +14,7 @@ from ..track.config import TrackerConfig
 from .draw import mosaic, overlay
 from ..world.take import load_take
 from ..runs.whole_take import TrackRun, take_body
+from ..runs.run_folder import POSES
 
 log = logging.getLogger(__name__)
 
@@ -60,7 +61,7 @@ def run_demo(out: Path, frames: int | None = None, seed: int = 0, take_frames: i
     saved = load_run(run.out)
     for name, png in run_plots(saved, truth_of(saved, take)).items():
         write_bytes_atomic(pictures / f"{name}.png", png)
-    print(f"  pictures in {pictures}, poses in {run.out / 'poses.csv'}")
+    print(f"  pictures in {pictures}, poses in {run.out / POSES}")
     from .parsec_pictures import parsec_pictures
 
     p = parsec_pictures(out / "parsec", pictures, _png, seed=seed)

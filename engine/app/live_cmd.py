@@ -22,6 +22,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from ..track.config import scale_argument
+from ..runs.run_folder import LIVE, POSES, SUMMARY
 
 log = logging.getLogger("swarmcap.live")
 
@@ -148,5 +149,5 @@ def main(argv: list[str] | None = None) -> int:
           f"{lat['median'] or 0:.0f} ms, p95 {lat['p95'] or 0:.0f} ms; {summary['frames_dropped']} frames dropped "
           f"({summary['dropped_pct']:.1f} %)")
     if args.out:
-        print(f"wrote {Path(args.out) / 'poses.csv'}, {Path(args.out) / 'summary.json'} and {Path(args.out) / 'live.csv'}")
+        print(f"wrote {Path(args.out) / POSES}, {Path(args.out) / SUMMARY} and {Path(args.out) / LIVE}")
     return 0

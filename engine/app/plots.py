@@ -5,7 +5,7 @@
 gait's step pattern); ``fitness``: the best particle's fitness per frame (0 is a perfect
 fit); ``ms_per_frame``: observation and optimisation time per frame (ms, stacked).
 ``people_plots``: the same for a run of several people, one line per person in the
-person's colour (``swarmcap.runs.people_layout.PERSON_COLOURS``).
+person's colour (``swarmcap.runs.run_folder.PERSON_COLOURS``).
 """
 from __future__ import annotations
 

@@ -8,7 +8,7 @@ error of that frame. The video is written with OpenCV (``mp4v``) beside the targ
 moved into place when complete.
 
 A run of several people draws every person tracked at a frame, each model in the
-person's colour (``swarmcap.runs.people_layout.PERSON_COLOURS``), over the frames of all
+person's colour (``swarmcap.runs.run_folder.PERSON_COLOURS``), over the frames of all
 of them; the caption gives each person's fitness and joint error in their colour, and
 the true joints of the person matched to each are dots in that colour.
 """
@@ -25,7 +25,7 @@ import numpy as np
 from ..export.run import Run, RunError
 from ..evaluate.metrics import frame_errors
 from ..world.atomic import publish_permissions
-from ..runs.people_layout import colour_bgr
+from ..runs.run_folder import colour_bgr
 from ..world.take import Take
 from .draw import mosaic, overlay, overlay_models
 

@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 
 from ..export.run import Run
+from ..runs.run_folder import RunError, read_summary
 from ..evaluate.metrics import frame_errors, joint_errors, summarize
 from ..world.atomic import write_text_atomic
 from ..world.pose import JOINT_NAMES
@@ -268,15 +269,13 @@ def report_people_html(people, take, run_dir: Path, opensim: Path | None = None,
 
 
 def _read_top_summary(run_dir: Path) -> dict:
-    path = run_dir / "summary.json"
     try:
-        return json.loads(path.read_text()) if path.exists() else {}
-    except (OSError, ValueError):
+        return read_summary(run_dir)
+    except RunError:
         return {}
 
 
 def main(argv: list[str]) -> int:
-    from ..export.run import RunError
     from .export_cmd import add_processing_options, is_several, prepared_people
     from .runview import take_of
 

@@ -7,6 +7,7 @@ import numpy as np
 
 from ..export.run import Run, RunError
 from ..world.take import Take
+from ..runs.run_folder import SUMMARY
 
 
 def take_of(run: Run, take: str | None = None) -> Take:
@@ -15,7 +16,7 @@ def take_of(run: Run, take: str | None = None) -> Take:
 
     path = take or run.take_path
     if path is None:
-        raise RunError(f"{run.path / 'summary.json'}: names no take; pass --take")
+        raise RunError(f"{run.path / SUMMARY}: names no take; pass --take")
     if not Path(path).exists():
         raise RunError(f"{path}: the run's take is not there (moved?); pass --take")
     return load_take(path, calibration=run.summary.get("calibration"))

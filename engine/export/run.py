@@ -12,14 +12,13 @@
 ``load_run`` reads what is there. Only ``poses.csv`` is required; exports that need
 pose vectors (BVH, joint angles) say so when ``checkpoint.npz`` is missing.
 
-A run of several people (``swarmcap.runs.people_layout``) holds all of them in the top
+A run of several people (``swarmcap.runs.run_folder``) holds all of them in the top
 ``poses.csv`` (with its ``person`` column) and one such folder per person,
 ``person<k>/``, listed in the top ``summary.json``'s ``people``. ``load_people`` reads
 every person of either kind of folder; ``load_run`` reads one (``person=k``).
 """
 from __future__ import annotations
 
-import json
 import logging
 import os
 import zipfile
@@ -32,14 +31,11 @@ from ..world.smoothing import DEFAULT_MAX_GAP, Smoothing, fill_gaps, missing_run
 from ..world.body import Body, load_body
 from ..world.joints_csv import read_joints_csv, read_people_csv
 from ..world.kinematics import forward_kinematics
-from ..runs.people_layout import PEOPLE_KEY, person_colour, person_folder
+from ..runs.run_folder import (CHECKPOINT, PEOPLE_KEY, POSES, SUMMARY, RunError, person_colour, person_folder,
+                               read_summary)
 from ..world.pose import JOINT_NAMES, LAYOUT
 
 log = logging.getLogger(__name__)
-
-
-class RunError(ValueError):
-    """A run folder is missing a file or holds an inconsistent one; the message names it."""
 
 
 @dataclass
@@ -139,18 +135,6 @@ class Run:
                    optimisation_ms=self.optimisation_ms, filled=filled, smoothing=smoothing, max_gap=max_gap)
 
 
-def _read_summary(path: Path) -> dict:
-    if not path.exists():
-        return {}
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise RunError(f"{path}: unreadable summary ({exc})") from None
-    if not isinstance(data, dict):
-        raise RunError(f"{path}: expected a JSON object")
-    return data
-
-
 def _fps(summary: dict, run_dir: Path, fps: float | None) -> float:
     if fps is not None:
         if not (np.isfinite(fps) and fps > 0):
@@ -220,7 +204,7 @@ def people_entries(run_dir: Path, summary: dict) -> list[dict] | None:
     """The checked ``people`` entries of a multi-person run's summary, or None for a
     single-person run (no ``people`` key, or one entry with folder ``.``)."""
     people = summary.get(PEOPLE_KEY)
-    where = run_dir / "summary.json"
+    where = run_dir / SUMMARY
     if people is None:
         return None
     if not isinstance(people, list) or not people:
@@ -273,7 +257,7 @@ def load_people(path: str | os.PathLike, fps: float | None = None) -> list[Perso
     ``person<k>/`` folders), or the one person (id 0, or the single entry's) of a
     single-person run. ``fps`` overrides the recorded rate."""
     run_dir = _run_dir(path)
-    summary = _read_summary(run_dir / "summary.json")
+    summary = read_summary(run_dir)
     entries = people_entries(run_dir, summary)
     if entries is None:
         pid, colour = _single_person(summary)
@@ -282,9 +266,9 @@ def load_people(path: str | os.PathLike, fps: float | None = None) -> list[Perso
     for e in sorted(entries, key=lambda e: e["id"]):
         folder = run_dir / e["folder"]
         if not folder.is_dir():
-            raise RunError(f"{run_dir / 'summary.json'}: person {e['id']}'s folder {folder} is missing")
+            raise RunError(f"{run_dir / SUMMARY}: person {e['id']}'s folder {folder} is missing")
         people.append(Person(e["id"], _one_run(folder, fps), e["colour"], e["folder"]))
-    top = run_dir / "poses.csv"
+    top = run_dir / POSES
     if top.exists():
         try:
             ids = sorted(read_people_csv(top))
@@ -292,7 +276,7 @@ def load_people(path: str | os.PathLike, fps: float | None = None) -> list[Perso
             raise RunError(str(exc)) from None
         listed = sorted(e["id"] for e in entries)
         if not set(ids) <= set(listed):
-            raise RunError(f"{top}: person ids {', '.join(map(str, ids))} but {run_dir / 'summary.json'} lists "
+            raise RunError(f"{top}: person ids {', '.join(map(str, ids))} but {run_dir / SUMMARY} lists "
                            f"{', '.join(map(str, listed))}")
     return people
 
@@ -302,7 +286,7 @@ def load_run(path: str | os.PathLike, fps: float | None = None, person: int | No
     recorded rate. A multi-person run folder needs ``person=k`` (or its ``person<k>/``
     folder as ``path``); without, ``RunError`` names the person folders."""
     run_dir = _run_dir(path)
-    summary = _read_summary(run_dir / "summary.json")
+    summary = read_summary(run_dir)
     entries = people_entries(run_dir, summary)
     if entries is None:
         if person is not None:
@@ -321,7 +305,7 @@ def load_run(path: str | os.PathLike, fps: float | None = None, person: int | No
 
 
 def _one_run(run_dir: Path, fps: float | None) -> Run:
-    csv = run_dir / "poses.csv"
+    csv = run_dir / POSES
     if not csv.exists():
         raise RunError(f"{csv}: missing (a run folder holds the poses.csv that swarmcap track writes)")
     try:
@@ -333,7 +317,7 @@ def _one_run(run_dir: Path, fps: float | None) -> Run:
         raise RunError(f"{csv}: unknown joint names {', '.join(unknown)}; expected {', '.join(JOINT_NAMES)}")
     if track.frames[0] < 0:
         raise RunError(f"{csv}: negative frame index {track.frames[0]}")
-    summary = _read_summary(run_dir / "summary.json")
+    summary = read_summary(run_dir)
     first, last = int(track.frames[0]), int(track.frames[-1])
     frames = np.arange(first, last + 1)
     joints = np.full((len(frames), len(JOINT_NAMES), 3), np.nan)
@@ -342,7 +326,7 @@ def _one_run(run_dir: Path, fps: float | None) -> Run:
     run = Run(path=run_dir, frames=frames, fps=_fps(summary, run_dir, fps), joints=joints, body=body,
               summary=summary, smoothing=Smoothing.parse(summary.get("smoothing", "none")),
               max_gap=int(summary.get("max_gap", DEFAULT_MAX_GAP)))
-    ck = _checkpoint(run_dir / "checkpoint.npz", last + 1)
+    ck = _checkpoint(run_dir / CHECKPOINT, last + 1)
     if ck is not None:
         # the checkpoint's rows are frames 0..; poses.csv starts where the person was first tracked
         ck = {k: v[first:] for k, v in ck.items()}

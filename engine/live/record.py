@@ -11,7 +11,6 @@ again from files. A view missing from a frame is recorded as its plate (an empty
 """
 from __future__ import annotations
 
-import json
 import queue
 import threading
 import time
@@ -23,6 +22,7 @@ import numpy as np
 from ..track.config import TrackerConfig
 from ..track.tracker import FrameEstimate
 from ..runs.whole_take import TrackResult, TrackRun
+from ..runs.run_folder import BODY, CHECKPOINT, LIVE, POSES, REPORT, START, SUMMARY, update_summary
 from ..world.atomic import write_bytes_atomic, write_text_atomic
 from ..world.calibration import save_calibration
 from ..world.cameras import CameraGroup
@@ -81,7 +81,7 @@ class ViewRecorder:
 
 
 #: what a live session writes into its run folder
-WRITTEN = ("poses.csv", "checkpoint.npz", "summary.json", "body.toml", "live.csv", "report.html", "start", "take")
+WRITTEN = (POSES, CHECKPOINT, SUMMARY, BODY, LIVE, REPORT, START, "take")
 
 
 def clear_run_folder(out: Path, overwrite: bool) -> None:
@@ -170,7 +170,7 @@ class LiveRecord:
     def save(self, live_summary: dict | None = None, final: bool = False) -> None:
         """Write the run folder (atomically, file by file)."""
         self._last_save = time.monotonic()
-        write_text_atomic(self.out / "live.csv", LIVE_CSV_HEADER + "".join(self.rows))
+        write_text_atomic(self.out / LIVE, LIVE_CSV_HEADER + "".join(self.rows))
         if self.run is None or self.frames == 0:
             return
         n = self.frames
@@ -182,10 +182,7 @@ class LiveRecord:
             result.assess(self.config.warnings, self.cameras.names, w3=self.config.fitness.w3)
         self.run.save(result, final=final)
         if live_summary is not None:
-            path = self.out / "summary.json"
-            doc = json.loads(path.read_text())
-            doc["live"] = {**self.settings, **live_summary}
-            write_text_atomic(path, json.dumps(doc, indent=2) + "\n")
+            update_summary(self.out, {"live": {**self.settings, **live_summary}})
 
     def close(self, live_summary: dict | None = None) -> None:
         if self.recorder is not None:

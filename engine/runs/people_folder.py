@@ -1,6 +1,6 @@
 """The run folder of several people, from ``track_people``'s result.
 
-The layout is ``swarmcap.runs.people_layout``'s: ``poses.csv`` with a person column, a
+The layout is ``swarmcap.runs.run_folder``'s: ``poses.csv`` with a person column, a
 ``summary.json`` listing the people (id, frames, colour, folder, height, error, start) with
 the identity swaps and what the hull scans found, and a single-person run folder
 ``person<k>/`` for each (``poses.csv``, ``checkpoint.npz``, ``summary.json``, ``body.toml``),
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .people_layout import PersonFiles, write_people_layout as write_layout
+from .run_folder import CHECKPOINT, PersonFiles, write_people_layout as write_layout
 from ..world.take import Take
 from ..track.config import TrackerConfig
 from .people_checkpoint import load_state, save_state
@@ -134,7 +134,7 @@ class PeopleRun:
 
     @property
     def checkpoint(self) -> Path:
-        return self.out / "checkpoint.npz"
+        return self.out / CHECKPOINT
 
     def load(self):
         """The interrupted run's ``PeopleState``, or None; refuses one of other settings."""

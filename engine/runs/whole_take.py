@@ -11,7 +11,6 @@ foreground, per frame range) are logged and written to ``summary.json``'s ``warn
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import logging
 import os
@@ -25,11 +24,11 @@ import numpy as np
 from ..world.atomic import write_bytes_atomic, write_text_atomic
 from ..world.body import Body
 from ..track.config import TrackerConfig
-from ..world.joints_csv import joints_csv_text
 from ..evaluate.metrics import frame_errors, summarize
 from ..world.pose import JOINT_NAMES, LAYOUT
 from ..world.take import Take, TakeError
 from .prepare import Start, prepare, start_body, start_joints
+from .run_folder import BODY, CHECKPOINT, START, write_checkpoint, write_poses, write_summary
 from ..track.tracker import FrameEstimate, Tracker
 
 log = logging.getLogger(__name__)
@@ -318,7 +317,7 @@ class TrackRun:
 
     @property
     def checkpoint(self) -> Path:
-        return self.out / "checkpoint.npz"
+        return self.out / CHECKPOINT
 
     def load(self) -> TrackResult | None:
         """The interrupted run's frames, or None; refuses a checkpoint of other settings."""
@@ -352,28 +351,26 @@ class TrackRun:
     def save(self, result: TrackResult, final: bool = False) -> None:
         """Write checkpoint, ``poses.csv`` and ``summary.json``, each atomically."""
         self._last_save = time.monotonic()
-        buf = io.BytesIO()
         extra = {} if result.recovery is None else {"recovery": np.asarray(result.recovery, dtype="<U8")}
         extra.update({k: getattr(result, k) for k in TERM_COLUMNS if getattr(result, k) is not None})
-        np.savez(buf, key=np.array(self.key), **{k: getattr(result, k) for k in COLUMNS}, **extra)
-        write_bytes_atomic(self.checkpoint, buf.getvalue())
+        write_checkpoint(self.out, {"key": np.array(self.key), **{k: getattr(result, k) for k in COLUMNS}, **extra})
         joints = result.joints
         if self.smoothing.active or not np.all(np.isfinite(result.poses)):
             from ..world.smoothing import smoothed_joints
 
             joints = smoothed_joints(result.poses, self.body, self.take.fps, self.smoothing, self.max_gap)
-        write_text_atomic(self.out / "poses.csv", joints_csv_text(joints, JOINT_NAMES, result.frames))
+        write_poses(self.out, joints, result.frames)
         if self.body is not None:
-            self.body.save(self.out / "body.toml")
+            self.body.save(self.out / BODY)
         summary = {**self.settings, **result.summary(), "complete": bool(final and len(result.frames) == self.frames),
                    "frames_total": self.frames, "fps": self.take.fps, "smoothing": self.smoothing.spec(),
                    "max_gap": self.max_gap, **_optimisation_counts(self.config)}
-        write_text_atomic(self.out / "summary.json", json.dumps(summary, indent=2) + "\n")
+        write_summary(self.out, summary)
 
     # ---------------------------------------------------------------- the start, kept for resuming
     @property
     def start_dir(self) -> Path:
-        return self.out / "start"
+        return self.out / START
 
     def save_start(self, start: Start) -> None:
         """``start/``: the learned plates (PNG), ``body.toml`` and ``start.json`` (pose, report, key)."""

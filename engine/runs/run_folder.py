@@ -1,24 +1,36 @@
-"""A run folder of several people: the layout, the person colours, and the writer.
+"""The run folder: the one contract of what a run writes, for every writer and reader.
 
-A multi-person run folder holds
+A run folder of one person holds
 
-- ``poses.csv``: every person's joints, ``frame,person,joint,x,y,z`` (mm, ``joints_csv``);
-- ``person<k>/`` for each person id ``k``: a complete single-person run folder
-  (``poses.csv``, ``checkpoint.npz``, ``summary.json``, ``body.toml``) as
-  ``swarmcap.export.run`` reads it; its checkpoint rows are frames 0.., NaN where the
-  person was not tracked (before they entered, after they left);
+- ``poses.csv`` (``POSES``): the joints, ``frame,joint,x,y,z`` (mm, ``swarmcap.world.joints_csv``);
+- ``summary.json`` (``SUMMARY``): settings, timings, warnings, errors;
+- ``checkpoint.npz`` (``CHECKPOINT``): per-frame poses, joints, fitness and timings, what
+  resuming and the exports need (rows are frames 0.., NaN where nothing was tracked);
+- ``body.toml`` (``BODY``): the body that was tracked;
+- ``start/`` (``START``): the start's plates and report, kept for resuming; ``live.csv``
+  (``LIVE``): a live session's per-group timings; ``report.html`` (``REPORT``).
+
+A run folder of several people holds
+
+- ``poses.csv``: every person's joints, ``frame,person,joint,x,y,z``;
+- ``person<k>/`` for each person id ``k``: a complete single-person run folder as above;
 - ``summary.json``: the run's settings and ``"people": [{"id", "folder", "first_frame",
   "last_frame", "frames", "colour"}, ...]`` and ``"identity_swaps"`` (an int, or null
   when unknown).
 
 A single-person run folder has no ``people`` key (or a list of one entry with folder
-``"."``). ``write_people_layout`` writes the layout; readers are in ``swarmcap.export.run``.
+``"."``). Every file is written atomically (``swarmcap.world.atomic``): a reader sees the
+old file or the new one. Writers: ``write_summary``, ``write_poses``,
+``write_people_poses``, ``write_checkpoint``, ``write_people_layout``; readers:
+``read_summary``, ``read_checkpoint`` (``swarmcap.export.run`` builds on them); bad files
+raise ``RunError`` naming the file.
 """
 from __future__ import annotations
 
 import io
 import json
 import os
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -30,6 +42,14 @@ from ..world.body import Body
 from ..world.joints_csv import joints_csv_text, people_csv_text
 from ..world.pose import JOINT_NAMES, LAYOUT
 
+POSES = "poses.csv"
+SUMMARY = "summary.json"
+CHECKPOINT = "checkpoint.npz"
+BODY = "body.toml"
+START = "start"
+LIVE = "live.csv"
+REPORT = "report.html"
+
 #: The summary key listing the people of a multi-person run folder.
 PEOPLE_KEY = "people"
 #: The summary key counting the frames where two tracked people's identities swapped.
@@ -37,6 +57,79 @@ SWAPS_KEY = "identity_swaps"
 #: Person colours, "#rrggbb": the Okabe-Ito palette (distinct under the common colour-vision
 #: deficiencies) without its black; person k wears entry k modulo its length.
 PERSON_COLOURS: tuple[str, ...] = ("#0072B2", "#E69F00", "#009E73", "#CC79A7", "#56B4E9", "#D55E00", "#F0E442")
+
+
+class RunError(ValueError):
+    """A run folder is missing a file or holds an inconsistent one; the message names it."""
+
+
+def write_summary(folder: str | os.PathLike, summary: Mapping, default=None) -> Path:
+    """``summary.json`` of ``folder`` (a JSON object, indented), atomically; returns its path.
+    ``default``: as ``json.dumps``'s, for values JSON does not know (none by default: such a
+    value is an error, not a string)."""
+    path = Path(folder) / SUMMARY
+    write_text_atomic(path, json.dumps(dict(summary), indent=2, default=default) + "\n")
+    return path
+
+
+def read_summary(folder: str | os.PathLike, required: bool = False) -> dict:
+    """``summary.json`` of ``folder`` as a dict; ``{}`` when there is none (``RunError`` when
+    ``required``), ``RunError`` naming the file when it is unreadable or not an object."""
+    path = Path(folder) / SUMMARY
+    if not path.exists():
+        if required:
+            raise RunError(f"{path}: no summary.json (is this a run folder of swarmcap track?)")
+        return {}
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise RunError(f"{path}: unreadable summary ({exc})") from None
+    if not isinstance(data, dict):
+        raise RunError(f"{path}: expected a JSON object")
+    return data
+
+
+def update_summary(folder: str | os.PathLike, sections: Mapping, default=None) -> Path:
+    """``summary.json`` of ``folder`` with ``sections`` (key -> JSON value) added or replaced,
+    atomically (``RunError`` when there is no readable summary to update)."""
+    return write_summary(folder, {**read_summary(folder, required=True), **dict(sections)}, default=default)
+
+
+def write_poses(folder: str | os.PathLike, joints: np.ndarray, frames, person: int | None = None) -> Path:
+    """``poses.csv`` of one person: joints ``(T, 15, 3)`` mm at ``frames`` ``(T,)``."""
+    path = Path(folder) / POSES
+    write_text_atomic(path, joints_csv_text(joints, JOINT_NAMES, frames, person=person))
+    return path
+
+
+def write_people_poses(folder: str | os.PathLike, people: Mapping[int, tuple[np.ndarray, Sequence[int]]]) -> Path:
+    """``poses.csv`` of several people: person id -> (joints ``(T, 15, 3)`` mm, frames ``(T,)``)."""
+    path = Path(folder) / POSES
+    write_text_atomic(path, people_csv_text(dict(people)))
+    return path
+
+
+def write_checkpoint(folder: str | os.PathLike, arrays: Mapping[str, np.ndarray]) -> Path:
+    """``checkpoint.npz`` of ``folder`` from named arrays (a ``key`` array names the settings
+    it belongs to), atomically."""
+    path = Path(folder) / CHECKPOINT
+    buf = io.BytesIO()
+    np.savez(buf, **{k: np.asarray(v) for k, v in arrays.items()})
+    write_bytes_atomic(path, buf.getvalue())
+    return path
+
+
+def read_checkpoint(folder: str | os.PathLike) -> dict[str, np.ndarray] | None:
+    """The arrays of ``checkpoint.npz`` of ``folder``, None when there is none; ``RunError``
+    naming the file when it is unreadable."""
+    path = Path(folder) / CHECKPOINT
+    if not path.exists():
+        return None
+    try:
+        with np.load(path) as z:
+            return {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise RunError(f"{path}: unreadable checkpoint ({exc})") from None
 
 
 def person_folder(person: int) -> str:
@@ -113,7 +206,7 @@ class PersonFiles:
         return self
 
 
-def _checkpoint_bytes(p: PersonFiles) -> bytes:
+def _checkpoint_arrays(p: PersonFiles) -> dict[str, np.ndarray]:
     """The single-person checkpoint: rows are frames 0..last, NaN where ``p`` has none."""
     n = int(p.frames[-1]) + 1
     rows = np.asarray(p.frames)
@@ -125,12 +218,10 @@ def _checkpoint_bytes(p: PersonFiles) -> bytes:
             out[rows] = values
         return out
 
-    buf = io.BytesIO()
-    np.savez(buf, key=np.array(f"people-run person {p.id}"), poses=column(p.poses, (LAYOUT.size,)),
-             joints=column(p.joints if p.raw_joints is None else p.raw_joints, (len(JOINT_NAMES), 3)),
-             fitness=column(p.fitness),
-             observation_ms=column(p.observation_ms), optimisation_ms=column(p.optimisation_ms))
-    return buf.getvalue()
+    return {"key": np.array(f"people-run person {p.id}"), "poses": column(p.poses, (LAYOUT.size,)),
+            "joints": column(p.joints if p.raw_joints is None else p.raw_joints, (len(JOINT_NAMES), 3)),
+            "fitness": column(p.fitness), "observation_ms": column(p.observation_ms),
+            "optimisation_ms": column(p.optimisation_ms)}
 
 
 def people_entry(p: PersonFiles) -> dict:
@@ -165,16 +256,16 @@ def write_people_layout(out: str | os.PathLike, people: Sequence[PersonFiles], s
         folder = out / person_folder(p.id)
         folder.mkdir(parents=True, exist_ok=True)
         if p.poses is not None:
-            write_bytes_atomic(folder / "checkpoint.npz", _checkpoint_bytes(p))
-        write_text_atomic(folder / "poses.csv", joints_csv_text(p.joints, JOINT_NAMES, p.frames, person=p.id))
+            write_checkpoint(folder, _checkpoint_arrays(p))
+        write_poses(folder, p.joints, p.frames, person=p.id)
         if p.body is not None:
             p.body.save(folder / "body.toml")
         entry = people_entry(p)
         own = {**base, **dict(p.summary), "person": entry["id"], "first_frame": entry["first_frame"],
                "last_frame": entry["last_frame"], "frames": entry["frames"], "colour": entry["colour"]}
-        write_text_atomic(folder / "summary.json", json.dumps(own, indent=2) + "\n")
-    write_text_atomic(out / "poses.csv", people_csv_text({p.id: (p.joints, p.frames) for p in people}))
+        write_summary(folder, own)
+    write_people_poses(out, {p.id: (p.joints, p.frames) for p in people})
     top = {**base, PEOPLE_KEY: [{**dict(p.entry), **people_entry(p)} for p in people],
            SWAPS_KEY: None if identity_swaps is None else int(identity_swaps)}
-    write_text_atomic(out / "summary.json", json.dumps(top, indent=2) + "\n")
+    write_summary(out, top)
     return out
