@@ -142,3 +142,13 @@ def test_the_circle_check_sees_a_hidden_circle(tmp_path, monkeypatch):
                         lambda: iter([("world", "swarmcap.world.a", a), ("world", "swarmcap.world.b", b)]))
     with pytest.raises(AssertionError, match="swarmcap.world.b imports swarmcap.world.a inside a function"):
         test_no_import_inside_a_function_hides_a_circle()
+
+
+def test_the_numpy_oracle_is_for_tests_and_benchmarks_only():
+    """``swarmcap.fitness.oracle`` (per-pixel numpy, slow) is the kernels' reference: only the
+    lab's test scenes use it inside the package, never the per-frame path."""
+    allowed = {"swarmcap.fitness.oracle", "swarmcap.lab.model_scenes"}
+    users = sorted(f"{path.relative_to(ROOT)}" for _, module, path in _modules()
+                   if module not in allowed and any(n.startswith("swarmcap.fitness.oracle")
+                                                    for n in imported(module, path)))
+    assert not users, "the oracle is imported by " + ", ".join(users)

@@ -24,6 +24,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..fitness.silhouettes import model_silhouettes
 from ..vision.background import RecordingBackground
 from ..vision.carving import VoxelGrid
 from ..vision.preprocess import Preprocessor
@@ -139,13 +140,11 @@ def model_covered(bg: RecordingBackground, poses: dict[int, np.ndarray], body: B
                   otherwise: np.ndarray | None = None) -> np.ndarray:
     """Masks ``(K, V, H, W)`` of the body model at the sampled frames that have a pose
     (``otherwise`` at the others, else nothing)."""
-    from ..fitness.oracle import render_silhouettes
-
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * margin + 1, 2 * margin + 1))
     covered = np.zeros(bg.samples.shape[:4], bool) if otherwise is None else otherwise.copy()
     for k, f in enumerate(bg.frames):
         if int(f) in poses:
-            sil = render_silhouettes(bg.cameras, poses[int(f)], body)
+            sil = model_silhouettes(bg.cameras, poses[int(f)], body).astype(np.uint8)
             covered[k] = np.stack([cv2.dilate(s, kernel) > 0 for s in sil])
     return covered
 

@@ -32,6 +32,8 @@ from typing import Sequence
 import cv2
 import numpy as np
 
+from ..fitness.silhouettes import model_silhouettes
+from ..vision.observation import Observation
 from ..world.body import Body
 from ..world.cameras import CameraGroup
 from ..world.kinematics import forward_kinematics
@@ -44,9 +46,7 @@ log = logging.getLogger(__name__)
 
 def body_masks(cameras: CameraGroup, pose: np.ndarray, body: Body) -> np.ndarray:
     """The model's silhouettes ``(V, H, W)`` bool in ``cameras`` (the working scale)."""
-    from ..fitness.oracle import render_silhouettes
-
-    return render_silhouettes(cameras, pose, body) > 0
+    return model_silhouettes(cameras, pose, body)
 
 
 def view_depths(cameras: CameraGroup, pose: np.ndarray, body: Body) -> np.ndarray:
@@ -75,8 +75,6 @@ def explain(observation, person: int, masks: dict[int, np.ndarray], depths: dict
                 hidden[v] |= cv2.dilate(masks[j][v].astype(np.uint8), kernel) > 0
             else:
                 claimed[v] |= masks[j][v] & ~own[v]
-    from ..vision.observation import Observation
-
     sil = observation.silhouette.astype(bool) & ~claimed
     out = Observation.from_arrays(sil, observation.edge_distance, observation.cameras, observation.scale,
                                   observation.keypoints, observation.keypoint_weight)
