@@ -286,3 +286,13 @@ def test_every_random_stream_has_a_tag_of_its_own_and_an_unknown_use_is_refused(
     np.testing.assert_array_equal(a, stream(3, 5, "swap_check").random(4))
     with pytest.raises(ValueError, match="unknown random stream 'nope'"):
         stream(0, 0, "nope")
+
+
+def test_a_take_given_a_start_from_outside_is_a_new_take_and_the_loaded_one_is_unchanged():
+    from swarmcap import load_take
+
+    take = load_take(bundled_parsec())
+    body = default_body()
+    given = take.with_start(body=body)
+    assert given.body is body and take.body is not body
+    assert given.init is take.init and given.frame_count == take.frame_count

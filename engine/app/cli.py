@@ -94,12 +94,12 @@ def _track(args: argparse.Namespace) -> int:
     if args.init:
         from ..mocap.keypoints import read_keypoints
 
-        take.init = read_keypoints(args.init, take.cameras)
+        take = take.with_start(init=read_keypoints(args.init, take.cameras))
         extra["init"] = str(Path(args.init).resolve())
     if args.body:
         from ..world.body import load_body
 
-        take.body = load_body(args.body)
+        take = take.with_start(body=load_body(args.body))
         extra["body"] = str(Path(args.body).resolve())
     out = Path(args.out)
     if (args.workers or args.local_workers) and args.people is not None and args.people > 1:

@@ -71,8 +71,8 @@ def window_take(cameras: CameraGroup, groups: Sequence[Sequence[np.ndarray]], sc
     views = [_MemoryView([g[k] for g in groups], scale, cam.size) for k, cam in enumerate(cameras)]
     take = Take(path=Path(path), cameras=cameras, frame_count=len(groups), fps=float(fps),
                 meta={"layout": "live", "fps": float(fps)}, init=None, ground_truth=None, body=body, _views=views,
+                _backgrounds=list(plates) if plates is not None else None,
                 notes=[f"live: {len(groups)} frames held in memory at scale {scale:g}"])
-    take._backgrounds = list(plates) if plates is not None else None
     return take
 
 

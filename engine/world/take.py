@@ -27,7 +27,7 @@ import logging
 import os
 import re
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -349,6 +349,11 @@ class Take:
 
     def backgrounds(self) -> list[np.ndarray] | None:
         return self._backgrounds
+
+    def with_start(self, init: JointTrack | None = None, body: Body | None = None) -> "Take":
+        """This take with start joints ``init`` and/or a ``body`` given from outside (``--init``,
+        ``--body``): a new ``Take`` over the same views (close one of the two, not both)."""
+        return replace(self, **{k: v for k, v in (("init", init), ("body", body)) if v is not None})
 
 
 def _read_meta(path: Path) -> dict:
