@@ -1,4 +1,6 @@
 """Motion capture readers on the bundled real recordings (CMU 02_01, OpenSim walk)."""
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -28,8 +30,11 @@ def walk():
 
 
 def test_bundled_data_is_inside_the_package():
-    assert "swarmcap" in str(AMC) or AMC.is_file()
-    assert AMC.is_file() and ASF.is_file() and TRC.is_file()
+    import swarmcap
+
+    package = Path(swarmcap.__file__).resolve().parent
+    for f in (AMC, ASF, TRC):
+        assert f.is_file() and package in Path(f).resolve().parents, f
     assert (bundled("cmu_02_01") / "SOURCE.md").is_file()
     with pytest.raises(FileNotFoundError):
         bundled("no_such_recording")

@@ -126,9 +126,12 @@ def test_cpu_build_options_only_for_avx512_pocl_cpus():
     if platform.machine().lower() in ("x86_64", "amd64"):
         assert ocl.cpu_build_options(dev, environ={}, flags=full) == ("-DSC_X86_AVX512", "-DSC_X86_VPOPCNT")
         assert ocl.cpu_build_options(dev, environ={}, flags=full - {"avx512_vpopcntdq"}) == ("-DSC_X86_AVX512",)
-    # the real machine: options only where /proc/cpuinfo has the features
+    # the real machine: the AVX-512 options exactly where /proc/cpuinfo has the features
     opts = ocl.cpu_build_options(dev, environ={})
-    assert opts == () or "avx512f" in ocl._cpu_flags()
+    flags = ocl._cpu_flags()
+    x86 = platform.machine().lower() in ("x86_64", "amd64") and ocl._is_pocl(dev.platform)
+    assert ("-DSC_X86_AVX512" in opts) == (x86 and {"avx512f", "avx512bw", "avx512vl", "avx512dq"} <= set(flags))
+    assert ("-DSC_X86_VPOPCNT" in opts) == ("-DSC_X86_AVX512" in opts and "avx512_vpopcntdq" in flags)
 
 
 @pytest.mark.parametrize("extra", [(), ("-DSC_KEYPOINTS=12",)])

@@ -137,10 +137,10 @@ def test_explain_hides_nearer_people_and_hands_farther_ones_pixels_over():
     depths = {0: np.array([3000.0, 3000.0]), 1: np.array([2000.0, 4000.0])}
     out = explain(obs, 0, {0: me, 1: other}, depths, grow_px=0)
     sil = out.silhouette.astype(bool)
-    if getattr(out, "care_bits", None) is not None:
-        care = _unpack(out.care_bits, W, H)
-        assert not care[0][other[0]].any() and care[0][~other[0]].all()     # hidden where the nearer one is
-        assert care[1].all()                                                 # nothing hidden behind
+    assert out.care_bits is not None                                      # someone is nearer in view 0
+    care = _unpack(out.care_bits, W, H)
+    assert not care[0][other[0]].any() and care[0][~other[0]].all()         # hidden where the nearer one is
+    assert care[1].all()                                                     # nothing hidden behind
     assert not sil[0][other[0]].any()
     # view 1: the farther person's own pixels are theirs; where they overlap my prediction, mine
     assert not sil[1][other[1] & ~me[1]].any() and sil[1][me[1]].all()

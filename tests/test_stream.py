@@ -89,7 +89,8 @@ def test_streamed_and_serial_runs_give_the_same_poses(takes):
     serial = track_take(take, FAST, pipeline=False)
     np.testing.assert_array_equal(streamed.poses, serial.poses)
     s = streamed.summary()["ms_per_frame"]
-    assert s["wall"] > 0 and s["read"] > 0 and s["observation"] > 0 and s["optimisation"] > 0
+    # every part was timed, and a frame's wall time holds its optimisation (the main thread's)
+    assert 0 < s["read"] and 0 < s["observation"] and 0 < s["optimisation"] <= s["wall"]
     assert len(streamed.wall_ms) == 4 and np.all(np.isfinite(streamed.read_ms))
     # the same frames through the feed directly, in order, with the preprocessor's observations
     tracker = make_tracker(take, FAST)
