@@ -2,7 +2,8 @@
 
 A run folder of one person holds
 
-- ``poses.csv`` (``POSES``): the joints, ``frame,joint,x,y,z`` (mm, ``swarmcap.world.joints_csv``);
+- ``poses.csv`` (``POSES``): the joints, ``frame,person,joint,x,y,z`` (mm, person 0,
+  ``swarmcap.world.joints_csv``);
 - ``summary.json`` (``SUMMARY``): settings, timings, warnings, errors;
 - ``checkpoint.npz`` (``CHECKPOINT``): per-frame poses, joints, fitness and timings, what
   resuming and the exports need (rows are frames 0.., NaN where nothing was tracked);
@@ -95,8 +96,9 @@ def update_summary(folder: str | os.PathLike, sections: Mapping, default=None) -
     return write_summary(folder, {**read_summary(folder, required=True), **dict(sections)}, default=default)
 
 
-def write_poses(folder: str | os.PathLike, joints: np.ndarray, frames, person: int | None = None) -> Path:
-    """``poses.csv`` of one person: joints ``(T, 15, 3)`` mm at ``frames`` ``(T,)``."""
+def write_poses(folder: str | os.PathLike, joints: np.ndarray, frames, person: int = 0) -> Path:
+    """``poses.csv`` of one person: joints ``(T, 15, 3)`` mm at ``frames`` ``(T,)``, their id
+    ``person`` in its person column."""
     path = Path(folder) / POSES
     write_text_atomic(path, joints_csv_text(joints, JOINT_NAMES, frames, person=person))
     return path
