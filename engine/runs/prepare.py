@@ -25,6 +25,11 @@ import cv2
 import numpy as np
 
 from ..fitness.silhouettes import model_silhouettes
+from ..start.auto_init import _angle_gap, find_hull, refine_pose, travel_yaw
+from ..start.landmark_start import landmark_start
+from ..start.shape import fit_widths
+from ..track.tracker import Tracker
+from ..world.ik import inverse_kinematics
 from ..vision.background import RecordingBackground
 from ..vision.carving import VoxelGrid
 from ..vision.preprocess import Preprocessor
@@ -51,8 +56,6 @@ class Start:
 
     def tracker(self, take: Take, config: TrackerConfig, device: str | None = None, **kwargs):
         """A ``Tracker`` with this start's body, plates and always-foreground masks."""
-        from ..track.tracker import Tracker
-
         return Tracker(take.cameras, self.body, config, backgrounds=self.plates or take.backgrounds(), device=device,
                        always_foreground=self.always, **kwargs)
 
@@ -192,9 +195,8 @@ def _search(tracker, take: Take, config: TrackerConfig, body: Body | None, body_
             around: np.ndarray | None = None):
     """Search frame 0 and resolve the hypotheses; (pose, body, body source, report)."""
     obs = tracker.preprocessor.observe(take.images(0, scale=config.scale), take.masks(0))
-    if progress:
-        print(f"searching frame 0 for the person ({config.init.headings} headings, {config.init.hypotheses} "
-              f"hypotheses x {config.init.rounds} rounds)", flush=True)
+    log.info("%s: searching frame 0 for the person (%d headings, %d hypotheses x %d rounds)", take.path,
+             config.init.headings, config.init.hypotheses, config.init.rounds)
     found = tracker.search(obs, body=body, around=around)
     if found is None:
         raise TakeError(f"{take.path}: no person found in frame 0 (the silhouettes' visual hull has no "
@@ -220,8 +222,6 @@ def _search(tracker, take: Take, config: TrackerConfig, body: Body | None, body_
 
 def _fit_widths(tracker, take: Take, config: TrackerConfig, poses: dict, body: Body, report: dict) -> Body:
     """Shoulder and hip widths from 8 of the tracked frames (``swarmcap.start.shape``)."""
-    from ..start.shape import fit_widths
-
     frames = sorted(poses)
     picks = [frames[i] for i in np.unique(np.linspace(0, len(frames) - 1, min(8, len(frames))).round().astype(int))]
     observations = [tracker.preprocessor.observe(take.images(f, scale=config.scale), take.masks(f)) for f in picks]
@@ -238,8 +238,6 @@ def _facing_travel(tracker, take: Take, config: TrackerConfig, found, obs) -> tu
     """The hypotheses facing the way the person walks, when they walk: their hull's centre
     moves at least ``min_speed`` over the first ``travel_s`` seconds, in one direction (both
     halves of that time move the same way, within 45 degrees). Otherwise all hypotheses."""
-    from ..start.auto_init import _angle_gap, find_hull, refine_pose, travel_yaw
-
     init = config.init
     k = min(take.frame_count - 1, int(round(init.travel_s * take.fps)))
     hypotheses = list(found.hypotheses)
@@ -277,14 +275,79 @@ def _from_landmarks(tracker, take: Take, config: TrackerConfig, body: Body | Non
     settings use learned evidence; None (logged) when there is none."""
     if tracker.person is None:
         return None
-    from ..start.landmark_start import landmark_start
-
     images = take.images(0, scale=config.scale)
     found = landmark_start(tracker, images, tracker.preprocessor.observe(images, take.masks(0)), body)
     if isinstance(found, str):
         log.warning("%s: no start from the landmarks of frame 0 (%s); searching instead", take.path, found)
         return None
     return found
+
+
+def _start_pose(tracker, take: Take, config: TrackerConfig, body: Body | None, body_source: str,
+                progress: bool) -> tuple[np.ndarray, Body, str, dict]:
+    """The start pose, in this order: the take's start joints, frame 0's landmarks (learned
+    evidence), the hull search. Returns (pose, body, body_source, the start's report)."""
+    if take.init is not None:
+        pose = inverse_kinematics(start_joints(take), body)
+        return pose, body, body_source, {"method": "start joints", "source": take.meta.get("init_source", "init.csv")}
+    found = _from_landmarks(tracker, take, config, body)
+    if found is None:
+        return _search(tracker, take, config, body, body_source, progress)
+    tracker.set_body(found.body)
+    return found.pose, found.body, found.report["body"] if body_source == "" else body_source, found.report
+
+
+def _model_steps(bg: RecordingBackground, take: Take, frames: int | None, model_frames) -> tuple[list[int], set[int]]:
+    """The frames a model pass tracks, in order, and those of them that are plate samples."""
+    if model_frames is not None:
+        steps = [int(f) for f in model_frames]
+        return steps, set(steps)
+    last = take.frame_count if frames is None else min(int(frames), take.frame_count)
+    sampled = set(int(f) for f in bg.frames if f < last) or {0}
+    return list(range(int(max(sampled)) + 1)), sampled
+
+
+def _model_passes(tracker, take: Take, config: TrackerConfig, bg: RecordingBackground, hull_covered,
+                  pose: np.ndarray, body: Body, steps: list[int], sampled: set[int], report: dict,
+                  device: str | None, progress: bool):
+    """``[background] model_passes`` passes: track the steps from ``pose``, mask the person's
+    body out of the samples, learn the plates again. Returns (the tracker on the last plates,
+    plates, always-foreground masks, the poses of the sampled frames)."""
+    margin = _margin(config, bg.cameras[0].size)
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * margin + 1, 2 * margin + 1))
+    plates = always = None
+    poses: dict[int, np.ndarray] = {}
+    for p in range(config.background.model_passes):
+        tracker.start(pose=pose, frame=0)
+        poses = {}
+        for i in _progress(steps, progress, desc=f"background pass {p + 1}", unit="frame"):
+            est = tracker.step(take.images(i, scale=config.scale), take.masks(i))
+            if i in sampled:
+                poses[i] = est.pose
+        covered = model_covered(bg, poses, body, margin, otherwise=hull_covered)
+        plates, stats = bg.plates(covered, min_samples=config.background.min_samples, source=f"model pass {p + 1}")
+        # the model covered these pixels in (nearly) every sample: the person stays there;
+        # the masks were grown by the margin, so shrink them back
+        always = [cv2.erode(m.astype(np.uint8), kernel) > 0 for m in stats.unknown_masks]
+        report["background"]["passes"].append({"source": stats.source, "unknown": list(stats.unknown),
+                                               "always_foreground": [float(a.mean()) for a in always]})
+        tracker.close()
+        tracker = Tracker(take.cameras, body, config, backgrounds=plates, device=device, always_foreground=always)
+    return tracker, plates, always, poses
+
+
+def _with_fitted_widths(tracker, take: Take, config: TrackerConfig, poses: dict, body: Body, body_source: str,
+                        report: dict) -> tuple[Body, str]:
+    """The body with its shoulder and hip widths fitted to the silhouettes of the tracked
+    frames (``_fit_widths``), and its source saying so."""
+    log.info("%s: fitting the shoulder and hip widths to the silhouettes", take.path)
+    return _fit_widths(tracker, take, config, poses, body, report), \
+        body_source + "; shoulder and hip widths fitted to the silhouettes"
+
+
+def _body_report(body: Body, source: str) -> dict:
+    return {"source": source, "height_mm": float(body.height),
+            **{k: float(body.lengths[k]) for k in ("shoulder_half_width", "hip_half_width")}}
 
 
 def prepare(take: Take, config: TrackerConfig, device: str | None = None, progress: bool = False,
@@ -295,12 +358,9 @@ def prepare(take: Take, config: TrackerConfig, device: str | None = None, progre
     learned: ``learn_plates``' result for ``take``, when already learned. model_frames: the
     frames the model passes track, in order (default: every frame up to the last sample;
     a live start tracks only some samples, for time)."""
-    from ..track.tracker import Tracker
-
     config = config.for_recording(not needs_plates(take))
     report: dict = {}
-    plates = None
-    bg = hull_covered = None
+    plates = bg = hull_covered = None
     if needs_plates(take):
         bg, plates, hull_covered, report["background"] = learned or learn_plates(take, config, progress)
     else:
@@ -309,67 +369,26 @@ def prepare(take: Take, config: TrackerConfig, device: str | None = None, progre
     body = body.rounded() if body is not None else None
     tracker = Tracker(take.cameras, body or default_body(), config,
                       backgrounds=plates if plates is not None else take.backgrounds(), device=device)
-    if take.init is not None:
-        from ..world.ik import inverse_kinematics
-
-        pose = inverse_kinematics(start_joints(take), body)
-        report["start"] = {"method": "start joints", "source": take.meta.get("init_source", "init.csv")}
-    else:
-        found = _from_landmarks(tracker, take, config, body)
-        if found is not None:
-            pose, body, report["start"] = found.pose, found.body, found.report
-            body_source = found.report["body"] if body_source == "" else body_source
-            tracker.set_body(body)
-        else:
-            pose, body, body_source, report["start"] = _search(tracker, take, config, body, body_source, progress)
-    report["body"] = {"source": body_source, "height_mm": float(body.height)}
     always = None
-    if bg is not None and config.background.model_passes:
-        # the tracked frames' samples are masked by the model, the others keep the hull's masks
-        last = take.frame_count if frames is None else min(int(frames), take.frame_count)
-        if model_frames is None:
-            sampled = set(int(f) for f in bg.frames if f < last) or {0}
-            steps = range(int(max(sampled)) + 1)
-        else:
-            steps = [int(f) for f in model_frames]
-            sampled = set(steps)
-        margin = _margin(config, bg.cameras[0].size)
-        for p in range(config.background.model_passes):
-            tracker.start(pose=pose, frame=0)
-            poses = {}
-            for i in _progress(steps, progress, desc=f"background pass {p + 1}", unit="frame"):
-                est = tracker.step(take.images(i, scale=config.scale), take.masks(i))
-                if i in sampled:
-                    poses[i] = est.pose
-            covered = model_covered(bg, poses, body, margin, otherwise=hull_covered)
-            plates, stats = bg.plates(covered, min_samples=config.background.min_samples,
-                                      source=f"model pass {p + 1}")
-            # the model covered these pixels in (nearly) every sample: the person stays there;
-            # the masks were grown by the margin, so shrink them back
-            kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * margin + 1, 2 * margin + 1))
-            always = [cv2.erode(m.astype(np.uint8), kernel) > 0 for m in stats.unknown_masks]
-            report["background"]["passes"].append({"source": stats.source, "unknown": list(stats.unknown),
-                                                   "always_foreground": [float(a.mean()) for a in always]})
-            tracker.preprocessor.close()
-            tracker = Tracker(take.cameras, body, config, backgrounds=plates, device=device, always_foreground=always)
-        landmarks = report["start"]["method"] == "landmarks"
-        if take.init is None and landmarks and not start_body(take)[0]:
-            if progress:
-                print("fitting the shoulder and hip widths to the silhouettes", flush=True)
-            body = _fit_widths(tracker, take, config, poses, body, report)
-            body_source += "; shoulder and hip widths fitted to the silhouettes"
-            report["body"] = {"source": body_source, "height_mm": float(body.height),
-                              **{k: float(body.lengths[k]) for k in ("shoulder_half_width", "hip_half_width")}}
-        if take.init is None and not landmarks:
-            if body_source.startswith("default body scaled"):
-                if progress:
-                    print("fitting the shoulder and hip widths to the silhouettes", flush=True)
-                body = _fit_widths(tracker, take, config, poses, body, report)
-                body_source += "; shoulder and hip widths fitted to the silhouettes"
-            # the first search saw the person through the hull plates; look again through the
-            # better ones, from where the first search ended
-            pose, _, _, again = _search(tracker, take, config, body, body_source, progress, around=pose)
-            report["start"]["searched_again"] = again
-            report["body"] = {"source": body_source, "height_mm": float(body.height),
-                              **{k: float(body.lengths[k]) for k in ("shoulder_half_width", "hip_half_width")}}
-    return Start(pose=np.asarray(pose, float), body=body, plates=plates, report=report, always=always)
+    try:
+        pose, body, body_source, report["start"] = _start_pose(tracker, take, config, body, body_source, progress)
+        report["body"] = {"source": body_source, "height_mm": float(body.height)}
+        if bg is None or not config.background.model_passes:
+            return Start(pose=np.asarray(pose, float), body=body, plates=plates, report=report, always=always)
+        steps, sampled = _model_steps(bg, take, frames, model_frames)
+        tracker, plates, always, poses = _model_passes(tracker, take, config, bg, hull_covered, pose, body, steps,
+                                                       sampled, report, device, progress)
+        if take.init is None:
+            landmarks = report["start"]["method"] == "landmarks"
+            # a body the take gives keeps its widths; a landmark start's or a scaled default's are fitted
+            if (landmarks and not start_body(take)[0]) or (not landmarks and body_source.startswith("default body scaled")):
+                body, body_source = _with_fitted_widths(tracker, take, config, poses, body, body_source, report)
+            if not landmarks:
+                # the first search saw the person through the hull plates; look again through the
+                # better ones, from where the first search ended
+                pose, _, _, again = _search(tracker, take, config, body, body_source, progress, around=pose)
+                report["start"]["searched_again"] = again
+            report["body"] = _body_report(body, body_source)
+        return Start(pose=np.asarray(pose, float), body=body, plates=plates, report=report, always=always)
+    finally:
+        tracker.close()

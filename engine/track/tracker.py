@@ -421,7 +421,8 @@ class Tracker:
         return est
 
     def close(self) -> None:
-        """End the workers' session (no-op in-process)."""
+        """End the workers' session (if any), the learned evidence and the preprocessor's threads."""
+        self.preprocessor.close()
         if self.remote is not None:
             self.remote.close()
         if self.person is not None:
