@@ -28,6 +28,10 @@ Faults, all counted in ``summary()``:
 - a worker that comes back (or restarts) is given the session again and rejoins at the
   next frame after it is ready;
 - a late answer (for a frame already decided) is dropped and counted;
+- a connection to itself is cut at once (counted as ``self_connects``): reconnecting to a
+  worker on this host whose port lies in the ephemeral range, the kernel may give the
+  socket that very port as its own, and TCP's simultaneous open then joins the socket to
+  itself and holds the port, so that the worker could not bind it;
 - heartbeats go both ways from a background thread, so that a coordinator that pauses
   between frames keeps its session; a worker drops the session of a coordinator that
   fell silent.
@@ -38,8 +42,11 @@ from __future__ import annotations
 
 import collections
 import logging
+import os
 import queue
 import secrets
+import socket
+import struct
 import threading
 import time
 from dataclasses import asdict, dataclass, field
@@ -70,6 +77,35 @@ HANDSHAKE_REASONS = {
     zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL: "wrong protocol (the handshake failed without detail: not a ZeroMQ "
                                           "peer, or keys on one side only)",
 }
+
+
+#: the socket events a coordinator's worker sockets are watched for
+MONITOR_EVENTS = (zmq.EVENT_CONNECTED | zmq.EVENT_DISCONNECTED | zmq.EVENT_HANDSHAKE_SUCCEEDED
+                  | zmq.EVENT_HANDSHAKE_FAILED_AUTH | zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL
+                  | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL)
+
+
+def cut_self_connection(fd: int) -> bool:
+    """Whether the TCP connection on ``fd`` (the value of a ``zmq.EVENT_CONNECTED``) is joined
+    to itself (its local address is its peer's); if so it is shut down, which frees the
+    port and makes ZeroMQ reconnect (through another port) after its reconnect interval.
+    A descriptor that is no longer a socket (the connection already closed) gives False."""
+    try:
+        sock = socket.socket(fileno=os.dup(fd))
+    except OSError:
+        return False
+    try:
+        if sock.type != socket.SOCK_STREAM or sock.getsockname() != sock.getpeername():
+            return False
+        # the duplicate shares the connection: with no lingering, ZeroMQ's close (on the end of
+        # reading) resets it, which leaves no TIME_WAIT on the port (a FIN would, for 60 s)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+        sock.shutdown(socket.SHUT_RD)
+        return True
+    except OSError:
+        return False
+    finally:
+        sock.close()                          # the duplicate only; ZeroMQ closes its own
 
 
 class ClusterError(RuntimeError):
@@ -195,6 +231,8 @@ class _Worker:
     public_key: str | None = None
     reason: str = ""
     handshake_failed: bool = False
+    self_connected: bool = False    # the connection now ending was joined to itself (cut)
+    self_connects: int = 0
     answered: int = 0
     missing: int = 0
     ended: dict | None = None
@@ -294,10 +332,7 @@ class Coordinator:
         sock.setsockopt(zmq.SNDHWM, 4)
         if self.keys is not None:
             self.keys.make_client(sock)
-        monitor = sock.get_monitor_socket(zmq.EVENT_DISCONNECTED | zmq.EVENT_HANDSHAKE_SUCCEEDED
-                                          | zmq.EVENT_HANDSHAKE_FAILED_AUTH
-                                          | zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL
-                                          | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL)
+        monitor = sock.get_monitor_socket(MONITOR_EVENTS)
         sock.connect(endpoint)
         return _Worker(endpoint=endpoint, sock=sock, monitor=monitor)
 
@@ -422,6 +457,7 @@ class Coordinator:
             "rescored": self.counters["rescored"],
             "auth_failures": self.counters["auth_failures"],
             "send_failed": self.counters["send_failed"],
+            "self_connects": self.counters["self_connects"],
             "dropped": dict(self.dropped),
             "bytes_per_frame": {
                 "out_median": float(np.median([f.bytes_out for f in frames])) if frames else None,
@@ -571,9 +607,23 @@ class Coordinator:
     def _on_monitor(self, w: _Worker) -> None:
         from zmq.utils.monitor import recv_monitor_message
 
-        event = recv_monitor_message(w.monitor)["event"]
-        if event == zmq.EVENT_DISCONNECTED:
+        message = recv_monitor_message(w.monitor)
+        event = message["event"]
+        if event == zmq.EVENT_CONNECTED:
+            w.self_connected = cut_self_connection(message["value"])
+            if w.self_connected:
+                self.counters["self_connects"] += 1
+                w.self_connects += 1
+                if w.self_connects == 1:
+                    log.warning("worker %s: the connection joined itself (nothing listens at that port yet, and "
+                                "it is in the ephemeral range); cut at once each time, and tried again", w.endpoint)
+        elif event == zmq.EVENT_DISCONNECTED:
+            if w.self_connected:
+                w.self_connected = False
+                return
             self._mark_lost(w, "disconnect")
+        elif w.self_connected:
+            return                            # the handshake with itself, on the connection being cut
         elif event == zmq.EVENT_HANDSHAKE_SUCCEEDED:
             if w.state in ("connecting", "dead") or (w.state == "refused" and w.handshake_failed):
                 w.state, w.handshake_failed = "connecting", False
@@ -760,6 +810,7 @@ def probe(endpoints: Sequence[str], keys=None, timeout_s: float = 30.0,
     ctx = context or zmq.Context.instance()
     out: dict[str, str | None] = {}
     socks, monitors = {}, {}
+    joined_itself: set[str] = set()
     poller = zmq.Poller()
     try:
         for e in endpoints:
@@ -769,9 +820,7 @@ def probe(endpoints: Sequence[str], keys=None, timeout_s: float = 30.0,
             sock.setsockopt(zmq.RECONNECT_IVL, 100)
             if keys is not None:
                 keys.make_client(sock)
-            monitors[e] = sock.get_monitor_socket(zmq.EVENT_HANDSHAKE_SUCCEEDED | zmq.EVENT_HANDSHAKE_FAILED_AUTH
-                                                  | zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL
-                                                  | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL)
+            monitors[e] = sock.get_monitor_socket(MONITOR_EVENTS)
             sock.connect(e)
             socks[e] = sock
             poller.register(sock, zmq.POLLIN)
@@ -784,8 +833,18 @@ def probe(endpoints: Sequence[str], keys=None, timeout_s: float = 30.0,
                 if is_monitor:
                     from zmq.utils.monitor import recv_monitor_message
 
-                    event = recv_monitor_message(sock)["event"]
-                    if event == zmq.EVENT_HANDSHAKE_SUCCEEDED:
+                    message = recv_monitor_message(sock)
+                    event = message["event"]
+                    if event == zmq.EVENT_CONNECTED:
+                        if cut_self_connection(message["value"]):
+                            joined_itself.add(e)
+                        else:
+                            joined_itself.discard(e)
+                    elif event == zmq.EVENT_DISCONNECTED:
+                        joined_itself.discard(e)
+                    elif e in joined_itself:
+                        continue                         # the handshake with itself, on the connection cut
+                    elif event == zmq.EVENT_HANDSHAKE_SUCCEEDED:
                         socks[e].send_multipart(pack("hello", ""), flags=zmq.NOBLOCK)
                     elif e not in out:
                         out[e] = HANDSHAKE_REASONS.get(event, f"handshake failed ({zmq.Event(event).name})")
