@@ -72,7 +72,8 @@ SCENARIO = textwrap.dedent(f"""
 def _unshare_unavailable() -> str | None:
     if shutil.which("unshare") is None or shutil.which("ip") is None:
         return "needs util-linux's unshare and iproute2's ip"
-    probe = subprocess.run(["unshare", "-n", "sh", "-c", "ip link set lo up && cat /proc/sys/net/ipv4/ip_local_port_range"],
+    probe = subprocess.run(["unshare", "-n", "sh", "-c",
+                            "ip link set lo up && cat /proc/sys/net/ipv4/ip_local_port_range"],
                            capture_output=True, text=True, timeout=10)
     if probe.returncode != 0:
         return f"`unshare -n` failed: {probe.stderr.strip()[:200]}"

@@ -442,6 +442,9 @@ def test_live_streams_in_poses_out_and_a_stalled_camera_survived(live_take, tmp_
     assert len(run.frames) == figures["frames_tracked"] and run.poses is not None
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["live"]["frames_dropped"] == figures["frames_dropped"] and summary["complete"]
+    # the page's counters: the test's client (a script on loopback, no Origin) was let in
+    page = summary["live"]["page"]
+    assert page["sent"] >= len(frames) and page["requests_refused"] == {} and page["token"] is False
     from swarmcap import load_take
 
     again = load_take(tmp_path / "run" / "take")
@@ -551,43 +554,96 @@ class Browser:
         self.proc.wait(10)
 
 
-@pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian's chromium at /usr/bin/chromium "
-                                                  "(apt-get install chromium) for the headless-browser check")
-def test_the_page_connects_draws_the_model_and_shows_the_figures(tmp_path):
+class ForeignSite:
+    """Another web site (another port of 127.0.0.1 is another origin) whose page tries to read
+    the live socket at ``target`` and to send it ``relearn``; ``window.R`` tells what it got."""
+
+    PAGE = """<!DOCTYPE html><title>elsewhere</title><script>
+      window.R = {opened: false, messages: 0, closed: false};
+      const s = new WebSocket("TARGET");
+      s.onopen = () => { R.opened = true; s.send(JSON.stringify({command: "relearn"})); };
+      s.onmessage = () => { R.messages += 1; };
+      s.onclose = () => { R.closed = true; };
+    </script>"""
+
+    def __init__(self, target: str):
+        import http.server
+
+        body = self.PAGE.replace("TARGET", target).encode()
+
+        class Handler(http.server.BaseHTTPRequestHandler):
+            def do_GET(self):
+                self.send_response(200)
+                self.send_header("Content-Type", "text/html")
+                self.send_header("Content-Length", str(len(body)))
+                self.end_headers()
+                self.wfile.write(body)
+
+            def log_message(self, *args):
+                pass
+
+        self.httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}/"
+        threading.Thread(target=self.httpd.serve_forever, daemon=True).start()
+
+    def close(self):
+        self.httpd.shutdown()
+        self.httpd.server_close()
+
+
+def _feed(server, halt):
+    """Frames and pictures to ``server`` until ``halt`` is set, as a session sends them."""
+    from swarmcap.world.body import default_body
+    from swarmcap.world.kinematics import forward_kinematics
+    from swarmcap.world.pose import LAYOUT
+
+    ok, jpeg = cv2.imencode(".jpg", np.full((90, 160, 3), 120, np.uint8))
+    k = 0
+    while not halt.is_set():
+        pose = LAYOUT.rest.copy()
+        pose[0] = 10.0 * k
+        joints = forward_kinematics(pose, default_body()).joints[0]
+        server.send_json({"type": "frame", "frame": k, "t": k / 25, "joints": joints.round(1).tolist(),
+                          "fitness": 0.25, "views": ["cam1", "cam2", "cam3"], "missing": ["cam4"],
+                          "stats": {"ms_per_frame": 31.5, "latency_ms": 42.25, "latency_p95_ms": 61.0,
+                                    "fps_held": 24.75, "dropped": 3, "dropped_pct": 1.5}})
+        if k % 5 == 0:
+            server.send_binary(jpeg.tobytes())
+        k += 1
+        halt.wait(0.04)
+
+
+def _page_server(host: str, commands: list):
     from importlib import resources
 
     from swarmcap.live.view import EDGES
     from swarmcap.live.websocket import LiveServer
-    from swarmcap.world.body import default_body
-    from swarmcap.world.kinematics import forward_kinematics
-    from swarmcap.world.pose import JOINT_NAMES, LAYOUT
+    from swarmcap.world.pose import JOINT_NAMES
 
     page = resources.files("swarmcap").joinpath("data/live_page.html").read_bytes()
+    return LiveServer(host, 0, page, {"joints": list(JOINT_NAMES), "edges": [list(e) for e in EDGES],
+                                      "cameras": [{"name": "cam1", "position": [3000, 3000, 2500]}],
+                                      "centre": [0, 0, 900]}, on_command=commands.append).start()
+
+
+def _wait(condition, seconds: float) -> None:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < seconds and not condition():
+        time.sleep(0.1)
+
+
+NEEDS_CHROMIUM = pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian's chromium at /usr/bin/chromium "
+                                    "(apt-get install chromium) for the headless-browser check")
+
+
+@NEEDS_CHROMIUM
+def test_the_page_connects_draws_the_model_and_shows_the_figures(tmp_path):
     commands = []
-    server = LiveServer("127.0.0.1", 0, page, {"joints": list(JOINT_NAMES), "edges": [list(e) for e in EDGES],
-                                               "cameras": [{"name": "cam1", "position": [3000, 3000, 2500]}],
-                                               "centre": [0, 0, 900]},
-                        on_command=commands.append).start()
+    server = _page_server("127.0.0.1", commands)
     halt = threading.Event()
-    ok, jpeg = cv2.imencode(".jpg", np.full((90, 160, 3), 120, np.uint8))
-
-    def feed():
-        k = 0
-        while not halt.is_set():
-            pose = LAYOUT.rest.copy()
-            pose[0] = 10.0 * k
-            joints = forward_kinematics(pose, default_body()).joints[0]
-            server.send_json({"type": "frame", "frame": k, "t": k / 25, "joints": joints.round(1).tolist(),
-                              "fitness": 0.25, "views": ["cam1", "cam2", "cam3"], "missing": ["cam4"],
-                              "stats": {"ms_per_frame": 31.5, "latency_ms": 42.25, "latency_p95_ms": 61.0,
-                                        "fps_held": 24.75, "dropped": 3, "dropped_pct": 1.5}})
-            if k % 5 == 0:
-                server.send_binary(jpeg.tobytes())
-            k += 1
-            halt.wait(0.04)
-
-    threading.Thread(target=feed, daemon=True).start()
+    threading.Thread(target=_feed, args=(server, halt), daemon=True).start()
     browser = Browser(tmp_path / "profile")
+    foreign = ForeignSite(f"ws://127.0.0.1:{server.port}/ws")
     try:
         browser.open(server.url)
         t0 = time.monotonic()
@@ -610,6 +666,42 @@ def test_the_page_connects_draws_the_model_and_shows_the_figures(tmp_path):
         while not commands and time.monotonic() - t0 < 5:
             time.sleep(0.05)
         assert commands == ["relearn"]
+        assert server.stats()["requests_refused"] == {}
+        # another site's page in the same browser reads nothing and re-learns nothing
+        browser.open(foreign.url)
+        _wait(lambda: browser.eval("window.R && window.R.closed"), 10)
+        got = browser.eval("window.R")
+        assert got == {"opened": False, "messages": 0, "closed": True}, got
+        assert server.stats()["origins_refused"] == {foreign.url.rstrip("/"): 1}
+        time.sleep(0.3)
+        assert commands == ["relearn"]
+    finally:
+        halt.set()
+        foreign.close()
+        browser.close()
+        server.close()
+
+
+@NEEDS_CHROMIUM
+def test_off_loopback_the_page_works_from_its_url_with_the_token_only(tmp_path):
+    commands = []
+    server = _page_server("0.0.0.0", commands)
+    halt = threading.Event()
+    threading.Thread(target=_feed, args=(server, halt), daemon=True).start()
+    browser = Browser(tmp_path / "profile")
+    try:
+        assert server.token
+        browser.open(f"http://127.0.0.1:{server.port}/")            # without the token
+        _wait(lambda: "forbidden" in (browser.eval("document.body && document.body.innerText") or ""), 10)
+        assert "forbidden" in browser.eval("document.body.innerText")
+        browser.open(f"http://127.0.0.1:{server.port}/?token={server.token}")
+        _wait(lambda: int(browser.eval("document.body.dataset.drawn || 0") or 0) >= 5, 20)
+        assert browser.eval("document.body.dataset.connected") == "1"
+        assert int(browser.eval("document.body.dataset.drawn")) >= 5, "the page drew no frames"
+        browser.eval("document.getElementById('relearn').click()")
+        _wait(lambda: bool(commands), 5)
+        assert commands == ["relearn"]
+        assert set(server.stats()["requests_refused"]) == {"token"}     # the page and its favicon, without it
     finally:
         halt.set()
         browser.close()

@@ -44,7 +44,10 @@ def _parser() -> argparse.ArgumentParser:
                                  "(VMC's usual port: 39539)")
     p.add_argument("--http", type=int, help="port of the live page and its WebSocket on loopback "
                                             "(default 8765; 0: any free port; -1: none)")
-    p.add_argument("--http-host", dest="http_host", help="address the page listens on (default 127.0.0.1)")
+    p.add_argument("--http-host", dest="http_host",
+                   help="address the page listens on (default 127.0.0.1). Any other serves the poses and the camera "
+                        "pictures to whoever reaches it and has the page's URL, whose random token is printed at "
+                        "the start; prefer an ssh tunnel (docs/live.md)")
     p.add_argument("--view-fps", type=float, dest="view_fps", help="pictures of the live view per second (0: none)")
     p.add_argument("--stall", type=float, dest="stall_s",
                    help="seconds without a frame after which a camera counts as stalled (default 0.5)")

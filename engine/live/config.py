@@ -5,6 +5,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, Mapping
 
 from ..world.settings import check_keys
+from .websocket import parse_origin
 
 
 @dataclass(frozen=True)
@@ -20,6 +21,8 @@ class LiveConfig:
     ("" sends none). http_port: the page, its WebSocket and the live view, on
     ``http_host`` (loopback by default; 0 picks a free port, -1 serves none). view_fps: how often the
     live view (the model over the four views) is drawn and sent; 0 draws none.
+    allowed_origins: web origins (``http://host:port``) besides the page's own whose
+    pages may open the page's WebSocket; their hosts are accepted in ``Host`` too.
     """
 
     fps: float | None = None
@@ -31,6 +34,7 @@ class LiveConfig:
     http_host: str = "127.0.0.1"
     http_port: int = 8765
     view_fps: float = 4.0
+    allowed_origins: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.fps is not None and not self.fps > 0:
@@ -45,6 +49,16 @@ class LiveConfig:
             raise ValueError(f"[live] http_port must be 0..65535 (or -1: no page), got {self.http_port!r}")
         if self.view_fps < 0:
             raise ValueError(f"[live] view_fps must be >= 0, got {self.view_fps!r}")
+        origins = self.allowed_origins
+        if isinstance(origins, str) or not all(isinstance(o, str) for o in origins):
+            raise ValueError(f"[live] allowed_origins must be a list of origins such as "
+                             f"[\"http://studio.lan:8765\"], got {origins!r}")
+        for origin in origins:
+            try:
+                parse_origin(origin)
+            except ValueError as exc:
+                raise ValueError(f"[live] allowed_origins: {exc}") from None
+        object.__setattr__(self, "allowed_origins", tuple(origins))
         for name in ("osc", "vmc"):
             value = getattr(self, name)
             if value:

@@ -64,6 +64,7 @@ class LiveFigures:
     relearned: int = 0
     events: list = field(default_factory=list)
     missing: dict = field(default_factory=dict)   # per camera: tracked groups it was missing from (not stalled)
+    page: Callable | None = None                  # the page server's counters (LiveServer.stats)
 
     def recent(self) -> dict:
         lat = np.asarray(self.latency_ms[-RECENT:], float)
@@ -93,7 +94,8 @@ class LiveFigures:
                                     "max": stat(np.asarray(self.spread_ms), 100)},
                 "frames_delivered": int(self.delivered), "frames_dropped": int(self.dropped),
                 "dropped_pct": 100.0 * self.dropped / self.delivered if self.delivered else 0.0,
-                "missing_from_groups": self.missing, "relearned": self.relearned, "events": self.events}
+                "missing_from_groups": self.missing, "relearned": self.relearned, "events": self.events,
+                **({"page": self.page()} if self.page is not None else {})}
 
 
 class LiveSession:
@@ -169,11 +171,17 @@ class LiveSession:
                      "cameras": [{"name": c.name, "position": [float(v) for v in c.center]} for c in self.cameras],
                      "centre": [float(v) for v in np.r_[np.mean(self.cameras.centers()[:, :2], axis=0), 900.0]]}
             self.server = LiveServer(self.live.http_host, self.live.http_port, page, hello,
-                                     on_command=lambda name: self.relearn()).start()
+                                     on_command=lambda name: self.relearn(),
+                                     allowed_origins=self.live.allowed_origins).start()
+            self.figures.page = self.server.stats
             if self.live.view_fps > 0:
                 self.view = LiveView(self.cameras.scaled(self.config.scale), self.server.send_binary,
                                      self.live.view_fps)
-            log.warning("live page: %s", self.server.url)
+            if self.server.token:
+                log.warning("live page: %s (not on loopback: whoever has this URL, token and all, can watch "
+                            "the cameras; docs/live.md tells how to tunnel instead)", self.server.url)
+            else:
+                log.warning("live page: %s", self.server.url)
 
     def _status(self, state: str | None = None, message: str = "") -> None:
         if state:
