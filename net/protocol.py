@@ -30,6 +30,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from .security import endpoint_host
+
 # ---------------------------------------------------------------- constants
 VERSION = 2
 BEST_TOPIC = b"swarmcap.best"
@@ -243,3 +245,152 @@ def decode(frames: Sequence[bytes], dim: int, layout: str | None = None) -> Best
     pose = finite_array(payload, DTYPE, (dim,), "pose")
     return BestMessage(swarm=get_int(header, "swarm"), frame=get_int(header, "frame"), fitness=fitness, pose=pose,
                        session=session, sent=sent, round=get_int(header, "round"))
+
+
+# ---------------------------------------------------------------- typed control records
+#: a host name or address, as a worker may advertise its bests' host
+_HOST_RE = re.compile(r"[A-Za-z0-9_.:\[\]-]+")
+
+
+@dataclass(frozen=True)
+class WorkerStatus:
+    """A worker's ``status`` answer: its bests' port and host ("" : the control host), its
+    CURVE public key (None: plain TCP), the session it serves ("": none)."""
+
+    publish_port: int
+    publish_host: str
+    public_key: str | None
+    busy_session: str
+
+    @classmethod
+    def parse(cls, header: dict) -> "WorkerStatus":
+        """Peers are given the port, host and key: each must be sane."""
+        port = get_int(header, "publish_port", 1, 65535)
+        host = get_str(header, "publish_host", 255)
+        if host and not _HOST_RE.fullmatch(host):
+            raise ProtocolError(f"publish_host {host[:80]!r} is not a host name or address")
+        key = header.get("public_key")
+        if key is not None and not (isinstance(key, str) and len(key) == 40):
+            raise ProtocolError("public_key must be 40 Z85 characters or null")
+        return cls(port, host, key, get_str(header, "busy_session", 64))
+
+
+@dataclass(frozen=True)
+class SessionTimers:
+    """The heartbeat period and the silence after which a session is dropped (s), of a ``session``."""
+
+    heartbeat_s: float
+    timeout_s: float
+
+    @classmethod
+    def parse(cls, header: dict) -> "SessionTimers":
+        heartbeat = get_float(header, "heartbeat_s", 0.01, 60.0)
+        return cls(heartbeat, get_float(header, "timeout_s", 2 * heartbeat, 3600.0))
+
+
+@dataclass(frozen=True)
+class SessionRequest:
+    """The fields of a ``session`` message that are not the rig: the pose layout must be this
+    node's; scale (of the working images, (0, 1]), seed, sigma ``(D,)`` (> 0), what each
+    frame carries (``send``), the exchange's window (frames), lockstep and its wait (s).
+    The settings tables (``swarm``, ``fitness``, ``preprocess``) and the rig stay in
+    ``header`` for ``swarmcap.net.compact`` to read."""
+
+    scale: float
+    seed: int
+    sigma: np.ndarray
+    send: str
+    window: int
+    lockstep: bool
+    lockstep_wait_s: float
+    header: dict
+
+    @classmethod
+    def parse(cls, header: dict) -> "SessionRequest":
+        from swarmcap.world.pose import LAYOUT
+
+        if get_str(header, "layout", 64) != pose_layout_id() or get_int(header, "dim") != LAYOUT.size:
+            raise ProtocolError(f"pose layout {header.get('layout')!r} of {header.get('dim')!r} values; this worker "
+                                f"uses {pose_layout_id()!r} of {LAYOUT.size}", "layout")
+        scale = get_float(header, "scale", 1e-3, 1.0)
+        seed = get_int(header, "seed")
+        sigma = np.array(get_list(header, "sigma", (int, float), LAYOUT.size), dtype=np.float64)
+        if sigma.shape != (LAYOUT.size,) or not np.all(np.isfinite(sigma)) or np.any(sigma <= 0):
+            raise ProtocolError(f"sigma must be {LAYOUT.size} positive numbers")
+        send = get_str(header, "send", 16, ("observation", "images"))
+        window = get_int(header, "window", 0, 100)
+        lockstep = header.get("lockstep")
+        if not isinstance(lockstep, bool):
+            raise ProtocolError("header field 'lockstep' must be true or false")
+        wait_s = get_float(header, "lockstep_wait_ms", 0.0, 3.6e6) / 1e3
+        return cls(scale, seed, sigma, send, window, lockstep, wait_s, header)
+
+
+def frame_key(header: dict) -> tuple[int, int]:
+    """``(frame, attempt)`` of a ``frame`` or ``result`` header."""
+    return get_int(header, "frame"), get_int(header, "attempt", 0, MAX_ATTEMPTS - 1)
+
+
+@dataclass(frozen=True)
+class FrameRequest:
+    """A ``frame`` message against its session's ``swarms`` sub-swarms: frame index, attempt,
+    the sub-swarm ids to run (distinct, sorted), the peers ``(bests endpoint, public key or
+    None, their ids)``, the encoded observation or images (``data``), the centre pose ``(D,)``."""
+
+    frame: int
+    attempt: int
+    swarm_ids: tuple[int, ...]
+    peers: tuple[tuple[str, str | None, list], ...]
+    data: dict
+    center: np.ndarray
+
+    @classmethod
+    def parse(cls, msg: Message, swarms: int, dim: int) -> "FrameRequest":
+        h = msg.header
+        frame, attempt = frame_key(h)
+        ids = tuple(get_list(h, "swarm_ids", int, swarms))
+        if not ids or len(set(ids)) != len(ids) or min(ids) < 0 or max(ids) >= swarms:
+            raise ProtocolError(f"swarm_ids must be distinct ids in [0, {swarms}), got {list(ids)[:16]}")
+        peers = []
+        for p in get_list(h, "peers", list, swarms):
+            if len(p) != 3 or not isinstance(p[0], str) or not (p[1] is None or isinstance(p[1], str)) \
+                    or not isinstance(p[2], list) or not all(isinstance(i, int) for i in p[2]):
+                raise ProtocolError("peers must be [endpoint, public key or null, [swarm ids]]")
+            try:
+                endpoint_host(p[0])
+            except ValueError as exc:
+                raise ProtocolError(str(exc)) from None
+            peers.append((p[0], p[1], p[2]))
+        if not msg.buffers:
+            raise ProtocolError("a frame needs the centre pose as its first buffer")
+        center = finite_array(msg.buffers[0], "<f8", (dim,), "centre pose")
+        data = h.get("data")
+        if not isinstance(data, dict):
+            raise ProtocolError("a frame needs its 'data' fields (the observation or images)")
+        return cls(frame, attempt, tuple(sorted(ids)), tuple(peers), data, center)
+
+
+@dataclass(frozen=True)
+class ResultAnswer:
+    """A worker's ``result``: its best fitness (finite) and pose ``(D,)`` (finite, within the
+    joint limits, else ``ProtocolError`` with reason ``outside_limits``); ``header`` holds
+    the figures (``swarm_ids``, ``init_fitness``, ``ms``, ``evaluations``, ``exchange``)."""
+
+    fitness: float
+    pose: np.ndarray
+    header: dict
+
+    @classmethod
+    def parse(cls, msg: Message) -> "ResultAnswer":
+        from swarmcap.world.pose import LAYOUT
+
+        pose = finite_array(msg.buffers[0] if msg.buffers else b"", "<f8", (LAYOUT.size,), "best pose")
+        try:
+            fitness = float(msg.header["fitness"])
+        except (KeyError, TypeError, ValueError):
+            raise ProtocolError("result: fitness is missing or not a number") from None
+        if not np.isfinite(fitness):
+            raise ProtocolError("fitness is not finite")
+        if not LAYOUT.within(pose):
+            raise ProtocolError("best pose is outside the joint limits", "outside_limits")
+        return cls(fitness, pose, msg.header)
