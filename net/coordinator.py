@@ -216,7 +216,7 @@ class Coordinator(CoordinatorIO):
         self._wait_for_setup()
 
     def _connect(self, endpoint: str) -> Worker:
-        # what a worker sends: a JSON header and at most one pose; a larger part cuts the connection (counted)
+        # a part larger than max_frame_bytes cuts the connection (counted)
         return Worker(endpoint=endpoint, link=open_link(self._ctx, endpoint, self.keys, self.max_frame_bytes))
 
     # ---------------------------------------------------------------- public API
