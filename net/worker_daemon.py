@@ -18,6 +18,7 @@ import time
 import numpy as np
 import zmq
 
+from ..world.random_streams import frame_stream
 from . import compact
 from .exchange import ZmqExchange
 from .protocol import MAX_ATTEMPTS, FrameRequest, Message, ProtocolError, pack
@@ -248,7 +249,7 @@ class WorkerDaemon(WorkerIO):
                 first.append(f.copy())
             return f
 
-        result = opt.step(evaluate, req.center, s.sigma, np.random.default_rng([s.seed, frame]))
+        result = opt.step(evaluate, req.center, s.sigma, frame_stream(s.seed, frame))
         t2 = time.perf_counter()
         bounds = np.cumsum([0] + opt.sizes)
         init = [float(first[0][a:b].min()) for a, b in zip(bounds[:-1], bounds[1:])]

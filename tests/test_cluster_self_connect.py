@@ -22,7 +22,7 @@ SCENARIO = textwrap.dedent(f"""
     from dataclasses import replace
 
     from swarmcap import TrackerConfig, default_body
-    from swarmcap.lab.scenes import corner_cameras
+    from swarmcap.lab.model_scenes import corner_cameras
     from swarmcap.net.coordinator import Coordinator, probe
     from swarmcap.net.local import start_worker, stop_worker
 
