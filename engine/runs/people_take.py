@@ -25,8 +25,12 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from ..vision.carving import VoxelGrid
+from ..vision.observation import Observation
+from ..vision.preprocess import Preprocessor
+from ..world.ik import inverse_kinematics
 from ..world.body import default_body, fit_body
 from ..world.joints_csv import read_joints_csv
 from ..world.pose import JOINT_NAMES, LAYOUT
@@ -34,8 +38,12 @@ from ..world.take import Take
 from ..track.config import TrackerConfig
 from ..start.find_people import PeopleScan, find_people, hull_mask
 from ..evaluate.metrics import frame_errors, summarize
+from ..start.landmark_start import landmark_start
 from ..track.people_tracker import PeopleTracker, body_masks
+from ..track.tracker import FrameEstimate
 from .people_checkpoint import PeopleState
+from .prepare import learn_plates, needs_plates, start_joints
+from .whole_take import for_take
 from .person_track import PersonResult
 
 log = logging.getLogger(__name__)
@@ -87,8 +95,6 @@ def people_inits(take: Take) -> list[np.ndarray]:
     lab's ``people/person<k>/init.csv``; [] without them."""
     if take.init is None:
         return []
-    from .prepare import start_joints
-
     out = [start_joints(take)]
     folder = Path(take.path) / "people"
     while (path := folder / f"person{len(out)}" / "init.csv").exists():
@@ -100,8 +106,6 @@ def people_inits(take: Take) -> list[np.ndarray]:
 def _hull_observation(observation, grid: VoxelGrid, scan: PeopleScan, k: int, margin_px: int = 3):
     """``observation`` with its silhouette cut to blob ``k``'s projection, less the other
     blobs' (the person alone, for their start)."""
-    from ..vision.observation import Observation
-
     blob = hull_mask(grid, [scan.hulls[k]])
     own, core = grid.cover(blob, margin_px=margin_px), grid.cover(blob)
     others = grid.cover(hull_mask(grid, [h for j, h in enumerate(scan.hulls) if j != k]))
@@ -119,8 +123,6 @@ def start_on_hull(tracker, images, observation, grid: VoxelGrid, scan: PeopleSca
     where = {"hull_centre_mm": [float(v) for v in hull.centre], "hull_height_mm": float(hull.height),
              "hull_litres": float(hull.volume_litres)}
     if tracker.person is not None:
-        from ..start.landmark_start import landmark_start
-
         found = landmark_start(tracker, images, obs, None)
         if not isinstance(found, str):
             return found.body, found.pose, {**found.report, **where}
@@ -143,10 +145,6 @@ def count_people(take: Take, config: TrackerConfig, progress: bool = False) -> t
     the number and what it was read from (with the views where foreground that nobody
     explains covers over ``[people] min_area`` at the median)."""
     import statistics
-
-    from .prepare import learn_plates, needs_plates
-    from .whole_take import for_take
-    from ..vision.preprocess import Preprocessor
 
     config = for_take(config, take)
     pcfg = config.people
@@ -221,6 +219,112 @@ def _near(track_xy: np.ndarray, hulls) -> int | None:
     return k if d[k] < MATCH_MM else None
 
 
+class _PeopleRun:
+    """What ``track_people`` holds from frame to frame: the trackers, each person's track,
+    the hull scans, the census, the frames' wall times."""
+
+    def __init__(self, take: Take, config: TrackerConfig, device: str | None, progress: bool):
+        self.take, self.config, self.pcfg = take, config, config.people
+        self.plates = learn_plates(take, config, progress)[1] if needs_plates(take) else take.backgrounds()
+        self.people = PeopleTracker(take.cameras, config, backgrounds=self.plates, device=device)
+        self.results: dict[int, PersonResult] = {}
+        self.scans: list[dict] = []
+        self.wall: list[float] = []
+        self.grid = VoxelGrid.around_cameras(take.cameras.scaled(config.scale), voxel=self.pcfg.voxel)
+        self.census = Census(self.pcfg)
+
+    def observe(self, images) -> Observation:
+        """The frame's observation, by any person's tracker (a preprocessor of its own before anyone is tracked)."""
+        tracker = next(iter(self.people.trackers.values()), None)
+        if tracker is not None:
+            return tracker.preprocessor.observe(images, self.take.masks(self.people.frame))
+        with Preprocessor(self.take.cameras, scale=self.config.scale, backgrounds=self.plates,
+                          config=self.config.preprocess, evidence=self.config.evidence) as pre:
+            return pre.observe(images, self.take.masks(0))
+
+    def new_person(self, images, obs, scan: PeopleScan, k: int, frame: int) -> int | None:
+        """Start a new person on blob ``k`` of ``scan``; their id, or None when no start fits."""
+        pid = max(self.results, default=-1) + 1
+        probe = self.people.add(pid, default_body(), LAYOUT.rest, frame=frame)
+        started = start_on_hull(probe, images, obs, self.grid, scan, k)
+        if started is None:
+            self.people.remove(pid)
+            return None
+        body, pose, report = started
+        probe.set_body(body)
+        probe.start(pose=pose, frame=frame)
+        self.results[pid] = PersonResult(pid, body, {**report, "frame": frame})
+        log.info("frame %d: person %d found (%s), %.0f mm tall", frame, pid, report.get("method"), body.height)
+        return pid
+
+    def resume(self, state: PeopleState) -> int:
+        """Go on from an interrupted run's ``state``; the first frame still to track."""
+        first = int(state.done)
+        self.results.update(state.people)
+        self.scans.extend(state.scans)
+        self.wall.extend(state.wall_ms)
+        self.census.restore(state.census)
+        self.people.start(first)
+        for pid, saved in sorted(state.active.items()):
+            self.people.add(pid, self.results[pid].body, np.asarray(saved["last"], float), frame=first).restore(saved)
+            if self.results[pid].estimates:
+                self.people.last[pid] = self.results[pid].estimates[-1]
+        log.info("resuming after frame %d with %d people tracked", first - 1, len(self.people.ids))
+        return first
+
+    def start_from_joints(self, inits: list[np.ndarray], want: int) -> None:
+        """Everyone from the take's start joints ``(15, 3)`` mm each."""
+        self.people.start(0)
+        for pid, joints in enumerate(inits[:want]):
+            named = {n: joints[i] for i, n in enumerate(JOINT_NAMES) if np.all(np.isfinite(joints[i]))}
+            body = fit_body(named).rounded()
+            self.people.add(pid, body, inverse_kinematics(joints, body), frame=0)
+            self.results[pid] = PersonResult(pid, body, {"method": "start joints", "frame": 0})
+
+    def start_from_hull(self, images0, want: int) -> None:
+        """Everyone the hull of frame 0 shows, up to ``want`` people."""
+        self.people.start(0)
+        obs0 = self.observe(images0)
+        scan = find_people(self.grid, obs0.silhouette, self.pcfg)
+        if scan.count > want:
+            # more blobs than the first second holds people: one of them is cut in two
+            scan = find_people(self.grid, obs0.silhouette, replace(self.pcfg, trunk_gap=float("inf")))
+        self.scans.append({"frame": 0, "blobs": scan.count, "unexplained": [float(u) for u in scan.unexplained]})
+        for k in range(min(scan.count, want)):
+            self.new_person(images0, obs0, scan, k, 0)
+
+    def look_for_people(self, frame: int, images) -> None:
+        """The census of ``frame``: tracks that end, people who enter."""
+        obs = self.observe(images)
+        scan = find_people(self.grid, obs.silhouette, self.pcfg)
+        start, left = self.census.look(self.people, scan, self.grid, obs, frame)
+        for pid in left:
+            log.info("frame %d: person %d's track ends", frame, pid)
+            self.people.remove(pid)
+        entered = []
+        for k in start:
+            if len(self.people.ids) < self.pcfg.max:
+                pid = self.new_person(images, obs, scan, k, frame)
+                if pid is not None:
+                    entered.append(pid)
+        self.scans.append({"frame": frame, "blobs": scan.count, "unexplained": [float(u) for u in scan.unexplained],
+                           "entered": entered, "left": left})
+
+    def step(self, frame: int, images) -> dict[int, FrameEstimate]:
+        t0 = time.perf_counter()
+        if not self.pcfg.count and self.census.due(frame):
+            self.look_for_people(frame, images)
+        ests = self.people.step(images, self.take.masks(frame))
+        for pid, est in ests.items():
+            self.results[pid].add(est)
+        self.wall.append((time.perf_counter() - t0) * 1e3)
+        return ests
+
+    def snapshot(self, done: int) -> PeopleState:
+        return PeopleState(done=done, people=dict(self.results), active=self.people.resume_state(),
+                           census=self.census.state(), scans=list(self.scans), wall_ms=list(self.wall))
+
+
 def track_people(take: Take, config: TrackerConfig | None = None, frames: int | None = None,
                  progress: bool = False, device: str | None = None, on_frame=None,
                  found: int | None = None, resume=None, on_state=None) -> PeopleResult:
@@ -232,132 +336,35 @@ def track_people(take: Take, config: TrackerConfig | None = None, frames: int | 
     (``swarmcap.runs.people_checkpoint``): tracking goes on after its last frame and gives
     the poses of the uninterrupted run. ``on_state(frame, snapshot)`` is called after every
     frame; ``snapshot()`` builds the ``PeopleState`` so far (the command line checkpoints it)."""
-    from .prepare import learn_plates, needs_plates
-    from .whole_take import for_take
-
     config = for_take(config or TrackerConfig(), take)
-    pcfg = config.people
     count = take.frame_count if frames is None else min(int(frames), take.frame_count)
-    plates = None
-    if needs_plates(take):
-        _, plates, _, _ = learn_plates(take, config, progress)
-    else:
-        plates = take.backgrounds()
-    people = PeopleTracker(take.cameras, config, backgrounds=plates, device=device)
-    results: dict[int, PersonResult] = {}
-    scans: list[dict] = []
-    grid = VoxelGrid.around_cameras(take.cameras.scaled(config.scale), voxel=pcfg.voxel)
+    run = _PeopleRun(take, config, device, progress)
+    first, images0 = 0, None
+    want = run.pcfg.count or run.pcfg.max
     inits = people_inits(take)
-    want = pcfg.count or pcfg.max
-
-    def scan_frame(images, obs) -> PeopleScan:
-        return find_people(grid, obs.silhouette, pcfg)
-
-    def observe(images):
-        any_tracker = next(iter(people.trackers.values()), None)
-        if any_tracker is None:
-            from ..vision.preprocess import Preprocessor
-
-            pre = Preprocessor(take.cameras, scale=config.scale, backgrounds=plates, config=config.preprocess,
-                               evidence=config.evidence)
-            try:
-                return pre.observe(images, take.masks(0))
-            finally:
-                pre.close()
-        return any_tracker.preprocessor.observe(images, take.masks(people.frame))
-
-    def new_person(images, obs, scan, k, frame) -> bool:
-        pid = max(results, default=-1) + 1
-        probe = people.add(pid, default_body(), LAYOUT.rest, frame=frame)
-        started = start_on_hull(probe, images, obs, grid, scan, k)
-        if started is None:
-            people.remove(pid)
-            return False
-        body, pose, report = started
-        probe.set_body(body)
-        probe.start(pose=pose, frame=frame)
-        results[pid] = PersonResult(pid, body, {**report, "frame": frame})
-        log.info("frame %d: person %d found (%s), %.0f mm tall", frame, pid, report.get("method"), body.height)
-        return True
-
-    census = Census(pcfg)
-    wall: list[float] = []
-    first = 0
-    images0 = None
     if resume is not None:
-        first = int(resume.done)
-        results.update(resume.people)
-        scans.extend(resume.scans)
-        wall.extend(resume.wall_ms)
-        census.restore(resume.census)
-        people.start(first)
-        for pid, state in sorted(resume.active.items()):
-            people.add(pid, results[pid].body, np.asarray(state["last"], float), frame=first).restore(state)
-            if results[pid].estimates:
-                people.last[pid] = results[pid].estimates[-1]
-        log.info("resuming after frame %d with %d people tracked", first - 1, len(people.ids))
+        first = run.resume(resume)
+    elif inits:
+        run.start_from_joints(inits, want)
     else:
         images0 = take.images(0, scale=config.scale)
-        people.start(0)
-        if inits:
-            for pid, joints in enumerate(inits[:want]):
-                named = {n: joints[i] for i, n in enumerate(JOINT_NAMES) if np.all(np.isfinite(joints[i]))}
-                body = fit_body(named).rounded()
-                from ..world.ik import inverse_kinematics
-
-                people.add(pid, body, inverse_kinematics(joints, body), frame=0)
-                results[pid] = PersonResult(pid, body, {"method": "start joints", "frame": 0})
-        else:
-            obs0 = observe(images0)
-            if not pcfg.count:
-                want = found if found is not None else count_people(take, config)[0]
-            scan = scan_frame(images0, obs0)
-            if scan.count > want:
-                # more blobs than the first second holds people: one of them is cut in two
-                scan = find_people(grid, obs0.silhouette, replace(pcfg, trunk_gap=float("inf")))
-            scans.append({"frame": 0, "blobs": scan.count, "unexplained": [float(u) for u in scan.unexplained]})
-            for k in range(min(scan.count, want)):
-                new_person(images0, obs0, scan, k, 0)
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=count, initial=first, unit="frame", desc=f"{len(results)} people, {take.path.name}")
-
-    def snapshot(done: int):
-        
-        return PeopleState(done=done, people=dict(results), active=people.resume_state(), census=census.state(),
-                           scans=list(scans), wall_ms=list(wall))
-
+        if not run.pcfg.count:
+            want = found if found is not None else count_people(take, config)[0]
+        run.start_from_hull(images0, want)
+    bar = tqdm(total=count, initial=first, unit="frame", desc=f"{len(run.results)} people, {take.path.name}",
+               disable=not progress)
     try:
         for f in range(first, count):
-            t0 = time.perf_counter()
-            images = images0 if f == 0 else take.images(f, scale=config.scale)
-            if not pcfg.count and census.due(f):
-                obs = observe(images)
-                scan = scan_frame(images, obs)
-                start, left = census.look(people, scan, grid, obs, f)
-                for pid in left:
-                    log.info("frame %d: person %d's track ends", f, pid)
-                    people.remove(pid)
-                entered = [max(results) for k in start if len(people.ids) < pcfg.max and new_person(images, obs, scan, k, f)]
-                scans.append({"frame": f, "blobs": scan.count, "unexplained": [float(u) for u in scan.unexplained],
-                              "entered": entered, "left": left})
-            ests = people.step(images, take.masks(f))
-            for pid, est in ests.items():
-                results[pid].add(est)
-            wall.append((time.perf_counter() - t0) * 1e3)
+            ests = run.step(f, images0 if f == 0 and images0 is not None else take.images(f, scale=config.scale))
             if on_frame is not None:
                 on_frame(f, ests)
             if on_state is not None:
-                on_state(f, lambda done=f + 1: snapshot(done))
-            if bar is not None:
-                bar.update(1)
+                on_state(f, lambda done=f + 1: run.snapshot(done))
+            bar.update(1)
     finally:
-        if bar is not None:
-            bar.close()
-        people.close()
-    out = PeopleResult([results[k] for k in sorted(results)], count, np.array(wall), scans)
+        bar.close()
+        run.people.close()
+    out = PeopleResult([run.results[k] for k in sorted(run.results)], count, np.array(run.wall), run.scans)
     truths = take_truths(take)
     if truths:
         out.identity = identity_check(out.people, [t.as_model_joints() for t in truths], count)
