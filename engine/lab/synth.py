@@ -30,14 +30,18 @@ import math
 import os
 import shutil
 import tempfile
-from dataclasses import asdict
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Sequence
 
 import cv2
 import numpy as np
 
+from tqdm import tqdm
+
+from ..world.calibration import save_calibration
 from ..world.cameras import CameraGroup
+from ..world.joints_csv import write_joints_csv
 from ..world.pose import JOINT_INDEX, JOINT_NAMES
 from .layout import FULL_SIZE, PATHS, Room, image_scale, lab_cameras, place_walk
 from .render import Hits, ray_map, raycast, shadow_mask
@@ -393,12 +397,9 @@ class _VideoWriter:
         self._container.close()
 
 
-def make_take(motion, out_dir, frames: int | None = None, path: str = "straight", scale: float = 1.0,
-              subject: str | SubjectShape = "average", noise: str | float | NoiseConfig = "medium", seed: int = 0,
-              progress: bool = True, skeleton=None, markers=None, overwrite: bool = False,
-              room: Room = Room(), image_format: str = "png", codec: str = "h264", people: int = 1,
-              alone: int | None = None) -> Path:
-    """Render a lab take of ``motion`` into ``out_dir`` and return its path.
+@dataclass(frozen=True)
+class LabTake:
+    """What a lab take shows (every field of ``make_take``'s but where it goes).
 
     frames: the first N frames at 25 fps (default all). path: "straight" or "diagonal".
     scale: image size against 1920x1080 (1 -> the rig's 1920x1080, 0.25 -> 480x270); the
@@ -410,91 +411,138 @@ def make_take(motion, out_dir, frames: int | None = None, path: str = "straight"
     seen), and person k's ground truth, start joints and masks go to ``people/person<k>/``.
     alone: with ``people`` > 1, render only person ``alone`` of that scene (same placement,
     textures and noise) as a one-person take: what that person's tracking gives alone.
+    skeleton, markers: for marker motions (TRC), as ``prepare_lab`` takes them.
     """
-    from tqdm import tqdm
 
-    from ..world.calibration import save_calibration
-    from ..world.joints_csv import write_joints_csv
+    frames: int | None = None
+    path: str = "straight"
+    scale: float = 1.0
+    subject: str | SubjectShape = "average"
+    noise: str | float | NoiseConfig = "medium"
+    seed: int = 0
+    skeleton: object = None
+    markers: object = None
+    room: Room = Room()
+    image_format: str = "png"
+    codec: str = "h264"
+    people: int = 1
+    alone: int | None = None
 
-    if image_format not in FORMATS:
-        raise ValueError(f"unknown image format {image_format!r}; choose one of {', '.join(FORMATS)}")
-    if codec not in CODECS:
-        raise ValueError(f"unknown video codec {codec!r}; choose one of {', '.join(CODECS)}")
+    def __post_init__(self) -> None:
+        if self.image_format not in FORMATS:
+            raise ValueError(f"unknown image format {self.image_format!r}; choose one of {', '.join(FORMATS)}")
+        if self.codec not in CODECS:
+            raise ValueError(f"unknown video codec {self.codec!r}; choose one of {', '.join(CODECS)}")
+
+
+def make_take(motion, out_dir, spec: LabTake | None = None, *, progress: bool = True, overwrite: bool = False,
+              **fields) -> Path:
+    """Render a lab take of ``motion`` into ``out_dir`` and return its path; ``spec`` (a
+    ``LabTake``) says what it shows, or its fields are given as keywords
+    (``make_take(motion, out, frames=25, scale=0.25)``). The folder appears whole or not at
+    all (rendered into a temporary folder beside it); ``overwrite`` replaces one that exists."""
+    spec = replace(spec or LabTake(), **fields)
     out = Path(out_dir)
     if out.exists() and not overwrite:
         raise FileExistsError(f"{out} exists; pass overwrite=True (--overwrite) to replace it")
-    renderer, placed, placement, source = prepare_lab(motion, frames, path, scale, subject, noise, seed,
-                                                      skeleton, markers, room, people=people)
-    if alone is not None:
-        renderer, placed = _alone(renderer, placed, int(alone), fps=FPS)
+    renderer, placed, placement, source = prepare_lab(motion, spec.frames, spec.path, spec.scale, spec.subject,
+                                                      spec.noise, spec.seed, spec.skeleton, spec.markers, spec.room,
+                                                      people=spec.people)
+    if spec.alone is not None:
+        renderer, placed = _alone(renderer, placed, int(spec.alone), fps=FPS)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
     try:
-        cams = renderer.cameras
-        save_calibration(cams, tmp / "calibration.toml")
-        for cam, plate in zip(cams, renderer.plates()):
-            _imwrite(tmp / "background" / f"{cam.name}.png", plate)
-        writers = [_ViewWriter(tmp, cam.name, image_format, cam.size, FPS, codec) for cam in cams]
-        try:
-            for i in tqdm(range(renderer.frame_count), desc=f"synth {out.name}", unit="frame", disable=not progress):
-                images, visible, _ = renderer.frame_people(i)
-                for cam, writer, img, mask in zip(cams, writers, images, visible[0]):
-                    writer.write(i, img)
-                    _imwrite(tmp / "truth_masks" / cam.name / f"{i:06d}.png", mask)
-                for k in range(1, renderer.people):
-                    for cam, mask in zip(cams, visible[k]):
-                        _imwrite(tmp / PEOPLE_DIR / f"person{k}" / "truth_masks" / cam.name / f"{i:06d}.png", mask)
-        finally:
-            for writer in writers:
-                writer.close()
-        write_joints_csv(tmp / "ground_truth.csv", placed)
-        write_joints_csv(tmp / "init.csv", placed[:1])
-        for k, c in enumerate(renderer.companions, start=1):
-            write_joints_csv(tmp / PEOPLE_DIR / f"person{k}" / "ground_truth.csv", c["companion"].joints)
-            write_joints_csv(tmp / PEOPLE_DIR / f"person{k}" / "init.csv", c["companion"].joints[:1])
-        shape = renderer.subject
-        meta = {
-            "fps": FPS, "frames": renderer.frame_count, "source": source, "motion": Path(source).name,
-            "seed": int(seed), "subject": shape.name, "path": path,
-            "noise": noise if isinstance(noise, str) else "custom", "format": image_format,
-            **({"codec": codec} if image_format == "mp4" else {}),
-            "image_scale": renderer.scale, "full_size": list(FULL_SIZE), "size": list(cams[0].size),
-            "calibration_size": "rendered image size (cameras scaled from the full-size rig by image_scale)",
-            "truth_masks": "truth_masks/<camera>/NNNNNN.png: the renderer's exact subject masks (0/255)",
-        }
-        tables = {
-            "placement": {"angle_deg": math.degrees(placement.angle), "translation_mm": list(placement.translation)},
-            "room": {"width_mm": room.width, "depth_mm": room.depth, "height_mm": room.height,
-                     "camera_height_mm": room.camera_height, "hfov_deg": room.hfov_deg, "aim_mm": list(room.aim)},
-            "noise_config": asdict(renderer.noise),
-            "light": {"direction": [float(v) for v in LIGHT_DIR]},
-        }
-        if alone is not None:
-            meta["alone"] = int(alone)
-            meta["scene_people"] = int(people)
-        if renderer.people > 1:
-            meta["people"] = renderer.people
-            for k, c in enumerate(renderer.companions, start=1):
-                comp = c["companion"]
-                tables[f"person{k}"] = {
-                    "motion": Path(c["motion"]).name, "path": comp.path, "time_offset_frames": comp.time_offset,
-                    "angle_deg": math.degrees(comp.placement.angle),
-                    "translation_mm": list(comp.placement.translation),
-                    "colours_bgr": [float(v) for v in np.ravel(c["shape"].colours)],
-                    "files": f"{PEOPLE_DIR}/person{k}/: ground_truth.csv, init.csv, truth_masks/<camera>/NNNNNN.png"}
-        (tmp / "meta.toml").write_text(_meta_toml(meta, tables))
-        if out.exists():
-            trash = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
-            os.replace(out, trash / out.name)
-            os.replace(tmp, out)
-            shutil.rmtree(trash, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
+        _write_views(tmp, renderer, spec, progress, out.name)
+        _write_truths(tmp, renderer, placed)
+        (tmp / "meta.toml").write_text(_meta_toml(*_meta(renderer, spec, placement, source)))
+        _publish(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    cams = renderer.cameras
     log.info("wrote %s: %d frames x %d cameras at %dx%d", out, renderer.frame_count, len(cams), *cams[0].size)
     return out
+
+
+def _write_views(tmp: Path, renderer, spec: LabTake, progress: bool, name: str) -> None:
+    """The calibration, the plates, every camera's frames and every person's true masks."""
+    cams = renderer.cameras
+    save_calibration(cams, tmp / "calibration.toml")
+    for cam, plate in zip(cams, renderer.plates()):
+        _imwrite(tmp / "background" / f"{cam.name}.png", plate)
+    writers = [_ViewWriter(tmp, cam.name, spec.image_format, cam.size, FPS, spec.codec) for cam in cams]
+    try:
+        for i in tqdm(range(renderer.frame_count), desc=f"synth {name}", unit="frame", disable=not progress):
+            images, visible, _ = renderer.frame_people(i)
+            for cam, writer, img, mask in zip(cams, writers, images, visible[0]):
+                writer.write(i, img)
+                _imwrite(tmp / "truth_masks" / cam.name / f"{i:06d}.png", mask)
+            for k in range(1, renderer.people):
+                for cam, mask in zip(cams, visible[k]):
+                    _imwrite(tmp / PEOPLE_DIR / f"person{k}" / "truth_masks" / cam.name / f"{i:06d}.png", mask)
+    finally:
+        for writer in writers:
+            writer.close()
+
+
+def _write_truths(tmp: Path, renderer, placed: np.ndarray) -> None:
+    """Ground truth and start joints of person 0 and of each companion."""
+    write_joints_csv(tmp / "ground_truth.csv", placed)
+    write_joints_csv(tmp / "init.csv", placed[:1])
+    for k, c in enumerate(renderer.companions, start=1):
+        write_joints_csv(tmp / PEOPLE_DIR / f"person{k}" / "ground_truth.csv", c["companion"].joints)
+        write_joints_csv(tmp / PEOPLE_DIR / f"person{k}" / "init.csv", c["companion"].joints[:1])
+
+
+def _meta(renderer, spec: LabTake, placement, source) -> tuple[dict, dict]:
+    """``meta.toml``'s keys and tables."""
+    cams = renderer.cameras
+    path, seed, noise, image_format, codec, room = (spec.path, spec.seed, spec.noise, spec.image_format, spec.codec,
+                                                    spec.room)
+    alone, people = spec.alone, spec.people
+    shape = renderer.subject
+    meta = {
+        "fps": FPS, "frames": renderer.frame_count, "source": source, "motion": Path(source).name,
+        "seed": int(seed), "subject": shape.name, "path": path,
+        "noise": noise if isinstance(noise, str) else "custom", "format": image_format,
+        **({"codec": codec} if image_format == "mp4" else {}),
+        "image_scale": renderer.scale, "full_size": list(FULL_SIZE), "size": list(cams[0].size),
+        "calibration_size": "rendered image size (cameras scaled from the full-size rig by image_scale)",
+        "truth_masks": "truth_masks/<camera>/NNNNNN.png: the renderer's exact subject masks (0/255)",
+    }
+    tables = {
+        "placement": {"angle_deg": math.degrees(placement.angle), "translation_mm": list(placement.translation)},
+        "room": {"width_mm": room.width, "depth_mm": room.depth, "height_mm": room.height,
+                 "camera_height_mm": room.camera_height, "hfov_deg": room.hfov_deg, "aim_mm": list(room.aim)},
+        "noise_config": asdict(renderer.noise),
+        "light": {"direction": [float(v) for v in LIGHT_DIR]},
+    }
+    if alone is not None:
+        meta["alone"] = int(alone)
+        meta["scene_people"] = int(people)
+    if renderer.people > 1:
+        meta["people"] = renderer.people
+        for k, c in enumerate(renderer.companions, start=1):
+            comp = c["companion"]
+            tables[f"person{k}"] = {
+                "motion": Path(c["motion"]).name, "path": comp.path, "time_offset_frames": comp.time_offset,
+                "angle_deg": math.degrees(comp.placement.angle),
+                "translation_mm": list(comp.placement.translation),
+                "colours_bgr": [float(v) for v in np.ravel(c["shape"].colours)],
+                "files": f"{PEOPLE_DIR}/person{k}/: ground_truth.csv, init.csv, truth_masks/<camera>/NNNNNN.png"}
+    return meta, tables
+
+
+def _publish(tmp: Path, out: Path) -> None:
+    """Move the finished ``tmp`` folder to ``out`` (replacing an old one) in renames."""
+    if out.exists():
+        trash = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
+        os.replace(out, trash / out.name)
+        os.replace(tmp, out)
+        shutil.rmtree(trash, ignore_errors=True)
+    else:
+        os.replace(tmp, out)
 
 
 def _imwrite(path: Path, img: np.ndarray, params=PNG_PARAMS) -> None:
