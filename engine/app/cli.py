@@ -80,14 +80,12 @@ def _without_landmarks(config, take):
     return config.with_(evidence=replace(ev, kind=kind))
 
 
-def _track(args: argparse.Namespace) -> int:
+def _take_from_args(args: argparse.Namespace):
+    """The take of ``swarmcap track`` with ``--init`` and ``--body`` given to it, and the
+    settings they add to ``summary.json``."""
     from ..world.take import load_take
-    from ..runs.whole_take import TrackRun
 
-    config = tracker_config_from_args(args)
     take = load_take(args.take, calibration=args.calibration)
-    if args.workers or args.local_workers:
-        config = _without_landmarks(config, take)
     extra = {}
     if args.calibration:
         extra["calibration"] = str(Path(args.calibration).resolve())
@@ -101,13 +99,38 @@ def _track(args: argparse.Namespace) -> int:
 
         take = take.with_start(body=load_body(args.body))
         extra["body"] = str(Path(args.body).resolve())
-    out = Path(args.out)
-    if (args.workers or args.local_workers) and args.people is not None and args.people > 1:
-        raise ValueError(f"--people {args.people} with --workers: on worker daemons one person is tracked (the worker "
-                         f"protocol carries one body); track several people without --workers")
-    people = None if (args.workers or args.local_workers) else _people(args, take, config)
+    return take, extra
+
+
+def _track(args: argparse.Namespace) -> int:
+    config = tracker_config_from_args(args)
+    take, extra = _take_from_args(args)
+    on_workers = bool(args.workers or args.local_workers)
+    if on_workers:
+        config = _without_landmarks(config, take)
+        if args.people is not None and args.people > 1:
+            raise ValueError(f"--people {args.people} with --workers: on worker daemons one person is tracked (the "
+                             f"worker protocol carries one body); track several people without --workers")
+    people = None if on_workers else _people(args, take, config)
     if people is not None and people != 1:
-        return _track_people(args, take, config, out, extra, found=people or None)
+        return _track_people(args, take, config, Path(args.out), extra, found=people or None)
+    return _track_one(args, take, config, Path(args.out), extra)
+
+
+def _client_keys(args: argparse.Namespace):
+    """The coordinator's CURVE keys from ``--key`` and ``--server-key``, None without them."""
+    if not (args.key or args.server_key):
+        return None
+    from ..net.security import ClientKeys
+
+    if not (args.key and args.server_key):
+        raise ValueError("--key and --server-key go together (this client's .key_secret, the workers' .key)")
+    return ClientKeys.load(args.key, args.server_key)
+
+
+def _track_one(args: argparse.Namespace, take, config, out: Path, extra: dict) -> int:
+    """``swarmcap track`` of one person, in this process or on worker daemons."""
+    from ..runs.whole_take import TrackRun
     from ..world.smoothing import Smoothing
 
     run = TrackRun(out, take, config, frames=args.frames, extra_settings=extra, smoothing=Smoothing.parse(args.smooth),
@@ -120,38 +143,36 @@ def _track(args: argparse.Namespace) -> int:
     if args.workers or args.local_workers:
         from ..net.cluster_run import track_on_workers
 
-        keys = None
-        if args.key or args.server_key:
-            from ..net.security import ClientKeys
-
-            if not (args.key and args.server_key):
-                raise ValueError("--key and --server-key go together (this client's .key_secret, the workers' .key)")
-            keys = ClientKeys.load(args.key, args.server_key)
         workers = [w for w in (args.workers or "").split(",") if w.strip()]
-        result, cluster = track_on_workers(run, workers, args.local_workers or 0, args.worker_threads, keys=keys,
-                                           insecure=args.insecure, progress=not args.quiet, pipeline=not args.serial)
+        result, cluster = track_on_workers(run, workers, args.local_workers or 0, args.worker_threads,
+                                           keys=_client_keys(args), insecure=args.insecure, progress=not args.quiet,
+                                           pipeline=not args.serial)
     else:
         result = run.run(progress=not args.quiet, device=args.device, pipeline=not args.serial)
-    summary = result.summary()
+    _print_run(result.summary(), len(result.frames), run.smoothing.describe(take.fps), cluster, out)
+    return 0
+
+
+def _print_run(summary: dict, frames: int, smoothing: str, cluster: dict | None, out: Path) -> None:
+    """What ``swarmcap track`` of one person prints at the end."""
     ms = summary["ms_per_frame"]
-    line = f"{len(result.frames)} frames, {_ms(ms['wall'])} ms/frame end to end (read {_ms(ms['read'])}, " \
+    line = f"{frames} frames, {_ms(ms['wall'])} ms/frame end to end (read {_ms(ms['read'])}, " \
            f"observation {_ms(ms['observation'])}, optimisation {_ms(ms['optimisation'])})"
     if "error" in summary and summary["error"]["mean_mm"] is not None:
         line += f", joint error {summary['error']['mean_mm']:.1f} ± {summary['error']['std_mm']:.1f} mm"
     print(line)
-    print(f"smoothing of poses.csv: {run.smoothing.describe(take.fps)}")
+    print(f"smoothing of poses.csv: {smoothing}")
     for w in summary.get("warnings") or []:
         print(f"warning ({w['kind'].replace('_', ' ')}): {w['message']}")
-    if cluster is not None:
-        print(f"on {len(cluster['workers'])} workers: {cluster['frames_with_missing_worker']} frames with a missing "
-              f"worker, {cluster['late_answers']} late answers, {cluster['rejoins']} rejoins; "
-              f"{(cluster['bytes_per_frame']['out_median'] or 0) / 1024:.0f} KiB sent per frame")
-        for endpoint, why in cluster["unusable"].items():
-            print(f"not used: {endpoint}: {why}")
-        print(f"wrote {out / POSES}, {out / SUMMARY} and {out / 'cluster.csv'}")
-    else:
+    if cluster is None:
         print(f"wrote {out / POSES} and {out / SUMMARY}")
-    return 0
+        return
+    print(f"on {len(cluster['workers'])} workers: {cluster['frames_with_missing_worker']} frames with a missing "
+          f"worker, {cluster['late_answers']} late answers, {cluster['rejoins']} rejoins; "
+          f"{(cluster['bytes_per_frame']['out_median'] or 0) / 1024:.0f} KiB sent per frame")
+    for endpoint, why in cluster["unusable"].items():
+        print(f"not used: {endpoint}: {why}")
+    print(f"wrote {out / POSES}, {out / SUMMARY} and {out / 'cluster.csv'}")
 
 
 def _people(args: argparse.Namespace, take, config) -> int:
