@@ -30,20 +30,10 @@ def _modules():
 
 def imported(module: str, path: Path) -> set[str]:
     """Absolute names of every module ``path`` imports (relative imports resolved)."""
-    package = module.rsplit(".", 1)[0] if path.name != "__init__.py" else module.removesuffix(".__init__")
     out = set()
     for node in ast.walk(ast.parse(path.read_text(), str(path))):
-        if isinstance(node, ast.Import):
-            out |= {a.name for a in node.names}
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = package.split(".")
-                base = base[:len(base) - node.level + 1]
-                name = ".".join(base + ([node.module] if node.module else []))
-            else:
-                name = node.module or ""
-            out.add(name)
-            out |= {f"{name}.{a.name}" for a in node.names}
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            out |= _names(module, path, node)
     return out
 
 

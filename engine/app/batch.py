@@ -26,11 +26,11 @@ import os
 import shutil
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from ..world.atomic import write_text_atomic
-from .batch_trial import PARTIAL, TrialTask, read_record, run_trial
+from .batch_trial import PARTIAL, TrialOutputs, TrialTask, read_record, run_trial
 from .session import SessionError, digest, find_trials, input_files, layered_tables
 
 log = logging.getLogger(__name__)
@@ -44,20 +44,13 @@ class SchedulerLost(RuntimeError):
     """The dask scheduler went away during the batch."""
 
 
-@dataclass(frozen=True)
-class BatchOptions:
+@dataclass(frozen=True, kw_only=True)
+class BatchOptions(TrialOutputs):
     """The command line of ``swarmcap batch`` (tracker options as TOML tables, over the session's files)."""
 
     session: Path
     out: Path
     command_line: dict = field(default_factory=dict)
-    frames: int | None = None
-    calibration: str | None = None
-    smooth: str = "none"
-    exports: tuple[str, ...] = ()
-    opensim: bool = False
-    mass_kg: float = 70.0
-    report: int | None = 2
     scheduler: str | None = None
     workers: int | None = None
     threads: int | None = None
@@ -101,9 +94,7 @@ def plan(options: BatchOptions) -> tuple[list[TrialTask], list[dict]]:
             tables = layered_tables(trial.settings, options.command_line)
             source = " < ".join(str(p) for p in files) or "defaults"
             config = TrackerConfig.from_tables(tables, source)
-            settings = {"config": config.to_dict(), "frames": options.frames, "calibration": options.calibration,
-                        "smooth": options.smooth, "exports": list(options.exports), "opensim": options.opensim,
-                        "mass_kg": options.mass_kg, "report": options.report}
+            settings = {"config": config.to_dict(), **options.outputs()}
             key = digest(input_files(trial, options.session), settings)
         except (ValueError, OSError) as exc:
             rows.append({**row, "error": str(exc)})
@@ -113,10 +104,8 @@ def plan(options: BatchOptions) -> tuple[list[TrialTask], list[dict]]:
             rows.append({**done, "run": "kept"})
             continue
         tasks.append(TrialTask(name=trial.name, path=str(trial.path.resolve()), out=str(options.out.resolve()),
-                               digest=key, tables=tables, source=source, frames=options.frames,
-                               calibration=options.calibration, smooth=options.smooth, exports=options.exports,
-                               opensim=options.opensim, mass_kg=options.mass_kg, report=options.report,
-                               threads=options.threads))
+                               digest=key, tables=tables, source=source, threads=options.threads,
+                               **{f.name: getattr(options, f.name) for f in fields(TrialOutputs)}))
     return tasks, rows
 
 

@@ -19,7 +19,7 @@ import socket
 import time
 import traceback
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 from ..world.atomic import write_text_atomic
@@ -31,8 +31,29 @@ ATTEMPTS = "attempts.txt"
 PARTIAL = ".partial"
 
 
-@dataclass(frozen=True)
-class TrialTask:
+@dataclass(frozen=True, kw_only=True)
+class TrialOutputs:
+    """What every trial of a batch makes: the first ``frames`` frames tracked (None: all),
+    with ``calibration`` instead of the trial's own, poses smoothed by ``smooth``, the
+    ``exports`` of ``swarmcap export``, OpenSim's scaling and IK for ``mass_kg`` when
+    ``opensim``, and a report with ``report`` overlay frames (None: no report)."""
+
+    frames: int | None = None
+    calibration: str | None = None
+    smooth: str = "none"
+    exports: tuple[str, ...] = ()
+    opensim: bool = False
+    mass_kg: float = 70.0
+    report: int | None = 2
+
+    def outputs(self) -> dict:
+        """These fields alone (of a subclass too), JSON-ready: what a trial's digest covers."""
+        return {f.name: list(v) if isinstance(v := getattr(self, f.name), tuple) else v
+                for f in fields(TrialOutputs)}
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrialTask(TrialOutputs):
     """What a worker needs to run one trial: plain values only (sent by pickle within the cluster).
 
     tables: the layered tracker settings (session -> trial -> command line), ``source``
@@ -48,13 +69,6 @@ class TrialTask:
     digest: str
     tables: dict
     source: str
-    frames: int | None = None
-    calibration: str | None = None
-    smooth: str = "none"
-    exports: tuple[str, ...] = ()
-    opensim: bool = False
-    mass_kg: float = 70.0
-    report: int | None = 2
     threads: int | None = None
 
     @property
