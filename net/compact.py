@@ -8,6 +8,9 @@ Observation, per frame (``encode_observation`` / ``decode_observation``):
   changes by at most sqrt(2) between neighbouring pixels, so every texel a sample can
   read next to one below ``d_max`` is below ``d_max + 2``: saturation changes no score,
   and the rounding moves a distance by at most 0.03 px at ``d_max = 12``;
+- the learned landmarks where the frame has them (``keypoints``: J, the count): their 2D
+  targets ``(V, J, 2)`` float32 px and weights ``(V, J)`` float32, little-endian, exactly;
+  so that a worker scores the f3 term on the same landmarks as the coordinator;
 - optionally each buffer deflated (zlib level 1); inflating is bounded by the exact
   expected size, so a small message cannot expand into a large one.
 
@@ -30,6 +33,8 @@ from swarmcap.world.settings import check_keys, field_names
 from .protocol import ProtocolError, array_from, get_dict, get_float, get_int, get_list, get_str
 
 EDGE_MARGIN_PX = 2.0
+#: the most landmarks a frame may carry per view
+MAX_KEYPOINTS = 64
 COMPRESSIONS = ("none", "zlib")
 
 
@@ -84,8 +89,13 @@ def encode_observation(obs, d_max: float, compress: str = "none") -> tuple[dict,
     step = edge_step(d_max)
     q = _quantise(obs.edge_distance, step)
     fields_ = {"views": V, "height": H, "width": W, "scale": float(obs.scale), "edge_step": step,
-               "compress": compress}
-    return fields_, [_deflate(bits.tobytes(), compress), _deflate(q.tobytes(), compress)]
+               "compress": compress, "keypoints": 0}
+    buffers = [_deflate(bits.tobytes(), compress), _deflate(q.tobytes(), compress)]
+    if obs.keypoints is not None:
+        fields_["keypoints"] = int(obs.keypoints.shape[1])
+        buffers += [_deflate(np.ascontiguousarray(obs.keypoints, "<f4").tobytes(), compress),
+                    _deflate(np.ascontiguousarray(obs.keypoint_weight, "<f4").tobytes(), compress)]
+    return fields_, buffers
 
 
 def decode_observation(header: dict, buffers: Sequence[bytes], cameras, d_max: float):
@@ -99,8 +109,11 @@ def decode_observation(header: dict, buffers: Sequence[bytes], cameras, d_max: f
     scale = get_float(header, "scale", 1e-3, 1.0)
     step = get_float(header, "edge_step", 1e-6, 1e3)
     compress = get_str(header, "compress", 8, COMPRESSIONS)
-    if len(buffers) != 2:
-        raise ProtocolError(f"an observation has 2 buffers (silhouettes, edge distances), got {len(buffers)}")
+    J = get_int(header, "keypoints", 0, MAX_KEYPOINTS) if "keypoints" in header else 0
+    want = 4 if J else 2
+    if len(buffers) != want:
+        raise ProtocolError(f"an observation with {J} landmarks has {want} buffers (silhouettes, edge distances"
+                            f"{', landmarks, their weights' if J else ''}), got {len(buffers)}")
     if V != len(cameras):
         raise ProtocolError(f"observation of {V} views for a session of {len(cameras)} cameras")
     if not math.isclose(step, edge_step(d_max), rel_tol=1e-9):
@@ -114,9 +127,17 @@ def decode_observation(header: dict, buffers: Sequence[bytes], cameras, d_max: f
     sil = np.unpackbits(bits, axis=-1, count=W)
     q = array_from(_inflate(buffers[1], compress, V * H * W, "edge distances"), "u1", (V, H, W), "edge distances")
     edt = q.astype(np.float32) * np.float32(step)
-    return Observation(silhouette=sil, silhouette_bits=pack_bits_fast(sil),
-                       silhouette_area=np.count_nonzero(sil.reshape(V, -1), axis=1).astype(np.int64),
-                       edge_distance=edt, cameras=cams, scale=scale)
+    kp = kw = None
+    if J:
+        kp = array_from(_inflate(buffers[2], compress, V * J * 2 * 4, "landmarks"), "<f4", (V, J, 2), "landmarks")
+        kw = array_from(_inflate(buffers[3], compress, V * J * 4, "landmark weights"), "<f4", (V, J),
+                        "landmark weights")
+    try:
+        return Observation(silhouette=sil, silhouette_bits=pack_bits_fast(sil),
+                           silhouette_area=np.count_nonzero(sil.reshape(V, -1), axis=1).astype(np.int64),
+                           edge_distance=edt, cameras=cams, scale=scale, keypoints=kp, keypoint_weight=kw)
+    except ValueError as exc:            # e.g. a NaN landmark with a weight, or a negative weight
+        raise ProtocolError(f"observation: {exc}") from None
 
 
 # ---------------------------------------------------------------- images

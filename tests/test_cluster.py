@@ -359,3 +359,35 @@ def test_track_command_with_local_workers(take_dir, tmp_path):
     rows = (out / "cluster.csv").read_text().splitlines()
     assert rows[0].startswith("frame,answered,missing") and len(rows) == 4
     assert all(len(r.split(",")[1].split(";")) == 2 for r in rows[1:])
+
+
+def _with_true_landmarks(obs, take, frame: int, shift_px: float = 0.0):
+    """``obs`` with the model keypoints of the ground truth of ``frame`` as its landmarks
+    (every view, weight 1), moved by ``shift_px``."""
+    from swarmcap.vision.keypoints import KEYPOINTS
+    from swarmcap.world.pose import JOINT_INDEX
+
+    truth = take.ground_truth.as_model_joints()[frame]
+    a = truth[[JOINT_INDEX[j] for j in KEYPOINTS.joints]]
+    b = truth[[JOINT_INDEX[j] for j in KEYPOINTS.toward]]
+    pts = a + np.asarray(KEYPOINTS.offset)[:, None] * (b - a)
+    kp = np.stack([c.project(pts) for c in obs.cameras]).astype(np.float32) + np.float32(shift_px)
+    return obs.with_keypoints(kp, np.ones(kp.shape[:2], np.float32))
+
+
+def test_workers_score_the_landmarks_as_this_process_does(take, workers):
+    """With landmarks in the fitness (f3), the compact observation carries them: the worker's
+    claimed fitness of its best pose is what the coordinator scores for that pose, frame after
+    frame (fitness_mismatches stays 0), and the landmarks pull the estimate."""
+    base = cluster_config(2)
+    config = base.with_(evidence=replace(base.evidence, kind="keypoints"))
+    assert config.fitness.w3 > 0
+    with make_tracker(take, config, remote=on_workers([workers[0].control])) as tracker:
+        tracker.start(joints=take.init.frame(int(take.init.frames[0])))
+        for i in range(3):
+            obs = _with_true_landmarks(tracker.preprocessor.observe(take.images(i)), take, i)
+            assert obs.keypoints is not None
+            est = tracker.step_observation(obs)
+            assert np.isfinite(est.fitness)
+        counters = tracker.remote.summary()
+    assert counters["fitness_mismatches"] == 0, counters

@@ -273,3 +273,40 @@ def test_as_received_is_the_observation_a_worker_decodes(four_cameras):
     assert np.array_equal(mine.silhouette, got.silhouette)
     assert np.array_equal(mine.silhouette_bits, got.silhouette_bits)
     assert np.array_equal(mine.silhouette_area, got.silhouette_area)
+
+
+def test_the_compact_observation_carries_the_landmarks_exactly_and_refuses_bad_ones():
+    from swarmcap.lab.model_scenes import corner_cameras, model_observation
+    from swarmcap import LAYOUT, default_body
+
+    cams = corner_cameras(480, 270)
+    obs = model_observation(cams, 1.0, LAYOUT.rest, default_body())
+    rng = np.random.default_rng(0)
+    kp = rng.uniform(0, 400, (4, 12, 2)).astype(np.float32)
+    w = rng.uniform(0, 1, (4, 12)).astype(np.float32)
+    w[1, 3] = 0.0
+    obs = obs.with_keypoints(kp, w)
+    for compress in ("none", "zlib"):
+        fields, buffers = compact.encode_observation(obs, d_max=12.0, compress=compress)
+        assert fields["keypoints"] == 12 and len(buffers) == 4
+        back = compact.decode_observation(json.loads(json.dumps(fields)), buffers, cams, 12.0)
+        np.testing.assert_array_equal(back.keypoints, obs.keypoints)
+        np.testing.assert_array_equal(back.keypoint_weight, obs.keypoint_weight)
+    # without landmarks: two buffers, none decoded
+    plain, bufs = compact.encode_observation(obs.with_keypoints(None, None), d_max=12.0)
+    assert plain["keypoints"] == 0 and len(bufs) == 2
+    assert compact.decode_observation(plain, bufs, cams, 12.0).keypoints is None
+    # a landmark that is not a number where it counts, a negative weight, a missing buffer
+    fields, buffers = compact.encode_observation(obs, d_max=12.0)
+    bad = kp.copy()
+    bad[0, 0] = np.nan
+    with pytest.raises(ProtocolError, match="keypoints must be finite"):
+        compact.decode_observation(fields, [*buffers[:2], bad.astype("<f4").tobytes(), buffers[3]], cams, 12.0)
+    neg = w.copy()
+    neg[2, 2] = -1.0
+    with pytest.raises(ProtocolError, match="keypoint_weight"):
+        compact.decode_observation(fields, [*buffers[:3], neg.astype("<f4").tobytes()], cams, 12.0)
+    with pytest.raises(ProtocolError, match="has 4 buffers"):
+        compact.decode_observation(fields, buffers[:3], cams, 12.0)
+    with pytest.raises(ProtocolError, match="keypoints"):
+        compact.decode_observation({**fields, "keypoints": 10_000}, buffers, cams, 12.0)

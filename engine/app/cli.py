@@ -66,17 +66,18 @@ def _keys(args: argparse.Namespace) -> int:
 
 
 def _without_landmarks(config, take):
-    """Settings for sub-swarms on workers: the compact observation they receive carries
-    silhouettes and edges, not landmarks, so f3 is left out (masks stay in the silhouettes)."""
+    """Settings for sub-swarms on workers that are sent images (``[cluster] send =
+    "images"``): they observe the frames themselves, without the person models, so f3 is
+    left out (the compact observation of ``send = "observation"`` carries the landmarks)."""
     from ..runs.whole_take import for_take
 
     config = for_take(config, take)
     ev = config.evidence
-    if not ev.keypoints:
+    if not ev.keypoints or config.cluster.send != "images":
         return config
     kind = "masks" if ev.masks else "background"
-    logging.getLogger("swarmcap").warning("on workers the landmarks are not used (evidence %s instead of %s): the "
-                                          "observation sent to them holds silhouettes and edges", kind, ev.kind)
+    logging.getLogger("swarmcap").warning("on workers sent images the landmarks are not used (evidence %s instead "
+                                          "of %s): they observe the frames without the person models", kind, ev.kind)
     return config.with_(evidence=replace(ev, kind=kind))
 
 
