@@ -18,6 +18,7 @@ import signal
 import sys
 import threading
 import tomllib
+from importlib import resources
 from dataclasses import replace
 from pathlib import Path
 
@@ -70,20 +71,30 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def live_defaults() -> dict:
+    """``data/live.toml``: what live tracking sets over ``data/tracker.toml`` (a smaller swarm
+    and start search, for a frame every 40 ms)."""
+    return tomllib.loads(resources.files("swarmcap").joinpath("data/live.toml").read_text())
+
+
 def load_settings(path: str | None):
-    """``(TrackerConfig, LiveConfig)`` from a TOML file (its ``[live]`` table for the
-    latter), each merged over its defaults."""
+    """``(TrackerConfig, LiveConfig)``: a TOML file's tables (its ``[live]`` table for the
+    latter) merged, table by table, over ``data/live.toml`` over ``data/tracker.toml``."""
     from ..live.config import LiveConfig
     from ..track.config import TrackerConfig
 
-    if path is None:
-        return TrackerConfig.load(), LiveConfig()
-    try:
-        data = tomllib.loads(Path(path).read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise ValueError(f"{path}: cannot read settings: {exc}") from None
+    data: dict = {}
+    if path is not None:
+        try:
+            data = tomllib.loads(Path(path).read_text())
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            raise ValueError(f"{path}: cannot read settings: {exc}") from None
     live = data.pop("live", {})
-    return TrackerConfig.from_tables(data, str(path)), LiveConfig.from_table(live, str(path))
+    tables = live_defaults()
+    for name, table in data.items():
+        tables[name] = {**tables.get(name, {}), **table} if isinstance(table, dict) else table
+    source = "data/live.toml" + (f" < {path}" if path is not None else "")
+    return TrackerConfig.from_tables(tables, source), LiveConfig.from_table(live, str(path or "defaults"))
 
 
 def settings_from_args(args: argparse.Namespace):
@@ -151,6 +162,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{summary['frames_tracked']} frames tracked at {fps or 0:.1f} fps; latency median "
           f"{lat['median'] or 0:.0f} ms, p95 {lat['p95'] or 0:.0f} ms; {summary['frames_dropped']} frames dropped "
           f"({summary['dropped_pct']:.1f} %)")
-    if args.out:
-        print(f"wrote {Path(args.out) / POSES}, {Path(args.out) / SUMMARY} and {Path(args.out) / LIVE}")
+    written = [Path(args.out) / name for name in (POSES, SUMMARY, LIVE)] if args.out else []
+    written = [str(p) for p in written if p.exists()]
+    if written:
+        print(f"wrote {', '.join(written)}")
+    elif args.out:
+        print(f"no poses: nothing was tracked, so nothing was written to {args.out}")
     return 0

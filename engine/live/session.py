@@ -260,11 +260,17 @@ class LiveSession:
         if self._stop.is_set() or len(window) < 2:
             return
         t = self.clock()
+        init = self.config.init
+        self._status("learning", f"{len(window)} frames in: learning the plates from them and the person's start "
+                     f"(a search of {init.headings} headings x {init.hypotheses} hypotheses where no landmarks "
+                     f"place the person)")
         path = self.out if self.out is not None else Path(".")
         take = window_take(self.cameras, window, self.config.scale, self.fps, path, body=self.body)
         ls = learn_start(self.cameras, window, self.config, self.fps, path, body=self.body, device=self.device,
                          progress=self.progress)
         del window
+        self._status("learning", f"plates and start learned in {self.clock() - t:.1f} s; finding the person in "
+                     "the newest frames")
         pose, how = self._find(grouper, ls)
         if pose is None:
             return
