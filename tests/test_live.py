@@ -359,19 +359,22 @@ class PageClient:
         self._thread.join(3)
 
 
-def test_live_streams_in_poses_out_and_a_stalled_camera_survived(live_take, tmp_path):
-    from pythonosc.osc_bundle import OscBundle
-
-    from swarmcap.export.run import load_run
+@pytest.fixture(scope="module")
+def live_run(live_take, tmp_path_factory):
+    """One live session of 4.5 s over four MJPEG streams of the lab walk: camera 2 hangs for
+    1.2 s after a second of tracking, the plates are re-learnt after 80 frames; poses go to
+    OSC, VMC and the page's WebSocket (a script client on loopback). What every test below
+    reads of it."""
     from swarmcap.lab.mjpeg_server import MjpegServer
     from swarmcap.live.session import LiveSession
+    from swarmcap.runs.whole_take import take_body
 
+    tmp_path = tmp_path_factory.mktemp("live_run")
     config, live = _session(live_take, tmp_path)
     server = MjpegServer.from_take(live_take, lead_in_s=1.0).start()
     osc, vmc = UdpInbox(), UdpInbox()
     live = live.with_(osc=f"127.0.0.1:{osc.port}", vmc=f"127.0.0.1:{vmc.port}", http_port=0)
-    got = []
-    stalled = {}
+    got, stalled, client = [], {}, {}
 
     def on_estimate(est, info):
         got.append((est, info))
@@ -383,11 +386,8 @@ def test_live_streams_in_poses_out_and_a_stalled_camera_survived(live_take, tmp_
             session.relearn()
             stalled["relearn"] = len(got)
 
-    from swarmcap.runs.whole_take import take_body
-
     session = LiveSession(live_take.cameras, server.urls, config, live, tmp_path / "run", on_estimate=on_estimate,
                           body=take_body(live_take))
-    client = {}
 
     def connect_page():
         while session.server is None:
@@ -403,16 +403,24 @@ def test_live_streams_in_poses_out_and_a_stalled_camera_survived(live_take, tmp_
         vmc.close()
         if "c" in client:
             client["c"].close()
-    # poses came out, at the cameras' rate, fitting the person
+    return {"figures": figures, "got": got, "stalled": stalled, "osc": osc, "vmc": vmc, "page": client.get("c"),
+            "plates": session.plates, "out": tmp_path / "run",
+            "messages": [e["message"] for e in figures["events"]]}
+
+
+def test_live_poses_come_out_at_the_cameras_rate_and_fit_the_person(live_run):
+    figures, got, stalled = live_run["figures"], live_run["got"], live_run["stalled"]
     assert figures["frames_tracked"] >= 60, figures
     assert figures["fps_held"] > 15
     # (until the re-learning: its plates come from a second of the person walking)
     fits = np.array([e.fitness for e, _ in got[:stalled["relearn"]]])
     assert np.median(fits) < 0.5, np.median(fits)
-    # the stalled camera: reported, tracked without, taken back
-    messages = [e["message"] for e in figures["events"]]
-    # (MJPEG declares no frame rate: it was measured over the plates' second)
-    assert any(m.startswith("the streams declare no frame rate: 25 fps measured") for m in messages), messages
+    # MJPEG declares no frame rate: it was measured over the plates' second
+    assert any(m.startswith("the streams declare no frame rate: 25 fps measured") for m in live_run["messages"])
+
+
+def test_a_stalled_camera_is_reported_tracked_without_and_taken_back(live_run):
+    got, stalled, messages = live_run["got"], live_run["stalled"], live_run["messages"]
     assert any("cam2 stalled" in m for m in messages) and any("cam2 is back" in m for m in messages), messages
     without = [info for _, info in got[stalled["at"]:] if info["missing"] == ["cam2"]]
     assert len(without) >= 15, "tracking went on with three views"
@@ -424,32 +432,46 @@ def test_live_streams_in_poses_out_and_a_stalled_camera_survived(live_take, tmp_
     after = [info["missing"] for _, info in got[stalled["relearn"]:]]
     assert sum("cam2" not in m for m in after) >= 0.7 * len(after), after
     assert sum(m == [] for m in after) >= 0.5 * len(after), after
-    # re-learnt once, and tracking went on afterwards
+
+
+def test_relearning_learns_plates_from_new_frames_and_tracking_goes_on(live_run):
+    figures, got, stalled = live_run["figures"], live_run["got"], live_run["stalled"]
     assert figures["relearned"] == 1 and len(got) - stalled["relearn"] >= 10
-    assert any(m.startswith("learning the plates") for m in messages[2:])
+    assert any(m.startswith("learning the plates") for m in live_run["messages"][2:])
+    assert any("plates and start learned in" in m for m in live_run["messages"])
     # from the new frames (the person walking through them), not the first plates again
-    assert any(np.abs(a.astype(int) - b).mean() > 1.0 for a, b in zip(stalled["plates"], session.plates))
-    # to the receivers: OSC, VMC and the page's WebSocket (frames and pictures of the view)
+    assert any(np.abs(a.astype(int) - b).mean() > 1.0 for a, b in zip(stalled["plates"], live_run["plates"]))
+
+
+def test_live_poses_reach_osc_vmc_and_the_page(live_run):
+    from pythonosc.osc_bundle import OscBundle
+
+    got, osc, vmc = live_run["got"], live_run["osc"], live_run["vmc"]
     assert len(osc.datagrams) >= 0.9 * len(got) and len(vmc.datagrams) >= 0.9 * len(got)
     assert OscBundle(osc.datagrams[-1]).content(0).address == "/swarmcap/frame"
-    texts = client["c"].texts
+    texts = live_run["page"].texts
     assert texts[0]["type"] == "hello" and len(texts[0]["cameras"]) == 4
     frames = [m for m in texts if m["type"] == "frame"]
     assert len(frames) >= 0.8 * len(got) and len(frames[-1]["joints"]) == 15
-    assert client["c"].binary >= 4
-    # the usual run folder: what export and report read, and the tracked views as a take
-    run = load_run(tmp_path / "run")
+    assert live_run["page"].binary >= 4
+
+
+def test_a_live_run_folder_is_what_export_and_report_read(live_run):
+    from swarmcap import load_take
+    from swarmcap.export.run import load_run
+
+    figures, out = live_run["figures"], live_run["out"]
+    run = load_run(out)
     assert len(run.frames) == figures["frames_tracked"] and run.poses is not None
-    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    summary = json.loads((out / "summary.json").read_text())
     assert summary["live"]["frames_dropped"] == figures["frames_dropped"] and summary["complete"]
     # the page's counters: the test's client (a script on loopback, no Origin) was let in
+    frames = [m for m in live_run["page"].texts if m["type"] == "frame"]
     page = summary["live"]["page"]
     assert page["sent"] >= len(frames) and page["requests_refused"] == {} and page["token"] is False
-    from swarmcap import load_take
-
-    again = load_take(tmp_path / "run" / "take")
+    again = load_take(out / "take")
     assert again.frame_count == figures["frames_tracked"] and again.backgrounds() is not None
-    rows = (tmp_path / "run" / "live.csv").read_text().splitlines()
+    rows = (out / "live.csv").read_text().splitlines()
     assert len(rows) == figures["frames_tracked"] + 1
 
 
