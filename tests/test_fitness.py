@@ -328,3 +328,29 @@ def test_portable_build_from_a_fresh_kernel_cache(tmp_path):
     env = dict(os.environ, POCL_CACHE_DIR=str(tmp_path / "pocl"))
     res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0 and "ok" in res.stdout, res.stderr[-3000:]
+
+
+def test_the_host_records_are_the_kernel_headers_as_the_compiler_sees_it():
+    """The record strides and offsets the host fills come from kernels/common.h; compiled,
+    the header gives the kernels the same numbers (a header edit the host missed fails here)."""
+    import pyopencl as cl
+
+    from swarmcap.fitness import host, opencl as ocl
+
+    names = ["SC_POSE_STRIDE", "SC_CAM_STRIDE", "SC_BODY_STRIDE", "SC_BODY_LENGTHS", "SC_BODY_RADII", "SC_SPHERES",
+             "SC_PARTS"]
+    header = ocl.resources.files("swarmcap.kernels").joinpath("common.h").read_text()
+    src = header + "\n__kernel void probe(__global int *out) {\n" + "".join(
+        f"    out[{i}] = {n};\n" for i, n in enumerate(names)) + "}\n"
+    dev = ocl.select_device()
+    ctx, queue = ocl.get_context(dev)
+    prog = cl.Program(ctx, src).build()
+    out = np.zeros(len(names), np.int32)
+    buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, out.nbytes)
+    prog.probe(queue, (1,), None, buf)
+    cl.enqueue_copy(queue, out, buf)
+    compiled = dict(zip(names, out.tolist()))
+    assert compiled == {n: host.header_constants()[n] for n in names}
+    assert host.CAMERA_RECORD.itemsize == 4 * compiled["SC_CAM_STRIDE"]
+    assert host.BODY_RECORD.itemsize == 4 * compiled["SC_BODY_STRIDE"]
+    assert host.BODY_RECORD.fields["radii"][1] == 4 * compiled["SC_BODY_RADII"]

@@ -70,7 +70,9 @@ from __future__ import annotations
 
 import math
 import numbers
+import re
 from dataclasses import dataclass
+from importlib import resources
 
 import numpy as np
 
@@ -105,10 +107,28 @@ def _check_layout() -> None:
 
 _check_layout()
 
-POSE_STRIDE = 52
-CAM_STRIDE = 24
-BODY_STRIDE = 32
-SPHERES = 22
+def header_constants() -> dict[str, int]:
+    """The integer ``#define SC_*`` constants of ``kernels/common.h``: the one declaration of
+    the kernels' record layouts, which the host reads rather than repeats."""
+    text = resources.files("swarmcap.kernels").joinpath("common.h").read_text()
+    return {m.group(1): int(m.group(2)) for m in re.finditer(r"^#define (SC_[A-Z0-9_]+) (\d+)\s*$", text, re.M)}
+
+
+_HEADER = header_constants()
+POSE_STRIDE = _HEADER["SC_POSE_STRIDE"]
+CAM_STRIDE = _HEADER["SC_CAM_STRIDE"]
+BODY_STRIDE = _HEADER["SC_BODY_STRIDE"]
+SPHERES = _HEADER["SC_SPHERES"]
+
+#: the per-view camera record of kernels/common.h, field by field (float32)
+CAMERA_RECORD = np.dtype([("rotation", "<f4", 9), ("t", "<f4", 3), ("fx", "<f4"), ("fy", "<f4"), ("cx", "<f4"),
+                          ("cy", "<f4"), ("dist", "<f4", 5), ("f_mean", "<f4"), ("size", "<f4", 2)])
+#: the body record of kernels/common.h: the lengths (LENGTH_KEYS order), then the sphere radii
+BODY_RECORD = np.dtype([("lengths", "<f4", len(LENGTH_KEYS)), ("radii", "<f4", SPHERES)])
+if (CAMERA_RECORD.itemsize != 4 * CAM_STRIDE or BODY_RECORD.itemsize != 4 * BODY_STRIDE
+        or BODY_RECORD.fields["radii"][1] != 4 * _HEADER["SC_BODY_RADII"]
+        or BODY_RECORD.fields["lengths"][1] != 4 * _HEADER["SC_BODY_LENGTHS"] or _HEADER["SC_PARTS"] * 2 != SPHERES):
+    raise RuntimeError("kernels/common.h's record layouts no longer match swarmcap.fitness.host's records")
 _LOCAL_POSES = 8          # fixed local size of the per-pose kernels
 
 
@@ -229,24 +249,24 @@ def combine(model_area, intersection, silhouette_area, edge, valid, config: Fitn
 
 def camera_records(cameras: CameraGroup) -> np.ndarray:
     """Camera records ``(V, 24)`` float32 for the kernels (see kernels/common.h)."""
-    rec = np.zeros((len(cameras), CAM_STRIDE), dtype=np.float32)
+    rec = np.zeros(len(cameras), dtype=CAMERA_RECORD)
     for v, cam in enumerate(cameras):
         K = cam.matrix
-        rec[v, 0:9] = cam.rotation.ravel()
-        rec[v, 9:12] = cam.tvec
-        rec[v, 12:16] = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-        rec[v, 16:21] = cam.dist
-        rec[v, 21] = 0.5 * (K[0, 0] + K[1, 1])
-        rec[v, 22:24] = cam.size
-    return rec
+        rec["rotation"][v] = cam.rotation.ravel()
+        rec["t"][v] = cam.tvec
+        rec["fx"][v], rec["fy"][v], rec["cx"][v], rec["cy"][v] = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+        rec["dist"][v] = cam.dist
+        rec["f_mean"][v] = 0.5 * (K[0, 0] + K[1, 1])
+        rec["size"][v] = cam.size
+    return rec.view(np.float32).reshape(len(cameras), CAM_STRIDE)
 
 
 def body_record(body: Body) -> np.ndarray:
     """Body record ``(32,)`` float32: 10 lengths (mm), 22 sphere radii (mm)."""
-    rec = np.zeros(BODY_STRIDE, dtype=np.float32)
-    rec[0:10] = [body.lengths[k] for k in LENGTH_KEYS]
-    rec[10:32] = body.part_radii().ravel()
-    return rec
+    rec = np.zeros((), dtype=BODY_RECORD)
+    rec["lengths"] = [body.lengths[k] for k in LENGTH_KEYS]
+    rec["radii"] = body.part_radii().ravel()
+    return rec.reshape(1).view(np.float32).copy()
 
 
 _SIGNS = np.ascontiguousarray(LAYOUT.signs[3:])
@@ -544,30 +564,9 @@ class Fitness:
         return scores, t
 
     def _scores(self, out: np.ndarray) -> np.ndarray:
-        """``combine``'s scores of kernel terms ``(N, V, 4 or 5)``, the same operations without
-        the per-term arrays (the optimiser's path)."""
-        t = out.astype(np.float64).transpose(2, 0, 1)           # (4 or 5, N, V)
-        A, I, E = t[0], t[1], t[2]
-        ok = t[3] > 0.5
-        o = I / np.maximum(A, 1.0)
-        o += I / np.maximum(self._sil_area, 1.0)
-        o *= 0.5
-        o[~ok] = 0.0
-        f1 = o.mean(axis=1)
-        E[~ok] = 0.0
-        f2 = E.mean(axis=1)
-        w1, w2 = self.config.w1, self.config.w2
-        f1 **= w1
-        f2 **= w2
-        f1 *= f2
-        if self._keypoints:
-            has = self._kp_weight_sum > 0
-            if has.any():
-                k = t[4][:, has]
-                k[~ok[:, has]] = 0.0
-                k /= self._kp_weight_sum[has]
-                f1 *= k.mean(axis=1) ** self.config.w3
-        return np.subtract(1.0, f1, out=f1)
+        """``combine``'s scores of kernel terms ``(N, V, 4 or 5)`` (the optimiser's path)."""
+        return combine(out[..., 0], out[..., 1], self._sil_area[None], out[..., 2], out[..., 3] > 0.5,
+                       self.config, out[..., 4] if self._keypoints else None, self._kp_weight_sum)[0]
 
     __call__ = evaluate
 
