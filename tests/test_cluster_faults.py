@@ -38,10 +38,13 @@ def cluster_config(swarms: int = 1, **cluster) -> TrackerConfig:
     return base.with_(cluster=replace(base.cluster, **settings))
 
 
-def free_port() -> int:
+@pytest.fixture
+def nobody():
+    """``tcp://127.0.0.1:PORT`` where nothing listens: the port is bound (by the system's
+    choice) and held, never listened on, so no other process can take it during the test."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+        yield f"tcp://127.0.0.1:{s.getsockname()[1]}"
 
 
 @pytest.fixture(scope="module")
@@ -52,8 +55,7 @@ def worker():
 
 
 # ---------------------------------------------------------------- reaching the workers
-def test_a_silent_worker_is_given_up_after_the_connect_timeout(take):
-    nobody = f"tcp://127.0.0.1:{free_port()}"
+def test_a_silent_worker_is_given_up_after_the_connect_timeout(take, nobody):
     config = cluster_config(connect_timeout_s=1.5)       # setup_timeout_s stays 120 s
     t0 = time.monotonic()
     with pytest.raises(ClusterError, match=rf"no usable worker: {nobody}: no answer within 1.5 s"):
@@ -72,8 +74,7 @@ def test_a_worker_speaking_another_protocol_is_known_at_the_handshake(take, tmp_
     assert time.monotonic() - t0 < 10.0
 
 
-def test_some_workers_unusable_the_run_goes_on_with_the_others_and_says_so(take, worker, caplog):
-    nobody = f"tcp://127.0.0.1:{free_port()}"
+def test_some_workers_unusable_the_run_goes_on_with_the_others_and_says_so(take, worker, caplog, nobody):
     config = cluster_config(2, connect_timeout_s=1.0)
     with caplog.at_level("WARNING"):
         with make_tracker(take, config, remote=on_workers([worker.control, nobody])) as tracker:
@@ -92,14 +93,13 @@ def _track_cli(take_dir, out, *extra, timeout=60):
     return proc, time.monotonic() - t0
 
 
-def test_the_command_line_ends_at_once_with_code_3_when_every_worker_refuses_our_key(take_dir, tmp_path):
+def test_the_command_line_ends_at_once_with_code_3_when_every_worker_refuses_our_key(take_dir, tmp_path, nobody):
     keys, allowed = tmp_path / "keys", tmp_path / "allowed"
     allowed.mkdir()
     for name in ("worker", "coordinator", "stranger"):
         make_keys(keys, name)
     (allowed / "coordinator.key").write_text((keys / "coordinator.key").read_text())
     w = start_worker(threads=1, args=["--key", str(keys / "worker.key_secret"), "--allow", str(allowed)])
-    nobody = f"tcp://127.0.0.1:{free_port()}"
     try:
         out = tmp_path / "run"
         proc, took = _track_cli(take_dir, out, "--workers", f"{w.control},{nobody}", "--connect-timeout", "3",
@@ -114,10 +114,9 @@ def test_the_command_line_ends_at_once_with_code_3_when_every_worker_refuses_our
     assert not out.exists() or not any(out.rglob("*")), sorted(out.rglob("*"))
 
 
-def test_probe_classifies_each_worker(worker):
+def test_probe_classifies_each_worker(worker, nobody):
     from swarmcap.net.coordinator import probe
 
-    nobody = f"tcp://127.0.0.1:{free_port()}"
     got = probe([worker.control, nobody], timeout_s=1.0)
     assert got[worker.control] is None and got[nobody].startswith("no answer within 1 s")
 
@@ -355,17 +354,21 @@ def test_a_peer_best_outside_the_joint_limits_is_dropped_and_counted():
         pub.setsockopt(zmq.LINGER, 0)
         port = pub.bind_to_random_port("tcp://127.0.0.1")
         rx.set_peers([f"tcp://127.0.0.1:{port}"])
-        time.sleep(0.3)
         bad = LAYOUT.clip(np.zeros(LAYOUT.size))
         bad[6] = LAYOUT.upper[6] + 1.0           # spine_flex beyond its limit
         good = LAYOUT.clip(np.zeros(LAYOUT.size))
+        # subscribed once a best of frame 0 gets through (no sleep for the slow joiner)
+        end = time.monotonic() + 5.0
+        while time.monotonic() < end and not rx.collect(0, 0):
+            pub.send_multipart(encode(2, 0, good, 0.9, "ab" * 8))
+            time.sleep(0.01)
         try:
             for pose, fit in ((bad, 0.01), (good, 0.5)):
-                pub.send_multipart(encode(1, 0, pose, fit, "ab" * 8))
+                pub.send_multipart(encode(1, 1, pose, fit, "ab" * 8))
             end = time.monotonic() + 3.0
             got = []
             while time.monotonic() < end and not got:
-                got = rx.collect(0, 0)
+                got = rx.collect(0, 1)
                 time.sleep(0.05)
         finally:
             pub.close(0)
