@@ -3,6 +3,7 @@
 
     python3 dev.py demo     # install, then track the bundled lab take and print accuracy and speed
     python3 dev.py test     # install with test extras (and OpenSim where it installs), then run the tests
+    python3 dev.py test --fast   # the tests not marked slow (about a minute), for a quick check while working
 
 Only the standard library is used here, so this works on a fresh Python 3.11+.
 """
@@ -69,7 +70,10 @@ def main(argv: list[str]) -> int:
     if argv[0] == "demo":
         run(BIN / "swarmcap", "demo", *argv[1:])
     elif argv[0] == "test":
-        run(BIN / "python", "-m", "pytest", *(argv[1:] or ["-q"]))
+        rest = argv[1:]
+        if "--fast" in rest:
+            rest = [a for a in rest if a != "--fast"] + ["-m", "not slow"]
+        run(BIN / "python", "-m", "pytest", *(rest or ["-q"]))
     return 0
 
 

@@ -121,3 +121,18 @@ def test_cli_people(tmp_path, capsys):
     assert main(["--motion", str(CMU), "--out", str(tmp_path / "bad"), "--frames", "2", "--size", "240x135",
                  "--people", "7", "--quiet"]) == 2
     assert "people must be 1..3" in capsys.readouterr().err
+
+
+def test_a_companion_can_stand_still_and_a_take_can_come_without_plates(tmp_path):
+    from swarmcap import load_take
+
+    out = make_take(CMU, tmp_path / "still", frames=4, path="straight", scale=TINY, seed=2, progress=False,
+                    people=3, still=(2,), plates=False)
+    take = load_take(out)
+    assert take.backgrounds() is None and not (out / "background").exists()
+    still = load_take(out).people_truth[2].as_model_joints()
+    walker = load_take(out).people_truth[1].as_model_joints()
+    np.testing.assert_array_equal(still[0], still[-1])            # not a millimetre moved
+    assert np.nanmax(np.abs(walker[-1] - walker[0])) > 50.0        # the other companion walks on
+    with pytest.raises(ValueError, match="still names companions 1..2"):
+        make_take(CMU, tmp_path / "bad", frames=2, scale=TINY, progress=False, people=3, still=(3,))

@@ -25,6 +25,7 @@ temporary sibling and renamed into place at the end.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import math
 import os
@@ -243,12 +244,13 @@ def _load(motion, skeleton=None, markers=None):
 
 def prepare_lab(motion, frames: int | None = None, path: str = "straight", scale: float = 1.0,
                 subject: str | SubjectShape = "average", noise: str | float | NoiseConfig = "medium", seed: int = 0,
-                skeleton=None, markers=None, room: Room = Room(), people: int = 1):
+                skeleton=None, markers=None, room: Room = Room(), people: int = 1, still: tuple[int, ...] = ()):
     """Load, resample to 25 fps, place the motion on ``path`` and build its renderer.
 
     motion: a file path (``.amc``/``.trc``) or a ``Motion``-like object (``.joints``, ``.fps``).
     people: 1, or up to ``people.MAX_PEOPLE`` with companions from the bundled motions
-    (``swarmcap.lab.people``; the renderer's ``companions`` lists them).
+    (``swarmcap.lab.people``; the renderer's ``companions`` lists them). still: companions
+    (1..) who hold their pose of the take's middle frame throughout, standing still.
     Returns ``(renderer, placed_joints (T, 15, 3) with NaN kept, placement, source)``.
     """
     from .people import MAX_PEOPLE
@@ -272,6 +274,12 @@ def prepare_lab(motion, frames: int | None = None, path: str = "straight", scale
     cameras = lab_cameras(room, size)
     shape = subject if isinstance(subject, SubjectShape) else make_subject(subject, np.random.default_rng([int(seed), 0]))
     companions = _companions(int(people), placed, shape, seed)
+    for k in still:
+        if not 1 <= int(k) < int(people):
+            raise ValueError(f"still names companions 1..{int(people) - 1}, got {k}")
+        c = companions[int(k) - 1]
+        held = np.repeat(c["companion"].joints[len(placed) // 2][None], len(placed), axis=0)
+        c["companion"] = dataclasses.replace(c["companion"], joints=held, path="standing still")
     renderer = LabRenderer(placed, cameras, scale, shape, noise_config(noise), seed, room,
                            others=[(c["companion"].joints, c["shape"]) for c in companions])
     renderer.companions = companions
@@ -412,6 +420,9 @@ class LabTake:
     alone: with ``people`` > 1, render only person ``alone`` of that scene (same placement,
     textures and noise) as a one-person take: what that person's tracking gives alone.
     skeleton, markers: for marker motions (TRC), as ``prepare_lab`` takes them.
+    still: companions (1..) who stand still, holding their pose of the middle frame.
+    plates: write the empty scene's plates (``background/``); False leaves them out, as real
+    recordings do, so that the tracker learns its plates from the take.
     """
 
     frames: int | None = None
@@ -427,6 +438,8 @@ class LabTake:
     codec: str = "h264"
     people: int = 1
     alone: int | None = None
+    still: tuple[int, ...] = ()
+    plates: bool = True
 
     def __post_init__(self) -> None:
         if self.image_format not in FORMATS:
@@ -447,7 +460,7 @@ def make_take(motion, out_dir, spec: LabTake | None = None, *, progress: bool = 
         raise FileExistsError(f"{out} exists; pass overwrite=True (--overwrite) to replace it")
     renderer, placed, placement, source = prepare_lab(motion, spec.frames, spec.path, spec.scale, spec.subject,
                                                       spec.noise, spec.seed, spec.skeleton, spec.markers, spec.room,
-                                                      people=spec.people)
+                                                      people=spec.people, still=tuple(spec.still))
     if spec.alone is not None:
         renderer, placed = _alone(renderer, placed, int(spec.alone), fps=FPS)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -469,7 +482,7 @@ def _write_views(tmp: Path, renderer, spec: LabTake, progress: bool, name: str) 
     """The calibration, the plates, every camera's frames and every person's true masks."""
     cams = renderer.cameras
     save_calibration(cams, tmp / "calibration.toml")
-    for cam, plate in zip(cams, renderer.plates()):
+    for cam, plate in zip(cams, renderer.plates() if spec.plates else ()):
         _imwrite(tmp / "background" / f"{cam.name}.png", plate)
     writers = [_ViewWriter(tmp, cam.name, spec.image_format, cam.size, FPS, spec.codec) for cam in cams]
     try:
@@ -518,6 +531,10 @@ def _meta(renderer, spec: LabTake, placement, source) -> tuple[dict, dict]:
         "noise_config": asdict(renderer.noise),
         "light": {"direction": [float(v) for v in LIGHT_DIR]},
     }
+    if spec.still:
+        meta["still"] = [int(k) for k in spec.still]
+    if not spec.plates:
+        meta["plates"] = "none: learn them from the take, as from a real recording"
     if alone is not None:
         meta["alone"] = int(alone)
         meta["scene_people"] = int(people)
@@ -581,6 +598,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--people", type=int, default=1,
                    help="people in the lab (1-3): person 1 walks the OpenSim walk across the path, person 2 "
                         "stands beside it moving the arms (CMU 49_19)")
+    p.add_argument("--still", type=int, nargs="*", default=[], metavar="K",
+                   help="with --people N: companions K (1..N-1) who stand still, as a coach or a person waiting")
+    p.add_argument("--no-plates", action="store_true", dest="no_plates",
+                   help="write no empty-scene plates (background/): the tracker learns them from the take, as "
+                        "from a real recording")
     p.add_argument("--alone", type=int, default=None, metavar="K",
                    help="with --people N: render only person K of that scene (same placement and noise), "
                         "as a one-person take")
@@ -597,7 +619,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         out = make_take(args.motion, args.out, frames=args.frames, path=args.path, scale=args.size,
                         subject=args.subject, noise=args.noise, seed=args.seed, progress=not args.quiet,
                         skeleton=args.skeleton, markers=args.markers, overwrite=args.overwrite,
-                        image_format=args.format, codec=args.codec, people=args.people, alone=args.alone)
+                        image_format=args.format, codec=args.codec, people=args.people, alone=args.alone,
+                        still=tuple(args.still), plates=not args.no_plates)
     except (ValueError, FileExistsError, FileNotFoundError) as exc:
         print(f"swarmcap synth: error: {exc}", file=__import__("sys").stderr)
         return 2
