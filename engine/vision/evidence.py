@@ -15,7 +15,10 @@ subtraction make one silhouette.
   ``"mask"``: ``m > threshold`` alone; ``"union"``: ``(b and grown m) or m > threshold``
   (also gives back dark legs on a dark floor that subtraction missed). Without a plate
   the mask alone is used. A view whose person is not found keeps ``b`` (or, without a
-  plate, an empty silhouette).
+  plate, an empty silhouette);
+- ``runtime``: what runs the person models: ``"auto"`` (LiteRT where ``ai-edge-litert``
+  is installed, else OpenCV's DNN module), ``"litert"`` or ``"opencv"``
+  (``swarmcap.vision.inference``).
 """
 from __future__ import annotations
 
@@ -24,6 +27,8 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+
+from .inference import RUNTIMES
 
 KINDS = ("auto", "background", "masks", "keypoints", "all")
 #: What ``kind = "auto"`` becomes for a recording without plates or masks of its own (real
@@ -45,7 +50,8 @@ class EvidenceConfig:
     over the views) falls under this, the pose fitted to the frame's triangulated
     landmarks is tried (and taken when it fits better); refresh: each view runs the person
     models every ``refresh`` frames, staggered (1: every frame), and keeps its last result
-    in between, its landmarks weighted by ``held_weight``.
+    in between, its landmarks weighted by ``held_weight``; runtime: what runs the person
+    models (``RUNTIMES``).
     """
 
     kind: str = "background"
@@ -58,10 +64,13 @@ class EvidenceConfig:
     disagree: float = 0.2
     refresh: int = 1
     held_weight: float = 0.5
+    runtime: str = "auto"
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
             raise ValueError(f"evidence.kind must be one of {KINDS}, got {self.kind!r}")
+        if self.runtime not in RUNTIMES:
+            raise ValueError(f"evidence.runtime must be one of {RUNTIMES}, got {self.runtime!r}")
         if self.fusion not in FUSIONS:
             raise ValueError(f"evidence.fusion must be one of {FUSIONS}, got {self.fusion!r}")
         for name in ("threshold", "min_presence", "min_visibility", "disagree"):

@@ -1,7 +1,8 @@
 """The person in each view: BlazePose landmarks and mask from a crop the tracker gives.
 
 ``PersonModels`` loads MediaPipe's two networks (``engine/data/models/mediapipe/``, Apache-2.0)
-in OpenCV's DNN module once: BlazePose GHUM full (one upright 256 x 256 crop of one person ->
+once, in LiteRT where it is installed or OpenCV's DNN module (``swarmcap.vision.inference``,
+``evidence.runtime``): BlazePose GHUM full (one upright 256 x 256 crop of one person ->
 33 landmarks with visibility, a presence score and that person's mask) and the selfie
 segmenter (the whole frame squashed to 256 x 256 -> a coarse mask of everyone).
 
@@ -9,8 +10,8 @@ segmenter (the whole frame squashed to 256 x 256 -> a coarse mask of everyone).
 in image px, visibility (33,), the mask (H, W) over the whole image, the crop, the presence
 and the time taken. A view whose crop is mostly outside the image, or whose presence is low,
 is marked ``ok=False`` with the reason, and carries no landmarks (NaN) and an empty mask.
-Views run concurrently, one network copy per worker thread (OpenCV releases the GIL in
-``Net.forward``), each with its own reused input buffers.
+Views run concurrently, one network copy per worker thread (both runtimes release the GIL
+while they run), each with its own reused input buffers.
 """
 from __future__ import annotations
 
@@ -26,6 +27,7 @@ import cv2
 import numpy as np
 
 from .crops import CROP_SIDE, Crop
+from .inference import load_network, resolve_runtime
 
 MODEL_DIR = Path(__file__).resolve().parent.parent / "data" / "models" / "mediapipe"
 LANDMARK_MODEL = "pose_landmark_full.tflite"
@@ -59,6 +61,8 @@ SELFIE_SIDE = 256
 #: of the crop inside the image it is "out of frame".
 MIN_PRESENCE = 0.5
 MIN_INSIDE = 0.5
+#: LiteRT threads of each network copy (the views run in parallel instead)
+NETWORK_THREADS = 1
 
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:
@@ -129,18 +133,15 @@ class PersonView:
 class _Slot:
     """One network copy with its reused input buffers (one per worker thread)."""
 
-    def __init__(self, path: Path):
-        self.net = cv2.dnn.readNetFromTFLite(str(path))
-        self.outputs = [_OUT_LANDMARKS, _OUT_PRESENCE, _OUT_MASK]
+    def __init__(self, path: Path, runtime: str, threads: int):
+        self.net = load_network(path, [_OUT_LANDMARKS, _OUT_PRESENCE, _OUT_MASK], CROP_SIDE, runtime, threads)
         self.crop = np.zeros((CROP_SIDE, CROP_SIDE, 3), np.uint8)
         self.rgb = np.zeros((CROP_SIDE, CROP_SIDE, 3), np.uint8)
-        self.blob = np.zeros((1, 3, CROP_SIDE, CROP_SIDE), np.float32)
 
     def run(self, crop_bgr: np.ndarray) -> CropLandmarks:
         cv2.cvtColor(crop_bgr, cv2.COLOR_BGR2RGB, dst=self.rgb)
-        np.multiply(self.rgb.transpose(2, 0, 1)[None], np.float32(1.0 / 255.0), out=self.blob)
-        self.net.setInput(self.blob)
-        lm, presence, mask = self.net.forward(self.outputs)
+        np.multiply(self.rgb, np.float32(1.0 / 255.0), out=self.net.input)
+        lm, presence, mask = self.net.run()
         lm = lm.reshape(-1, 5)[:N_LANDMARKS].astype(np.float64)
         p = float(np.ravel(presence)[0])
         if not 0.0 <= p <= 1.0:            # a logit
@@ -153,15 +154,22 @@ class PersonModels:
     """Both networks, loaded once.
 
     threads: the cores the views are spread over: one network copy per thread runs one view at
-    a time in a thread pool (OpenCV releases the GIL in ``forward``), each with reused input
-    buffers. OpenCV's own thread count (``cv2.setNumThreads``, process-wide) is left as it is;
-    ``bench.person`` measures the combinations. ``model_dir``: another folder with the two
-    ``.tflite`` files (default: the copies shipped in ``swarmcap/data/models/mediapipe``).
+    a time in a thread pool (both runtimes release the GIL while they run), each with reused
+    input buffers; network_threads: LiteRT's threads in each network copy (and the selfie
+    segmenter's; default ``NETWORK_THREADS``, see ``bench.person``). OpenCV's
+    own thread count (``cv2.setNumThreads``, process-wide) is left as it is. runtime:
+    ``"auto"`` (LiteRT where it imports, else OpenCV's DNN), ``"litert"`` or ``"opencv"``
+    (``swarmcap.vision.inference``); ``self.runtime`` is the one chosen. ``model_dir``:
+    another folder with the two ``.tflite`` files (default: the copies shipped in
+    ``swarmcap/data/models/mediapipe``).
     """
 
-    def __init__(self, threads: int = 2, model_dir: str | Path | None = None):
-        if not (isinstance(threads, int) and threads >= 1):
-            raise ValueError(f"threads must be an int >= 1, got {threads!r}")
+    def __init__(self, threads: int = 2, model_dir: str | Path | None = None, runtime: str = "auto",
+                 network_threads: int = NETWORK_THREADS):
+        for name, v in (("threads", threads), ("network_threads", network_threads)):
+            if not (isinstance(v, int) and v >= 1):
+                raise ValueError(f"{name} must be an int >= 1, got {v!r}")
+        self.runtime = resolve_runtime(runtime)
         folder = Path(model_dir) if model_dir is not None else MODEL_DIR
         paths = [folder / LANDMARK_MODEL, folder / SELFIE_MODEL]
         for p in paths:
@@ -170,9 +178,8 @@ class PersonModels:
         self.threads = self.workers = threads
         self._slots: queue.SimpleQueue[_Slot] = queue.SimpleQueue()
         for _ in range(self.workers):
-            self._slots.put(_Slot(paths[0]))
-        self._selfie = cv2.dnn.readNetFromTFLite(str(paths[1]))
-        self._selfie_blob = np.zeros((1, 3, SELFIE_SIDE, SELFIE_SIDE), np.float32)
+            self._slots.put(_Slot(paths[0], self.runtime, network_threads))
+        self._selfie = load_network(paths[1], [_OUT_SELFIE], SELFIE_SIDE, self.runtime, network_threads)
         self._pool = ThreadPoolExecutor(self.workers, thread_name_prefix="blazepose") if self.workers > 1 else None
 
     def close(self) -> None:
@@ -212,9 +219,8 @@ class PersonModels:
         image = _check_image(image, "image")
         small = cv2.resize(image, (SELFIE_SIDE, SELFIE_SIDE), interpolation=cv2.INTER_AREA)
         small = cv2.cvtColor(small, cv2.COLOR_BGR2RGB)
-        np.multiply(small.transpose(2, 0, 1)[None], np.float32(1.0 / 255.0), out=self._selfie_blob)
-        self._selfie.setInput(self._selfie_blob)
-        out = self._selfie.forward(_OUT_SELFIE).reshape(SELFIE_SIDE, SELFIE_SIDE)
+        np.multiply(small, np.float32(1.0 / 255.0), out=self._selfie.input)
+        out = self._selfie.run()[0].reshape(SELFIE_SIDE, SELFIE_SIDE)
         if out.min() < 0.0 or out.max() > 1.0:   # logits
             out = _sigmoid(out)
         return np.clip(cv2.resize(out.astype(np.float32), (image.shape[1], image.shape[0]),

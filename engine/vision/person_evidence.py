@@ -88,7 +88,7 @@ class PersonEvidence:
     cameras: full-size ``CameraGroup``; scale: the working scale of the images given to
     ``observe`` (full-size images are resized); body: the subject's ``Body`` (``set_body``
     changes it); config: ``EvidenceConfig``; models: shared ``PersonModels`` (default:
-    new ones, a network copy per core).
+    new ones, a network copy per core, on ``config.runtime``).
     """
 
     def __init__(self, cameras: CameraGroup, scale: float, body: Body, config: EvidenceConfig,
@@ -102,7 +102,7 @@ class PersonEvidence:
         self._held: list[PersonView | None] = [None] * len(cameras)
         self._held_frame: int | None = None
         self._own_models = models is None
-        self.models = models if models is not None else PersonModels(threads=2)
+        self.models = models if models is not None else PersonModels(threads=2, runtime=config.runtime)
 
     def set_body(self, body: Body) -> None:
         self.body = body
