@@ -7,7 +7,8 @@ ends at its end. A stream that fails is reopened every ``reconnect_s`` until ``s
 a device or file that fails ends.
 
 Each frame is resized in this thread to the tracker's working size (area averaging), so
-the tracking thread gets small images; ``latest()`` gives the newest ``Frame``, and a
+the tracking thread gets small images (an MJPEG stream is decoded near that size already,
+see ``stream_reader``); ``latest()`` gives the newest ``Frame``, and a
 frame replaced before anyone took it is a dropped frame (``received - used``).
 """
 from __future__ import annotations
@@ -62,14 +63,15 @@ def source_kind(source: str) -> str:
     return "file"
 
 
-def open_capture(source: str):
+def open_capture(source: str, work_size: tuple[int, int] | None = None):
     """``source`` opened (not checked for being open): a stream by PyAV (``StreamReader``,
-    which opens streams in parallel), a device or file by ``cv2.VideoCapture``."""
+    which opens streams in parallel and decodes MJPEG near ``work_size`` ``(W, H)``), a
+    device or file by ``cv2.VideoCapture``."""
     kind = source_kind(source)
     if kind == "device":
         return cv2.VideoCapture(int(source) if source.isdigit() else source)
     if kind == "stream":
-        return StreamReader(source, OPEN_TIMEOUT_MS / 1e3, READ_TIMEOUT_MS / 1e3)
+        return StreamReader(source, OPEN_TIMEOUT_MS / 1e3, READ_TIMEOUT_MS / 1e3, work_size)
     params = [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, OPEN_TIMEOUT_MS, cv2.CAP_PROP_READ_TIMEOUT_MSEC, READ_TIMEOUT_MS,
               cv2.CAP_PROP_N_THREADS, 1]
     return cv2.VideoCapture(source, cv2.CAP_FFMPEG, params)
@@ -154,7 +156,7 @@ class CameraCapture:
 
     def _run(self) -> None:
         while not self._halt.is_set():
-            cap = open_capture(self.source)
+            cap = open_capture(self.source, self.work_size)
             if not cap.isOpened():
                 cap.release()
                 why = getattr(cap, "error", "") or f"cannot open {self.source}"

@@ -7,7 +7,10 @@ camera with a 1 s key-frame interval: four cameras opened through OpenCV deliver
 open together (about 1.2 s for all four).
 
 The decoder runs on one thread, so that a frame leaves it as soon as its packets are in
-(a threaded decoder holds back a frame per thread). RTSP is read over TCP (interleaved),
+(a threaded decoder holds back a frame per thread). Given the working size, an MJPEG (or
+MPEG-4 part 2) stream is decoded at 1/2, 1/4 or 1/8 of its size by FFmpeg itself
+(``lowres``, the largest that still covers the working size), a fraction of the cost of a
+whole frame; the capture resizes what remains (``swarmcap.world.scaled_decode``). RTSP is read over TCP (interleaved),
 which loses no packets and passes firewalls; almost every IP camera offers it.
 """
 from __future__ import annotations
@@ -18,16 +21,25 @@ import av
 import cv2
 import numpy as np
 
+from ..world.scaled_decode import LOWRES, divisor_for, from_reduced
+
 log = logging.getLogger(__name__)
 
 
 class StreamReader:
     """The stream at ``url``, opened now; ``isOpened()``, ``read()``, ``get(cv2.CAP_PROP_FPS)``
     and ``release()`` as ``cv2.VideoCapture``'s. open_timeout_s / read_timeout_s: seconds
-    to wait for the stream's answer and for each packet. ``error``: why it failed, if it did."""
+    to wait for the stream's answer and for each packet. work_size: ``(W, H)`` the frames
+    will be resized to (None: decoded whole); ``reduced_by``: the divisor the decoder
+    decodes at (1: whole frames). ``error``: why it failed, if it did."""
 
-    def __init__(self, url: str, open_timeout_s: float, read_timeout_s: float):
+    #: FFmpeg decoders that decode at 1/2, 1/4, 1/8 of the size themselves (``lowres``)
+    LOWRES_CODECS = ("mjpeg", "mpeg4", "h263")
+
+    def __init__(self, url: str, open_timeout_s: float, read_timeout_s: float,
+                 work_size: tuple[int, int] | None = None):
         self.url, self.error = url, ""
+        self.reduced_by, self.size = 1, (0, 0)
         self._container = None
         self._packets = None
         self._frames: list | None = None        # decoded, not yet read
@@ -39,7 +51,13 @@ class StreamReader:
             if not self._container.streams.video:
                 raise ValueError("no video in the stream")
             stream = self._container.streams.video[0]
-            stream.codec_context.thread_count = 1
+            ctx = stream.codec_context
+            ctx.thread_count = 1
+            self.size = (int(ctx.width or 0), int(ctx.height or 0))
+            if work_size is not None and ctx.name in self.LOWRES_CODECS and min(self.size) > 0:
+                self.reduced_by = divisor_for(self.size, work_size)
+                if self.reduced_by > 1:
+                    ctx.options = {"lowres": str(LOWRES[self.reduced_by])}
             # only a rate the stream declares: for MJPEG over HTTP FFmpeg guesses 25 fps,
             # whatever the camera sends (the session measures the arrivals instead)
             rate = stream.average_rate
@@ -68,7 +86,10 @@ class StreamReader:
                     self._frames = packet.decode()
                 except av.InvalidDataError:
                     self.corrupt += 1
-            return True, self._frames.pop(0).to_ndarray(format="bgr24")
+            image = self._frames.pop(0).to_ndarray(format="bgr24")
+            if self.reduced_by > 1:        # the partial last row or column of an odd size dropped
+                image = from_reduced(image, self.size, 1.0 / self.reduced_by, self.reduced_by)
+            return True, image
         except StopIteration:
             self.error = f"{self.url} ended"
         except (av.FFmpegError, OSError, ValueError) as exc:

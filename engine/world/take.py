@@ -15,11 +15,13 @@ The PARSEC / Brown layout (``CAM1..4/imageNNNN.bmp``, ``FG1..4``, ``CALIB/Camera
 loads as a take too; its masks come from ``FG*``.
 
 Reading at a reduced size: ``images(i, scale=0.25)`` gives the views at 1/4 of the
-cameras' size. JPEG files are then decoded at that size by libjpeg's scaled IDCT
-(``cv2.IMREAD_REDUCED_COLOR_2/4/8``), videos are decoded by PyAV (FFmpeg) and scaled and
-converted to BGR in one swscale pass (area averaging); other images are read whole and
-left to the caller (``Preprocessor`` resizes them). Video views are read sequentially,
-one decoder per camera.
+cameras' size (``round(size x scale)``, as ``Camera.scaled``). JPEG files are then decoded
+near that size by libjpeg's scaled IDCT (``cv2.IMREAD_REDUCED_COLOR_2/4/8``) and brought to
+it exactly (``swarmcap.world.scaled_decode``: an odd size decodes one pixel larger); videos
+are decoded by PyAV (FFmpeg), MJPEG and MPEG-4 part 2 at 1/2, 1/4 or 1/8 themselves
+(``lowres``), and scaled and converted to BGR in one swscale pass (area averaging); other
+images are read whole and left to the caller (``Preprocessor`` resizes them). Video views
+are read sequentially, one decoder per camera.
 """
 from __future__ import annotations
 
@@ -37,6 +39,7 @@ from .body import Body, load_body
 from .calibration import load_calibration
 from .cameras import CameraGroup
 from .joints_csv import JointTrack, read_joints_csv
+from .scaled_decode import LOWRES, from_reduced, jpeg_header, read_jpeg, reduction, working_size
 
 log = logging.getLogger(__name__)
 
@@ -68,30 +71,21 @@ def _read_image(path: Path, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray:
     return img
 
 
-#: scale -> the libjpeg scaled-IDCT read flags (colour, grey)
-_REDUCED_FLAGS = {0.5: (cv2.IMREAD_REDUCED_COLOR_2, cv2.IMREAD_REDUCED_GRAYSCALE_2),
-                  0.25: (cv2.IMREAD_REDUCED_COLOR_4, cv2.IMREAD_REDUCED_GRAYSCALE_4),
-                  0.125: (cv2.IMREAD_REDUCED_COLOR_8, cv2.IMREAD_REDUCED_GRAYSCALE_8)}
 _JPEG_SUFFIXES = (".jpg", ".jpeg")
 
 
-def _is_grey_jpeg(path: Path) -> bool:
-    """True for a one-component JPEG (read from its SOF marker)."""
+def _jpeg_header(path: Path) -> tuple[int, int, int] | None:
+    """``(width, height, components)`` of a JPEG file (its SOF marker), None if not found."""
     with open(path, "rb") as fh:
-        data = fh.read(65536)
-    i = 2
-    while i + 9 < len(data):
-        if data[i] != 0xFF:
-            return False
-        marker = data[i + 1]
-        if marker in (0xC0, 0xC1, 0xC2):
-            return data[i + 9] == 1
-        i += 2 + int.from_bytes(data[i + 2:i + 4], "big")
-    return False
+        return jpeg_header(fh.read(65536))
 
 
 class _ImageSource:
-    """Frames of one camera from numbered image files."""
+    """Frames of one camera from numbered image files.
+
+    JPEG files are decoded at a reduced ``scale`` by libjpeg's scaled IDCT and brought to
+    the working size (``swarmcap.world.scaled_decode``); the first file's header gives the
+    size and whether the camera is grey."""
 
     def __init__(self, folder: Path):
         self.folder = folder
@@ -100,22 +94,27 @@ class _ImageSource:
             raise TakeError(f"{folder}: no numbered images")
         self.first = min(self.files)
         first = self.files[self.first]
-        self.jpeg = first.suffix.lower() in _JPEG_SUFFIXES
-        self._grey = _is_grey_jpeg(first) if self.jpeg else False
+        header = _jpeg_header(first) if first.suffix.lower() in _JPEG_SUFFIXES else None
+        self.jpeg = header is not None
+        self.size = header[:2] if header else None
+        self._grey = bool(header) and header[2] == 1
 
     def __len__(self) -> int:
         return max(self.files) - self.first + 1
 
     def reduces(self, scale: float | None) -> bool:
-        """Whether ``read(i, scale)`` decodes at ``scale`` itself (JPEG at 1/2, 1/4, 1/8)."""
-        return self.jpeg and scale in _REDUCED_FLAGS
+        """Whether ``read(i, scale)`` decodes at ``scale`` itself (JPEG, any scale under 1)."""
+        return self.jpeg and reduction(scale) > 1
 
     def read(self, i: int, scale: float | None = None) -> np.ndarray:
         path = self.files.get(self.first + i)
         if path is None:
             raise TakeError(f"{self.folder}: frame {i} is missing")
         if self.reduces(scale):
-            return _read_image(path, _REDUCED_FLAGS[scale][1 if self._grey else 0])
+            img = read_jpeg(path, self.size, scale, self._grey)
+            if img is None:
+                raise TakeError(f"{path}: unreadable image")
+            return img
         return _read_image(path)
 
     def close(self) -> None:
@@ -132,7 +131,6 @@ def _have_pyav() -> bool:
 
 #: FFmpeg decoders that can decode at 1/2, 1/4, 1/8 of the size themselves ("lowres")
 _LOWRES_CODECS = ("mjpeg", "mpeg4", "h263", "mpeg1video", "mpeg2video")
-_LOWRES = {0.5: 1, 0.25: 2, 0.125: 3}
 
 
 class _PyAVSource:
@@ -166,6 +164,7 @@ class _PyAVSource:
         self.size = (int(self.width), int(self.height))
         self._iter = None
         self._scale = None
+        self._reduced_by = 1        # the divisor the open decoder decodes at (lowres)
         self.next = 0
         self.count = int(count or 0)
         if self.count <= 0:
@@ -180,8 +179,9 @@ class _PyAVSource:
         ctx = stream.codec_context
         ctx.thread_count = 1
         options = {}
-        if scale in _LOWRES and self.codec in _LOWRES_CODECS:
-            options["lowres"] = str(_LOWRES[scale])
+        self._reduced_by = reduction(scale, self.size) if self.codec in _LOWRES_CODECS else 1
+        if self._reduced_by > 1:
+            options["lowres"] = str(LOWRES[self._reduced_by])
         # (H.264's deblocking filter is kept: skipping it saved a sixth of the decoding but
         # left block edges that differ from frame to frame; on the Pose2Sim trial the learned
         # plates and silhouettes degraded so far that the visual hull lost a third of the
@@ -211,7 +211,10 @@ class _PyAVSource:
             self.close()
             raise TakeError(f"{self.path}: frame {i} could not be decoded ({exc or 'end of file'})") from None
         if scale is not None:
-            w, h = round(self.width * scale), round(self.height * scale)
+            d = self._reduced_by
+            if d > 1:              # decoded at 1/d (lowres): converted at that size, cut or resized
+                return from_reduced(frame.to_ndarray(format="bgr24"), self.size, scale, d)
+            w, h = working_size(self.size, scale)
             return frame.reformat(width=w, height=h, format="bgr24", interpolation="AREA").to_ndarray()
         return frame.to_ndarray(format="bgr24")
 
