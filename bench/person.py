@@ -18,7 +18,14 @@ projected into each view:
 BlazePose sometimes swaps every left and right of a person facing the camera (cam02, frames
 39-49 here); the offsets are given as they come and with those swaps undone.
 
+``--parts runtime``: LiteRT (XNNPACK) against OpenCV's DNN module, interleaved round by round
+in one process: one BlazePose crop and one selfie segmentation on one thread each (LiteRT
+also on two), a whole frame of 4 views as ``observe_person`` runs it (two network copies on
+one thread each, one copy on two threads), and the outputs' largest differences over the
+crops of every 5th reference frame (landmarks in crop px, probabilities).
+
 ``python -m swarmcap.bench.person --json bench/results/person.json``
+``python -m swarmcap.bench.person --parts runtime --json bench/results/person_runtime.json``
 """
 from __future__ import annotations
 
@@ -107,6 +114,83 @@ def _stats(x: np.ndarray) -> dict:
     return {"median": float(np.median(x)), "p90": float(np.percentile(x, 90)), "n": int(x.size)}
 
 
+def _ms(x) -> dict:
+    q1, med, q3 = np.percentile(1e3 * np.asarray(x), [25, 50, 75])
+    return {"median": float(med), "q1": float(q1), "q3": float(q3), "min": float(1e3 * min(x)),
+            "max": float(1e3 * max(x)), "repeats": len(x)}
+
+
+def runtime_rows(data, repeats: int, warmup: int = 3) -> list[dict]:
+    """LiteRT against OpenCV DNN on the reference frames ``data`` (see the module docstring)."""
+    import cv2
+
+    from swarmcap.vision.inference import resolve_runtime
+    from swarmcap.vision.person import PersonModels, observe_person
+
+    if resolve_runtime("auto") != "litert":
+        print("LiteRT does not import here: no runtime comparison")
+        return []
+    imgs0, crops0 = data[0][1], joint_crops(data[0][2])
+    cut0 = [c.cut(i) for c, i in zip(crops0, imgs0)]
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    cv_threads = cv2.getNumThreads()
+    load_before = os.getloadavg()[0]
+    # (name, runtime, workers, LiteRT threads per network, OpenCV threads)
+    configs = (("opencv 1x1", "opencv", 1, 1, 1), ("litert 1x1", "litert", 1, 1, 1), ("litert 1x2", "litert", 1, 2, 1),
+               ("opencv 2x1", "opencv", 2, 1, 1), ("litert 2x1", "litert", 2, 1, 1))
+    models = {name: PersonModels(threads=w, runtime=rt, network_threads=nt) for name, rt, w, nt, _ in configs}
+    crop_cases = {"blazepose_crop": lambda m: m.landmarks(cut0[:1]), "selfie_view": lambda m: m.segment_all(imgs0[0])}
+    frame_case = lambda m: observe_person(imgs0, crops0, m)          # noqa: E731
+    times = {(name, k): [] for name, *_ in configs for k in (*crop_cases, "frame")}
+    for r in range(warmup + repeats):
+        for name, rt, w, nt, ct in configs:
+            cv2.setNumThreads(ct)
+            m = models[name]
+            cases = dict(crop_cases) if w == 1 else {}
+            cases["frame"] = frame_case
+            for k, fn in cases.items():
+                t0 = time.perf_counter()
+                fn(m)
+                if r >= warmup:
+                    times[(name, k)].append(time.perf_counter() - t0)
+    cv2.setNumThreads(cv_threads)
+    # outputs: every 5th reference frame's 4 crops, OpenCV against LiteRT
+    cv, lt = models["opencv 1x1"], models["litert 1x1"]
+    diff = {"points_px": 0.0, "z": 0.0, "visibility": 0.0, "presence": 0.0, "mask": 0.0, "selfie": 0.0}
+    n = 0
+    for f, imgs, joints in data[::5]:
+        cut = [c.cut(i) for c, i in zip(joint_crops(joints), imgs)]
+        for a, b in zip(cv.landmarks(cut), lt.landmarks(cut)):
+            diff["points_px"] = max(diff["points_px"], float(np.abs(a.points - b.points).max()))
+            diff["z"] = max(diff["z"], float(np.abs(a.z - b.z).max()))
+            diff["visibility"] = max(diff["visibility"], float(np.abs(a.visibility - b.visibility).max()))
+            diff["presence"] = max(diff["presence"], abs(a.presence - b.presence))
+            diff["mask"] = max(diff["mask"], float(np.abs(a.mask - b.mask).max()))
+            n += 1
+        for img in imgs:
+            diff["selfie"] = max(diff["selfie"], float(np.abs(cv.segment_all(img) - lt.segment_all(img)).max()))
+    for m in models.values():
+        m.close()
+    out = []
+    for name, rt, w, nt, ct in configs:
+        row = {"what": "runtime", "config": name, "runtime": rt, "workers": w, "litert_threads": nt if rt == "litert" else None,
+               "cv2_threads": ct, "cores": cores, "views": len(imgs0), "image": f"{imgs0[0].shape[1]}x{imgs0[0].shape[0]}"}
+        for k in (*crop_cases, "frame"):
+            if times[(name, k)]:
+                row[k + "_ms"] = _ms(times[(name, k)])
+        out.append(row)
+    out.append({"what": "runtime_outputs", "crops": n, "max_abs_diff": diff,
+                "load_average_before": load_before, "load_average_after": os.getloadavg()[0]})
+    flat = [{**r, **{k: r[k]["median"] for k in ("blazepose_crop_ms", "selfie_view_ms", "frame_ms") if k in r},
+             "frame_iqr": r["frame_ms"]["q3"] - r["frame_ms"]["q1"]} for r in out[:-1]]
+    print_table(flat, [("config", "runtime workers x threads", "s"), ("blazepose_crop_ms", "BlazePose ms/crop", ".2f"),
+                       ("selfie_view_ms", "selfie ms/view", ".2f"), ("frame_ms", "frame ms (4 views)", ".1f"),
+                       ("frame_iqr", "iqr", ".1f")])
+    print(f"largest |OpenCV - LiteRT| over {n} crops: " + ", ".join(f"{k} {v:.2g}" for k, v in diff.items())
+          + f"; load average {load_before:.1f} -> {out[-1]['load_average_after']:.1f} on {cores} cores")
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m swarmcap.bench.person", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -129,8 +213,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     cut0 = [c.cut(i) for c, i in zip(crops0, imgs0)]
 
     parts = set(args.parts.split(","))
-    if parts - {"timing", "accuracy", "scale"}:
-        raise SystemExit(f"--parts: unknown {sorted(parts - {'timing', 'accuracy', 'scale'})}")
+    if parts - {"timing", "accuracy", "scale", "runtime"}:
+        raise SystemExit(f"--parts: unknown {sorted(parts - {'timing', 'accuracy', 'scale', 'runtime'})}")
+    if "runtime" in parts:
+        rows += runtime_rows(data, args.repeats)
     if "timing" in parts:
         # ---- cost (frame 0's four views, pinned); the configurations interleaved round by round,
         # so that the load of a shared machine falls on all of them alike
@@ -176,7 +262,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         timing_rows = []
         for c in configs:
-            row = {"what": "timing", "workers": c[0], "cv2_threads": c[1], "cores": cores, "views": len(imgs0),
+            row = {"what": "timing", "runtime": pools[1].runtime, "workers": c[0], "cv2_threads": c[1], "cores": cores, "views": len(imgs0),
                    "image": f"{imgs0[0].shape[1]}x{imgs0[0].shape[0]}"}
             for k in cases:
                 if times[(c, k)]:
