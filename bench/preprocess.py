@@ -8,6 +8,14 @@ the same with the edge band of 40 px ("working+band"), and with given masks; ser
 and threaded. Reports ms per frame (four views): wall median and interquartile range
 after warm-up, and the process's CPU ms (all threads), which a loaded machine moves
 much less.
+
+``--decode``: decoding at the working scale instead. Frame 0 of the four bundled Pose2Sim
+balancing videos (1080 x 1920, two of them 1088 x 1920) written as JPEG files (quality 90)
+and frames 0-29 of cam01 as an MJPEG AVI, in a temporary folder; per 4-view JPEG frame and
+per MJPEG frame, one thread (``cv2.setNumThreads(1)``), interleaved round by round: decoding
+whole and resizing to 1/2, 1/4, 1/8 (INTER_AREA, what a source that cannot decode scaled
+costs) against decoding at that scale (``swarmcap.world.scaled_decode``: libjpeg's scaled IDCT, FFmpeg's lowres), and
+the mean absolute difference of the two images (grey levels).
 """
 from __future__ import annotations
 
@@ -60,12 +68,102 @@ def run(repeats: int = 40, warmup: int = 5, threads: Sequence[int] = (1, 2)) -> 
     return rows
 
 
+def decode_rows(repeats: int = 30, warmup: int = 3) -> list[dict]:
+    """Whole decode + resize against scaled decode (see the module docstring)."""
+    import tempfile
+    import time
+    from pathlib import Path
+
+    import cv2
+    import numpy as np
+
+    from swarmcap.world.recordings import bundled_recording
+    from swarmcap.world.scaled_decode import working_size
+    from swarmcap.world.take import _ImageSource, _PyAVSource
+
+    videos = sorted((bundled_recording("pose2sim_balancing") / "videos").glob("cam*.mp4"))
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        folders, clip = [], None
+        for k, video in enumerate(videos):
+            cap = cv2.VideoCapture(str(video))
+            ok, img = cap.read()
+            folder = Path(tmp) / video.stem
+            folder.mkdir()
+            cv2.imwrite(str(folder / "000000.jpg"), img, [cv2.IMWRITE_JPEG_QUALITY, 90])
+            folders.append(folder)
+            if k == 0:
+                clip = Path(tmp) / "cam01.avi"
+                writer = cv2.VideoWriter(str(clip), cv2.VideoWriter_fourcc(*"MJPG"), 60, (img.shape[1], img.shape[0]))
+                for _ in range(30):
+                    writer.write(img)
+                    ok, img = cap.read()
+                writer.release()
+            cap.release()
+        sources = [_ImageSource(f) for f in folders]
+        size = sources[0].size            # cam01's (the MJPEG clip's)
+        full_video, small_video = _PyAVSource(clip), _PyAVSource(clip)
+        n_video = len(full_video)
+
+        def jpeg_full(scale):
+            return [cv2.resize(s.read(0), working_size(s.size, scale), interpolation=cv2.INTER_AREA) for s in sources]
+
+        def jpeg_scaled(scale):
+            return [s.read(0, scale) for s in sources]
+
+        for scale in SCALES:
+            t = {"jpeg_full": [], "jpeg_scaled": [], "mjpeg_full": [], "mjpeg_scaled": []}
+            for r in range(warmup + repeats):
+                i = r % n_video
+                for name, fn in (("jpeg_full", lambda: jpeg_full(scale)), ("jpeg_scaled", lambda: jpeg_scaled(scale)),
+                                 ("mjpeg_full", lambda: cv2.resize(full_video.read(i), working_size(size, scale),
+                                                                   interpolation=cv2.INTER_AREA)),
+                                 ("mjpeg_scaled", lambda: small_video.read(i, scale))):
+                    t0 = time.perf_counter()
+                    out = fn()
+                    if r >= warmup:
+                        t[name].append(time.perf_counter() - t0)
+                if r == warmup:
+                    a, b = jpeg_full(scale), jpeg_scaled(scale)
+                    jpeg_diff = float(np.mean([np.abs(x.astype(np.int16) - y).mean() for x, y in zip(a, b)]))
+                    v = cv2.resize(full_video.read(i), working_size(size, scale), interpolation=cv2.INTER_AREA)
+                    video_diff = float(np.abs(v.astype(np.int16) - small_video.read(i, scale)).mean())
+            w, h = working_size(size, scale)
+            row = {"scale": scale, "size": f"{w}x{h}", "full_sizes": sorted({f"{s.size[0]}x{s.size[1]}" for s in sources}),
+                   "views": len(sources),
+                   "cv2_threads": 1, "jpeg_mean_abs_diff": jpeg_diff, "mjpeg_mean_abs_diff": video_diff}
+            for name, x in t.items():
+                q1, med, q3 = np.percentile(1e3 * np.asarray(x), [25, 50, 75])
+                row[name + "_ms"] = {"median": float(med), "q1": float(q1), "q3": float(q3), "min": float(1e3 * min(x)),
+                                     "max": float(1e3 * max(x)), "repeats": len(x)}
+            rows.append(row)
+        full_video.close()
+        small_video.close()
+    cv2.setNumThreads(threads)
+    return rows
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m swarmcap.bench.preprocess", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m swarmcap.bench.preprocess", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--json", help="write the results to this JSON file")
     p.add_argument("--repeats", type=int, default=40)
     p.add_argument("--warmup", type=int, default=5)
+    p.add_argument("--decode", action="store_true", help="time scaled decoding instead (see the docstring)")
     args = p.parse_args(argv)
+    if args.decode:
+        rows = decode_rows(min(args.repeats, 30), args.warmup)
+        flat = [{**r, **{k: r[k]["median"] for k in r if k.endswith("_ms")}} for r in rows]
+        print("Decoding a 4-view 1920-row JPEG frame, and one MJPEG frame, at the working scale (ms, 1 thread)")
+        print_table(flat, [("size", "size", "s"), ("jpeg_full_ms", "JPEG x4 whole+resize", ".2f"),
+                           ("jpeg_scaled_ms", "JPEG x4 scaled", ".2f"), ("jpeg_mean_abs_diff", "mean |diff|", ".2f"),
+                           ("mjpeg_full_ms", "MJPEG whole+resize", ".2f"), ("mjpeg_scaled_ms", "MJPEG lowres", ".2f"),
+                           ("mjpeg_mean_abs_diff", "mean |diff|", ".2f")])
+        if args.json:
+            write_json(args.json, rows, metadata(), "decode")
+        return 0
     rows = run(args.repeats, args.warmup)
     print("Preprocessing four 1920x1080 views -> Observation (ms per frame)")
     print_table(rows, [("size", "size", "s"), ("mode", "silhouette", "s"), ("threads", "threads", "d"),
