@@ -24,8 +24,13 @@ also on two), a whole frame of 4 views as ``observe_person`` runs it (two networ
 one thread each, one copy on two threads), and the outputs' largest differences over the
 crops of every 5th reference frame (landmarks in crop px, probabilities).
 
+``--parts e2e``: the whole trial tracked by ``swarmcap track --scale 4`` with the default
+(learned) evidence, ``[evidence] runtime = "opencv"`` and ``"litert"`` alternating
+(``--e2e-repeats`` pairs), each run's per-frame medians from its ``summary.json``.
+
 ``python -m swarmcap.bench.person --json bench/results/person.json``
 ``python -m swarmcap.bench.person --parts runtime --json bench/results/person_runtime.json``
+``python -m swarmcap.bench.person --parts e2e --json bench/results/person_e2e.json``
 """
 from __future__ import annotations
 
@@ -191,13 +196,49 @@ def runtime_rows(data, repeats: int, warmup: int = 3) -> list[dict]:
     return out
 
 
+def e2e_rows(repeats: int) -> list[dict]:
+    """The balancing trial tracked end to end on each runtime, alternating (module docstring)."""
+    import json
+    import subprocess
+    import sys
+    import tempfile
+
+    from swarmcap.world.recordings import bundled_recording
+
+    folder = bundled_recording("pose2sim_balancing")
+    out = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(repeats):
+            for runtime in ("opencv", "litert"):
+                config = Path(tmp) / f"{runtime}.toml"
+                config.write_text(f'[evidence]\nruntime = "{runtime}"\n')
+                run_dir = Path(tmp) / f"{runtime}{r}"
+                load = os.getloadavg()[0]
+                t0 = time.perf_counter()
+                subprocess.run([sys.executable, "-m", "swarmcap.app.cli", "track", str(folder), "--scale", "4",
+                                "--out", str(run_dir), "--restart", "--quiet", "--config", str(config)], check=True)
+                wall = time.perf_counter() - t0
+                summary = json.loads((run_dir / "summary.json").read_text())
+                ms = summary["ms_per_frame"]
+                row = {"what": "e2e", "runtime": runtime, "repeat": r, "frames": summary["frames"],
+                       "process_s": wall, "load_average_before": load, "fitness_mean": summary["fitness_mean"],
+                       **{k + "_ms": ms[k] for k in ("wall", "wall_mean", "read", "observation", "optimisation", "total")}}
+                print(f"{runtime} run {r}: wall {ms['wall']:.0f} ms/frame (observation {ms['observation']:.0f}, "
+                      f"optimisation {ms['optimisation']:.0f}, read {ms['read']:.0f}); {wall:.0f} s, "
+                      f"fitness {summary['fitness_mean']:.3f}, load {load:.1f}")
+                out.append(row)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m swarmcap.bench.person", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--json", help="write the results here")
     p.add_argument("--frames", type=int, default=50, help="reference frames 0..N-1 for the accuracy (default 50)")
     p.add_argument("--repeats", type=int, default=15, help="timed calls per figure (default 15)")
-    p.add_argument("--parts", default="timing,accuracy,scale", help="which parts to run (default all: timing,accuracy,scale)")
+    p.add_argument("--parts", default="timing,accuracy,scale",
+                   help="which parts to run: timing,accuracy,scale (the default), runtime, e2e")
+    p.add_argument("--e2e-repeats", type=int, default=2, help="e2e: runs of each runtime, alternating (default 2)")
     args = p.parse_args(argv)
 
     import cv2
@@ -206,6 +247,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     from swarmcap.vision.person import PersonModels, observe_person
 
     rows: list[dict] = []
+    parts = set(args.parts.split(","))
+    if parts == {"e2e"}:
+        return _write(args, e2e_rows(args.e2e_repeats))
     frames = list(range(args.frames))
     data = list(reference_views(frames, 0.25))
     imgs0, joints0 = data[0][1], data[0][2]
@@ -213,8 +257,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     cut0 = [c.cut(i) for c, i in zip(crops0, imgs0)]
 
     parts = set(args.parts.split(","))
-    if parts - {"timing", "accuracy", "scale", "runtime"}:
-        raise SystemExit(f"--parts: unknown {sorted(parts - {'timing', 'accuracy', 'scale', 'runtime'})}")
+    known = {"timing", "accuracy", "scale", "runtime", "e2e"}
+    if parts - known:
+        raise SystemExit(f"--parts: unknown {sorted(parts - known)}")
+    if "e2e" in parts:
+        rows += e2e_rows(args.e2e_repeats)
+        if parts == {"e2e"}:
+            return _write(args, rows)
     if "runtime" in parts:
         rows += runtime_rows(data, args.repeats)
     if "timing" in parts:
@@ -342,6 +391,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print_table(scale_rows, [("scale", "scale", ".3f"), ("image", "image", "s"),
                                  ("median_fullres_px", "median px (full res)", ".1f"),
                                  ("p90_fullres_px", "p90 px (full res)", ".1f"), ("not_ok", "not ok", "d")])
+    return _write(args, rows)
+
+
+def _write(args, rows: list[dict]) -> int:
     if args.json:
         meta = metadata()
         meta["note"] = ("frames 0-49 of the balancing trial are tuning frames (crop factor chosen on them); "
