@@ -151,3 +151,41 @@ def test_mjpeg_stream_decodes_near_the_working_size(mjpeg):
                 assert _mean_diff(b, ref) < MEAN_TOL
         small.release()
     whole.release()
+
+
+def test_a_live_mjpeg_camera_is_decoded_reduced_to_the_working_size(monkeypatch, frames):
+    """``swarmcap live``'s capture of an MJPEG stream over HTTP (real frames, odd size): FFmpeg
+    decodes at 1/4 and the capture hands over the working size, close to decode + resize."""
+    import time
+
+    from swarmcap.live import capture
+    from swarmcap.live.mjpeg_server import MjpegServer
+
+    readers = []
+
+    class Recorded(capture.StreamReader):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            readers.append(self)
+
+    monkeypatch.setattr(capture, "StreamReader", Recorded)
+    size = SIZES[1]
+    jpegs = [cv2.imencode(".jpg", cv2.resize(f, size, interpolation=cv2.INTER_AREA))[1].tobytes() for f in frames]
+    work = working_size(size, 0.25)
+    server = MjpegServer([jpegs], ["cam1"], fps=25.0).start()
+    try:
+        cap = capture.CameraCapture("cam1", server.url("cam1"), size, work).start()
+        t0 = time.monotonic()
+        while cap.received < 5 and time.monotonic() - t0 < 15:
+            time.sleep(0.02)
+        latest = cap.latest()
+        cap.stop()
+    finally:
+        server.close()
+    assert cap.received >= 5, cap.error
+    assert readers and readers[0].reduced_by == 4 and readers[0].size == size
+    img = latest.image
+    assert (img.shape[1], img.shape[0]) == work
+    refs = [cv2.resize(cv2.imdecode(np.frombuffer(j, np.uint8), cv2.IMREAD_COLOR), work, interpolation=cv2.INTER_AREA)
+            for j in jpegs]
+    assert min(_mean_diff(img, r) for r in refs) < MEAN_TOL
