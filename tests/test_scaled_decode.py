@@ -15,7 +15,7 @@ from swarmcap.world.calibration import save_calibration
 from swarmcap.world.cameras import Camera, CameraGroup
 from swarmcap.world.recordings import bundled_recording
 from swarmcap.world.scaled_decode import divisor_for, jpeg_header, reduction, working_size
-from swarmcap.world.take import _ImageSource, _PyAVSource, load_take
+from swarmcap.world.take import TakeError, _ImageSource, _PyAVSource, load_take
 
 SCALES = (0.5, 0.25, 0.125, 0.3)
 #: mean |scaled decode - (whole decode + INTER_AREA resize)|, grey levels (measured: 0.2-0.4
@@ -189,3 +189,12 @@ def test_a_live_mjpeg_camera_is_decoded_reduced_to_the_working_size(monkeypatch,
     refs = [cv2.resize(cv2.imdecode(np.frombuffer(j, np.uint8), cv2.IMREAD_COLOR), work, interpolation=cv2.INTER_AREA)
             for j in jpegs]
     assert min(_mean_diff(img, r) for r in refs) < MEAN_TOL
+
+
+def test_a_jpeg_of_another_size_is_refused_not_resized(tmp_path, frames):
+    folder = _jpeg_folder(tmp_path / "cam", frames[:1], SIZES[0])
+    cv2.imwrite(str(folder / "000001.jpg"), cv2.resize(frames[1], (720, 1280)))
+    src = _ImageSource(folder)
+    assert src.read(0, 0.25).shape == (480, 270, 3)
+    with pytest.raises(TakeError, match=r"000001.jpg: decoded 180x320 at 1/4.*not 1080x1920.*000000.jpg"):
+        src.read(1, 0.25)

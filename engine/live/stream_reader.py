@@ -21,7 +21,7 @@ import av
 import cv2
 import numpy as np
 
-from ..world.scaled_decode import LOWRES, divisor_for, from_reduced
+from ..world.scaled_decode import LOWRES, divisor_for, from_reduced, reduced_size
 
 log = logging.getLogger(__name__)
 
@@ -87,7 +87,9 @@ class StreamReader:
                 except av.InvalidDataError:
                     self.corrupt += 1
             image = self._frames.pop(0).to_ndarray(format="bgr24")
-            if self.reduced_by > 1:        # the partial last row or column of an odd size dropped
+            # the partial last row or column of an odd size dropped (a stream that changed its
+            # size comes as it is: the capture checks it)
+            if self.reduced_by > 1 and (image.shape[1], image.shape[0]) == reduced_size(self.size, self.reduced_by):
                 image = from_reduced(image, self.size, 1.0 / self.reduced_by, self.reduced_by)
             return True, image
         except StopIteration:

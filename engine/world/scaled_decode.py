@@ -68,11 +68,21 @@ def to_size(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return cv2.resize(image, tuple(size), interpolation=cv2.INTER_LINEAR if grow else cv2.INTER_AREA)
 
 
+def reduced_size(size: tuple[int, int], d: int) -> tuple[int, int]:
+    """``(W, H)`` a decoder gives at 1/``d`` for an image of ``size`` ``(W, H)``: ``ceil(size / d)``."""
+    return -(-size[0] // d), -(-size[1] // d)
+
+
 def from_reduced(image: np.ndarray, size: tuple[int, int], scale: float, d: int) -> np.ndarray:
-    """An image of full size ``size`` ``(W, H)`` decoded at 1/``d`` (``ceil(size / d)``, or
-    already smaller) brought to ``working_size(size, scale)``: cut to ``round(size / d)``,
-    then resized where the scale is not 1/``d``."""
-    w, h = min(image.shape[1], max(1, round(size[0] / d))), min(image.shape[0], max(1, round(size[1] / d)))
+    """An image of full size ``size`` ``(W, H)`` decoded at 1/``d`` (``reduced_size``) brought
+    to ``working_size(size, scale)``: cut to ``round(size / d)``, then resized where the
+    scale is not 1/``d``. ValueError when the image is not of the reduced size (an image of
+    another size than ``size`` was decoded)."""
+    got, want = (image.shape[1], image.shape[0]), reduced_size(size, d)
+    if got != want:
+        raise ValueError(f"decoded {got[0]}x{got[1]} at 1/{d}, where a {size[0]}x{size[1]} image gives "
+                         f"{want[0]}x{want[1]}: the image is not {size[0]}x{size[1]}")
+    w, h = max(1, round(size[0] / d)), max(1, round(size[1] / d))
     return to_size(image[:h, :w], working_size(size, scale))
 
 
@@ -105,7 +115,8 @@ def jpeg_header(data: bytes) -> tuple[int, int, int] | None:
 def read_jpeg(path, size: tuple[int, int], scale: float, grey: bool) -> np.ndarray | None:
     """The JPEG file at ``path`` (full size ``size`` ``(W, H)``) decoded at the reduction that
     ``scale`` allows and resized to ``working_size(size, scale)`` where that differs; uint8
-    BGR ``(h, w, 3)`` or, for a one-component JPEG (``grey``), ``(h, w)``. None if unreadable."""
+    BGR ``(h, w, 3)`` or, for a one-component JPEG (``grey``), ``(h, w)``. None if unreadable;
+    ValueError if it is not of ``size``."""
     d = reduction(scale, size)
     flags = REDUCED_FLAGS[d][1 if grey else 0] if d > 1 else (
         cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR) | cv2.IMREAD_IGNORE_ORIENTATION

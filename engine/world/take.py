@@ -111,7 +111,10 @@ class _ImageSource:
         if path is None:
             raise TakeError(f"{self.folder}: frame {i} is missing")
         if self.reduces(scale):
-            img = read_jpeg(path, self.size, scale, self._grey)
+            try:
+                img = read_jpeg(path, self.size, scale, self._grey)
+            except ValueError as exc:
+                raise TakeError(f"{path}: {exc}, as the first image {self.files[self.first].name} is") from None
             if img is None:
                 raise TakeError(f"{path}: unreadable image")
             return img
@@ -213,7 +216,10 @@ class _PyAVSource:
         if scale is not None:
             d = self._reduced_by
             if d > 1:              # decoded at 1/d (lowres): converted at that size, cut or resized
-                return from_reduced(frame.to_ndarray(format="bgr24"), self.size, scale, d)
+                try:
+                    return from_reduced(frame.to_ndarray(format="bgr24"), self.size, scale, d)
+                except ValueError as exc:
+                    raise TakeError(f"{self.path}: frame {i}: {exc}, as the video's header says") from None
             w, h = working_size(self.size, scale)
             return frame.reformat(width=w, height=h, format="bgr24", interpolation="AREA").to_ndarray()
         return frame.to_ndarray(format="bgr24")
