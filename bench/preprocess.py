@@ -122,7 +122,7 @@ def decode_rows(repeats: int = 30, warmup: int = 3) -> list[dict]:
                                                                    interpolation=cv2.INTER_AREA)),
                                  ("mjpeg_scaled", lambda: small_video.read(i, scale))):
                     t0 = time.perf_counter()
-                    out = fn()
+                    fn()
                     if r >= warmup:
                         t[name].append(time.perf_counter() - t0)
                 if r == warmup:
