@@ -26,7 +26,10 @@ crops of every 5th reference frame (landmarks in crop px, probabilities).
 
 ``--parts e2e``: the whole trial tracked by ``swarmcap track --scale 4`` with the default
 (learned) evidence, ``[evidence] runtime = "opencv"`` and ``"litert"`` alternating
-(``--e2e-repeats`` pairs), each run's per-frame medians from its ``summary.json``.
+(``--e2e-repeats`` pairs), each run's per-frame medians from its ``summary.json``;
+``--e2e-compare workers``: LiteRT with the views on two worker threads (the default) and on
+one, alternating (the person models of a frame run while the OpenCL kernels optimise the
+frame before).
 
 ``python -m swarmcap.bench.person --json bench/results/person.json``
 ``python -m swarmcap.bench.person --parts runtime --json bench/results/person_runtime.json``
@@ -196,8 +199,15 @@ def runtime_rows(data, repeats: int, warmup: int = 3) -> list[dict]:
     return out
 
 
-def e2e_rows(repeats: int) -> list[dict]:
-    """The balancing trial tracked end to end on each runtime, alternating (module docstring)."""
+#: the person models made with this many worker threads, then ``swarmcap track`` (bench only)
+_WORKERS_MAIN = ("import sys\nimport swarmcap.vision.person_evidence as pe\nmake = pe.PersonModels\n"
+                 "pe.PersonModels = lambda *a, **k: make(*a, **{**k, 'threads': int(sys.argv[1])})\n"
+                 "from swarmcap.app.cli import main\nsys.exit(main(sys.argv[2:]))")
+
+
+def e2e_rows(repeats: int, compare: str = "runtime") -> list[dict]:
+    """The balancing trial tracked end to end on each runtime (or LiteRT with 2 or 1 worker
+    threads), alternating (module docstring)."""
     import json
     import subprocess
     import sys
@@ -208,22 +218,26 @@ def e2e_rows(repeats: int) -> list[dict]:
     folder = bundled_recording("pose2sim_balancing")
     out = []
     with tempfile.TemporaryDirectory() as tmp:
+        cases = (("opencv", 2), ("litert", 2)) if compare == "runtime" else (("litert", 2), ("litert", 1))
         for r in range(repeats):
-            for runtime in ("opencv", "litert"):
+            for runtime, workers in cases:
                 config = Path(tmp) / f"{runtime}.toml"
                 config.write_text(f'[evidence]\nruntime = "{runtime}"\n')
-                run_dir = Path(tmp) / f"{runtime}{r}"
+                run_dir = Path(tmp) / f"{runtime}{workers}_{r}"
                 load = os.getloadavg()[0]
                 t0 = time.perf_counter()
-                subprocess.run([sys.executable, "-m", "swarmcap.app.cli", "track", str(folder), "--scale", "4",
-                                "--out", str(run_dir), "--restart", "--quiet", "--config", str(config)], check=True)
+                track = ["track", str(folder), "--scale", "4", "--out", str(run_dir), "--restart", "--quiet",
+                         "--config", str(config)]
+                head = [sys.executable, "-m", "swarmcap.app.cli"] if workers == 2 else \
+                    [sys.executable, "-c", _WORKERS_MAIN, str(workers)]
+                subprocess.run(head + track, check=True)
                 wall = time.perf_counter() - t0
                 summary = json.loads((run_dir / "summary.json").read_text())
                 ms = summary["ms_per_frame"]
-                row = {"what": "e2e", "runtime": runtime, "repeat": r, "frames": summary["frames"],
+                row = {"what": "e2e", "runtime": runtime, "workers": workers, "repeat": r, "frames": summary["frames"],
                        "process_s": wall, "load_average_before": load, "fitness_mean": summary["fitness_mean"],
                        **{k + "_ms": ms[k] for k in ("wall", "wall_mean", "read", "observation", "optimisation", "total")}}
-                print(f"{runtime} run {r}: wall {ms['wall']:.0f} ms/frame (observation {ms['observation']:.0f}, "
+                print(f"{runtime}, {workers} workers, run {r}: wall {ms['wall']:.0f} ms/frame (observation {ms['observation']:.0f}, "
                       f"optimisation {ms['optimisation']:.0f}, read {ms['read']:.0f}); {wall:.0f} s, "
                       f"fitness {summary['fitness_mean']:.3f}, load {load:.1f}")
                 out.append(row)
@@ -239,6 +253,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--parts", default="timing,accuracy,scale",
                    help="which parts to run: timing,accuracy,scale (the default), runtime, e2e")
     p.add_argument("--e2e-repeats", type=int, default=2, help="e2e: runs of each runtime, alternating (default 2)")
+    p.add_argument("--e2e-compare", choices=("runtime", "workers"), default="runtime",
+                   help="e2e: OpenCV against LiteRT (default), or LiteRT's views on 2 worker threads against 1")
     args = p.parse_args(argv)
 
     import cv2
@@ -249,7 +265,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     rows: list[dict] = []
     parts = set(args.parts.split(","))
     if parts == {"e2e"}:
-        return _write(args, e2e_rows(args.e2e_repeats))
+        return _write(args, e2e_rows(args.e2e_repeats, args.e2e_compare))
     frames = list(range(args.frames))
     data = list(reference_views(frames, 0.25))
     imgs0, joints0 = data[0][1], data[0][2]
@@ -261,7 +277,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if parts - known:
         raise SystemExit(f"--parts: unknown {sorted(parts - known)}")
     if "e2e" in parts:
-        rows += e2e_rows(args.e2e_repeats)
+        rows += e2e_rows(args.e2e_repeats, args.e2e_compare)
         if parts == {"e2e"}:
             return _write(args, rows)
     if "runtime" in parts:
