@@ -26,7 +26,8 @@ crops of every 5th reference frame (landmarks in crop px, probabilities).
 
 ``--parts e2e``: the whole trial tracked by ``swarmcap track --scale 4`` with the default
 (learned) evidence, ``[evidence] runtime = "opencv"`` and ``"litert"`` alternating
-(``--e2e-repeats`` pairs), each run's per-frame medians from its ``summary.json``;
+(``--e2e-repeats`` pairs, every second pair in the other order), each run's per-frame medians
+from its ``summary.json``;
 ``--e2e-compare workers``: LiteRT with the views on two worker threads (the default) and on
 one, alternating (the person models of a frame run while the OpenCL kernels optimise the
 frame before).
@@ -220,7 +221,7 @@ def e2e_rows(repeats: int, compare: str = "runtime") -> list[dict]:
     with tempfile.TemporaryDirectory() as tmp:
         cases = (("opencv", 2), ("litert", 2)) if compare == "runtime" else (("litert", 2), ("litert", 1))
         for r in range(repeats):
-            for runtime, workers in cases:
+            for runtime, workers in (cases if r % 2 == 0 else cases[::-1]):      # A B B A ...
                 config = Path(tmp) / f"{runtime}.toml"
                 config.write_text(f'[evidence]\nruntime = "{runtime}"\n')
                 run_dir = Path(tmp) / f"{runtime}{workers}_{r}"
