@@ -28,9 +28,9 @@ crops of every 5th reference frame (landmarks in crop px, probabilities).
 (learned) evidence, ``[evidence] runtime = "opencv"`` and ``"litert"`` alternating
 (``--e2e-repeats`` pairs, every second pair in the other order), each run's per-frame medians
 from its ``summary.json``;
-``--e2e-compare workers``: LiteRT with the views on two worker threads (the default) and on
-one, alternating (the person models of a frame run while the OpenCL kernels optimise the
-frame before).
+``--e2e-compare workers``: LiteRT with the views on two worker threads and on one,
+alternating (the person models of a frame run while the OpenCL kernels optimise the frame
+before; ``person_evidence.person_workers`` chose from it).
 
 ``python -m swarmcap.bench.person --json bench/results/person.json``
 ``python -m swarmcap.bench.person --parts runtime --json bench/results/person_runtime.json``
@@ -214,12 +214,14 @@ def e2e_rows(repeats: int, compare: str = "runtime") -> list[dict]:
     import sys
     import tempfile
 
+    from swarmcap.vision.person_evidence import person_workers
     from swarmcap.world.recordings import bundled_recording
 
     folder = bundled_recording("pose2sim_balancing")
     out = []
     with tempfile.TemporaryDirectory() as tmp:
-        cases = (("opencv", 2), ("litert", 2)) if compare == "runtime" else (("litert", 2), ("litert", 1))
+        # (runtime, worker threads; None: the default, person_workers())
+        cases = (("opencv", None), ("litert", None)) if compare == "runtime" else (("litert", 2), ("litert", 1))
         for r in range(repeats):
             for runtime, workers in (cases if r % 2 == 0 else cases[::-1]):      # A B B A ...
                 config = Path(tmp) / f"{runtime}.toml"
@@ -229,12 +231,13 @@ def e2e_rows(repeats: int, compare: str = "runtime") -> list[dict]:
                 t0 = time.perf_counter()
                 track = ["track", str(folder), "--scale", "4", "--out", str(run_dir), "--restart", "--quiet",
                          "--config", str(config)]
-                head = [sys.executable, "-m", "swarmcap.app.cli"] if workers == 2 else \
+                head = [sys.executable, "-m", "swarmcap.app.cli"] if workers is None else \
                     [sys.executable, "-c", _WORKERS_MAIN, str(workers)]
                 subprocess.run(head + track, check=True)
                 wall = time.perf_counter() - t0
                 summary = json.loads((run_dir / "summary.json").read_text())
                 ms = summary["ms_per_frame"]
+                workers = workers or person_workers()
                 row = {"what": "e2e", "runtime": runtime, "workers": workers, "repeat": r, "frames": summary["frames"],
                        "process_s": wall, "load_average_before": load, "fitness_mean": summary["fitness_mean"],
                        **{k + "_ms": ms[k] for k in ("wall", "wall_mean", "read", "observation", "optimisation", "total")}}

@@ -11,7 +11,7 @@ import pytest
 
 from swarmcap.mocap.keypoints import read_keypoints
 from swarmcap.track.config import TrackerConfig
-from swarmcap.vision import inference, person
+from swarmcap.vision import inference, person, person_evidence
 from swarmcap.vision.crops import Crop
 from swarmcap.vision.evidence import EvidenceConfig
 from swarmcap.vision.person import PersonModels
@@ -124,6 +124,7 @@ def test_networks_are_built_once_not_per_frame(monkeypatch, real, runtime):
     take.close()
     try:
         assert pe.models.runtime == runtime
+        assert pe.models.workers == person_evidence.person_workers(4)
 
         def refuse(*args, **kwargs):
             raise AssertionError("a network was built in the per-frame path")
@@ -135,3 +136,9 @@ def test_networks_are_built_once_not_per_frame(monkeypatch, real, runtime):
             assert frame.found.all()
     finally:
         pe.close()
+
+
+def test_the_views_run_on_half_the_cores(monkeypatch):
+    for cores, views, want in ((1, 4, 1), (2, 4, 1), (4, 4, 2), (16, 4, 4), (16, 2, 2)):
+        monkeypatch.setattr(person_evidence.os, "sched_getaffinity", lambda pid, n=cores: set(range(n)), raising=False)
+        assert person_evidence.person_workers(views) == want, (cores, views)

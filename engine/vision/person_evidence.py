@@ -4,13 +4,15 @@
 ``observe(images, pose)``: the body ``pose`` (the tracker's estimate of an earlier frame)
 is projected into every view at the working scale; its hips and shoulders give each
 view's BlazePose crop (``Crop.from_joints``: mid-hip centre, mid-hip -> mid-shoulder
-upright); BlazePose runs on the crops (``observe_person``, views over both cores); the
-result is a ``PersonFrame``: the views (masks and landmarks in working pixels), the
-fitness's keypoint targets ``(V, J, 2)`` and weights ``(V, J)``, and the time taken.
+upright); BlazePose runs on the crops (``observe_person``, the views over
+``person_workers()`` threads); the result is a ``PersonFrame``: the views (masks and
+landmarks in working pixels), the fitness's keypoint targets ``(V, J, 2)`` and weights
+``(V, J)``, and the time taken.
 A view where the body projects behind the camera has no crop and is marked, not guessed.
 """
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass
 from typing import Sequence
@@ -54,6 +56,15 @@ class PersonFrame:
 SWAP_RATIO = 0.6
 
 
+def person_workers(views: int = 4) -> int:
+    """Worker threads for the person models: half the cores this process may use, at least 1,
+    at most ``views``. A frame's networks run while the OpenCL kernels optimise the frame
+    before, on all the cores: on 2 cores the trial tracks faster with its views on one
+    worker than on two (``bench.person --parts e2e --e2e-compare workers``)."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(views, cores // 2))
+
+
 def _landmark_cost(view: PersonView, target: np.ndarray, keypoint_map: KeypointMap) -> float:
     """Visibility-weighted mean distance (px) of a view's mapped landmarks to ``target`` ``(J, 2)``."""
     idx = list(keypoint_map.landmarks)
@@ -88,7 +99,7 @@ class PersonEvidence:
     cameras: full-size ``CameraGroup``; scale: the working scale of the images given to
     ``observe`` (full-size images are resized); body: the subject's ``Body`` (``set_body``
     changes it); config: ``EvidenceConfig``; models: shared ``PersonModels`` (default:
-    new ones, a network copy per core, on ``config.runtime``).
+    new ones on ``config.runtime``, a network copy per ``person_workers()`` thread).
     """
 
     def __init__(self, cameras: CameraGroup, scale: float, body: Body, config: EvidenceConfig,
@@ -102,7 +113,7 @@ class PersonEvidence:
         self._held: list[PersonView | None] = [None] * len(cameras)
         self._held_frame: int | None = None
         self._own_models = models is None
-        self.models = models if models is not None else PersonModels(threads=2, runtime=config.runtime)
+        self.models = models if models is not None else PersonModels(threads=person_workers(len(cameras)), runtime=config.runtime)
 
     def set_body(self, body: Body) -> None:
         self.body = body
