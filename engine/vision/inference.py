@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import importlib
 import logging
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Sequence
 
@@ -42,10 +43,8 @@ def _litert():
 
 def _litert_version() -> str:
     try:
-        from importlib.metadata import version
-
         return version("ai-edge-litert")
-    except Exception:       # noqa: BLE001 -- a version is only for the log
+    except PackageNotFoundError:
         return "?"
 
 
