@@ -79,7 +79,7 @@ def decode_rows(repeats: int = 30, warmup: int = 3) -> list[dict]:
 
     from swarmcap.world.recordings import bundled_recording
     from swarmcap.world.scaled_decode import working_size
-    from swarmcap.world.take import _ImageSource, _PyAVSource
+    from swarmcap.world.frame_sources import ImageSource, PyAVSource
 
     videos = sorted((bundled_recording("pose2sim_balancing") / "videos").glob("cam*.mp4"))
     threads = cv2.getNumThreads()
@@ -102,9 +102,9 @@ def decode_rows(repeats: int = 30, warmup: int = 3) -> list[dict]:
                     ok, img = cap.read()
                 writer.release()
             cap.release()
-        sources = [_ImageSource(f) for f in folders]
+        sources = [ImageSource(f) for f in folders]
         size = sources[0].size            # cam01's (the MJPEG clip's)
-        full_video, small_video = _PyAVSource(clip), _PyAVSource(clip)
+        full_video, small_video = PyAVSource(clip), PyAVSource(clip)
         n_video = len(full_video)
 
         def jpeg_full(scale):

@@ -15,7 +15,8 @@ from swarmcap.world.calibration import save_calibration
 from swarmcap.world.cameras import Camera, CameraGroup
 from swarmcap.world.recordings import bundled_recording
 from swarmcap.world.scaled_decode import divisor_for, jpeg_header, reduction, working_size
-from swarmcap.world.take import TakeError, _ImageSource, _PyAVSource, load_take
+from swarmcap.world.frame_sources import ImageSource, PyAVSource
+from swarmcap.world.take import TakeError, load_take
 
 SCALES = (0.5, 0.25, 0.125, 0.3)
 #: mean |scaled decode - (whole decode + INTER_AREA resize)|, grey levels (measured: 0.2-0.4
@@ -59,7 +60,7 @@ def _mean_diff(a: np.ndarray, b: np.ndarray) -> float:
 @pytest.mark.parametrize("size", SIZES)
 def test_jpeg_files_decode_at_the_working_size(tmp_path, frames, size):
     folder = _jpeg_folder(tmp_path / "cam", frames, size)
-    src = _ImageSource(folder)
+    src = ImageSource(folder)
     assert src.size == size and src.jpeg
     for i in range(len(frames)):
         whole = cv2.imread(str(folder / f"{i:06d}.jpg"))
@@ -76,7 +77,7 @@ def test_jpeg_files_decode_at_the_working_size(tmp_path, frames, size):
 
 def test_grey_jpeg_files_stay_grey(tmp_path, frames):
     folder = _jpeg_folder(tmp_path / "cam", frames[:1], SIZES[1], grey=True)
-    src = _ImageSource(folder)
+    src = ImageSource(folder)
     got = src.read(0, 0.25)
     ref = cv2.resize(cv2.imread(str(folder / "000000.jpg"), cv2.IMREAD_GRAYSCALE), working_size(SIZES[1], 0.25),
                      interpolation=cv2.INTER_AREA)
@@ -121,7 +122,7 @@ def mjpeg(tmp_path_factory, frames):
 
 
 def test_mjpeg_video_decodes_at_the_working_size(mjpeg):
-    src = _PyAVSource(mjpeg)
+    src = PyAVSource(mjpeg)
     assert src.codec == "mjpeg"
     whole = [src.read(i) for i in range(len(src))]
     for scale in SCALES:
@@ -194,7 +195,7 @@ def test_a_live_mjpeg_camera_is_decoded_reduced_to_the_working_size(monkeypatch,
 def test_a_jpeg_of_another_size_is_refused_not_resized(tmp_path, frames):
     folder = _jpeg_folder(tmp_path / "cam", frames[:1], SIZES[0])
     cv2.imwrite(str(folder / "000001.jpg"), cv2.resize(frames[1], (720, 1280)))
-    src = _ImageSource(folder)
+    src = ImageSource(folder)
     assert src.read(0, 0.25).shape == (480, 270, 3)
     with pytest.raises(TakeError, match=r"000001.jpg: decoded 180x320 at 1/4.*not 1080x1920.*000000.jpg"):
         src.read(1, 0.25)

@@ -296,3 +296,23 @@ def test_a_take_given_a_start_from_outside_is_a_new_take_and_the_loaded_one_is_u
     given = take.with_start(body=body)
     assert given.body is body and take.body is not body
     assert given.init is take.init and given.frame_count == take.frame_count
+
+
+def test_every_frame_source_keeps_the_declared_protocol(tmp_path):
+    """The take's sources, the trial layouts' padded one and the live start's frames in
+    memory all are ``FrameSource``s (``len``, ``reduces``, ``read``, ``close``)."""
+    from swarmcap.live.start import _MemoryView
+    from swarmcap.world.frame_sources import FrameSource, ImageSource
+    from swarmcap.world.take import load_take
+    from swarmcap.world.trials import _PaddedSource
+
+    take = load_take(bundled_parsec())
+    assert all(isinstance(v, FrameSource) for v in take._views)
+    folder = tmp_path / "cam"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "000000.jpg"), np.zeros((4, 6, 3), np.uint8))
+    src = ImageSource(folder)
+    assert isinstance(src, FrameSource) and src.read(0).shape == (4, 6, 3)
+    assert isinstance(_PaddedSource(src, (8, 6)), FrameSource)
+    assert isinstance(_MemoryView([np.zeros((4, 6, 3), np.uint8)], 1.0, (6, 4)), FrameSource)
+    assert not isinstance(object(), FrameSource)

@@ -39,8 +39,8 @@ import numpy as np
 from .body import load_body
 from .calibration import CalibrationError, load_calibration
 from .cameras import CameraGroup
-from .take import (IMAGE_SUFFIXES, VIDEO_SUFFIXES, Take, TakeError, _ImageSource, _optional_joints, _read_meta,
-                   _video_source)
+from .frame_sources import (IMAGE_SUFFIXES, VIDEO_SUFFIXES, FrameSource, ImageSource, TakeError, optional_joints,
+                            read_meta, video_source)
 
 log = logging.getLogger(__name__)
 
@@ -202,7 +202,7 @@ def match_views(cameras: CameraGroup, entries: dict[str, Path], where: Path) -> 
 class _PaddedSource:
     """Frames padded at the right and bottom with their edge pixels (codec padding undone)."""
 
-    def __init__(self, source, size: tuple[int, int]):
+    def __init__(self, source: FrameSource, size: tuple[int, int]):
         self.source, self.size = source, size
         self.fps = getattr(source, "fps", None)
         self._dw, self._dh = size[0] - source.size[0], size[1] - source.size[1]
@@ -212,8 +212,7 @@ class _PaddedSource:
 
     def reduces(self, scale: float | None) -> bool:
         """Whether ``read(i, scale)`` decodes at ``scale`` (as the wrapped source does)."""
-        inner = getattr(self.source, "reduces", None)
-        return inner is not None and bool(inner(scale))
+        return bool(self.source.reduces(scale))
 
     def read(self, i: int, scale: float | None = None) -> np.ndarray:
         """Frame ``i`` padded back to the calibration's size, or to its size at ``scale``
@@ -227,6 +226,9 @@ class _PaddedSource:
             return cv2.copyMakeBorder(img, 0, dh, 0, dw, cv2.BORDER_REPLICATE)
         img = self.source.read(i)
         return cv2.copyMakeBorder(img, 0, self._dh, 0, self._dw, cv2.BORDER_REPLICATE)
+
+    def close(self) -> None:
+        self.source.close()
 
 
 def _frame_size(source) -> tuple[int, int]:
@@ -281,16 +283,17 @@ def _timing(sources: list, paths: list[Path], root: Path, meta: dict) -> tuple[i
     return counts[0], fps, notes
 
 
-def load_trial(root: Path, layout: TrialLayout, calibration: Path | None = None) -> Take:
-    """Open a recording of one of this module's layouts as a ``Take``."""
+def load_trial(root: Path, layout: TrialLayout, calibration: Path | None = None) -> dict:
+    """A recording of one of this module's layouts: the fields of its ``Take``
+    (``swarmcap.world.take.load_take`` makes the take of them)."""
     cameras, notes, warnings = read_trial_calibration(layout, calibration)
     notes.insert(0, f"layout: {layout.kind} ({layout.views.name}/ + {layout.calibration.name})")
     paths, match_warnings = match_views(cameras, _view_entries(layout.views), layout.views)
     warnings += match_warnings
-    sources = [_video_source(p) if p.is_file() else _ImageSource(p) for p in paths]
+    sources = [video_source(p) if p.is_file() else ImageSource(p) for p in paths]
     cameras, sources, size_warnings = fit_sizes(cameras, sources, paths)
     warnings += size_warnings
-    meta = _read_meta(root / "meta.toml")
+    meta = read_meta(root / "meta.toml")
     count, fps, time_notes = _timing(sources, paths, root, meta)
     notes += time_notes
     for w in warnings:
@@ -298,6 +301,6 @@ def load_trial(root: Path, layout: TrialLayout, calibration: Path | None = None)
     for n in notes:
         log.info("%s: %s", root, n)
     body = load_body(root / "body.toml") if (root / "body.toml").exists() else None
-    return Take(path=root, cameras=cameras, frame_count=count, fps=fps, meta={"layout": layout.kind, **meta},
-                init=_optional_joints(root / "init.csv"), ground_truth=_optional_joints(root / "ground_truth.csv"),
+    return dict(path=root, cameras=cameras, frame_count=count, fps=fps, meta={"layout": layout.kind, **meta},
+                init=optional_joints(root / "init.csv"), ground_truth=optional_joints(root / "ground_truth.csv"),
                 body=body, _views=sources, notes=notes, warnings=warnings)
