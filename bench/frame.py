@@ -21,6 +21,17 @@ beside the medians of the per-frame split in each run's ``summary.json``.
 
     python -m swarmcap.bench.frame --end-to-end --json frame_e2e.json
 
+``--end-to-end --against REV`` times another commit beside the working tree in the same run:
+REV is checked out once into ``--cache``/against/SHA (``git archive`` of the commit) and
+installed there into a venv of its own that takes its dependencies from this one (a ``.pth``
+file naming this venv's site-packages, then ``pip install --no-deps -e`` of that tree), so
+that its ``swarmcap`` script runs REV's code; the two then run in turns (base, working tree,
+then working tree, base, ...) ``--repeats`` times, streamed, with ``--evidence``, and the
+medians and spreads of ms per frame and the mean joint error of each are reported with both
+commits named.
+
+    python -m swarmcap.bench.frame --end-to-end --against 0d63b43 --take cmu49_straight --repeats 5
+
 ``--end-to-end --recording DIR --evidence background,keypoints,all`` tracks a real recording
 (from its reference start) with each evidence setting in the same run, and reports each
 run's median end-to-end wall time per frame (the start excluded).
@@ -69,6 +80,151 @@ def _track_process(take: str, out: str, frames: int, scale: float, args, serial:
         raise RuntimeError(f"{' '.join(cmd)} failed:\n{done.stderr[-2000:]}")
     with open(os.path.join(out, "summary.json")) as fh:
         return wall, json.load(fh)
+
+
+def _git(*argv: str, cwd: Path | str | None = None) -> str:
+    import subprocess
+
+    done = subprocess.run(["git", *argv], cwd=cwd, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"git {' '.join(argv)} failed: {done.stderr.strip()}")
+    return done.stdout.strip()
+
+
+def _site_packages(python: Path | str) -> Path:
+    import subprocess
+
+    done = subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                          capture_output=True, text=True, check=True)
+    return Path(done.stdout.strip())
+
+
+def base_install(rev: str, cache: str) -> tuple[str, Path]:
+    """Commit ``rev`` checked out and installed beside this tree: ``(sha, its swarmcap script)``.
+
+    The checkout is ``cache/against/SHA`` (the commit's files from ``git archive``, made once); its
+    ``.venv`` has no packages but REV's editable install and a ``.pth`` file that puts this
+    venv's site-packages on its path, so both run the same dependencies and only the code
+    differs. Checks that ``swarmcap`` imports from that checkout there."""
+    import shutil
+    import subprocess
+    import venv
+
+    repo = Path(_git("rev-parse", "--show-toplevel"))
+    sha = _git("rev-parse", "--verify", f"{rev}^{{commit}}", cwd=repo)
+    tree = (Path(cache) / "against" / sha).resolve()
+    if not (tree / "pyproject.toml").exists():
+        # the commit's files as git holds them (git archive: no worktree entry in the repository)
+        part = tree.with_name(sha + ".part")
+        shutil.rmtree(part, ignore_errors=True)
+        part.mkdir(parents=True)
+        archive = subprocess.Popen(["git", "archive", "--format=tar", sha], cwd=repo, stdout=subprocess.PIPE)
+        subprocess.run(["tar", "-x", "-C", str(part)], stdin=archive.stdout, check=True)
+        if archive.wait() != 0:
+            raise SystemExit(f"git archive {sha} failed")
+        part.rename(tree)
+    env_dir = tree / ".venv"
+    python = env_dir / "bin" / "python"
+    script = env_dir / "bin" / "swarmcap"
+    ready = env_dir / ".swarmcap-against"
+    if not ready.exists():
+        venv.EnvBuilder(clear=True, with_pip=False).create(env_dir)
+        (_site_packages(python) / "_swarmcap_against_deps.pth").write_text(f"{_site_packages(sys.executable)}\n")
+        done = subprocess.run([str(python), "-m", "pip", "install", "--no-deps", "--quiet",
+                               "-e", str(tree)], capture_output=True, text=True)
+        if done.returncode != 0:
+            raise SystemExit(f"installing {rev} ({sha[:12]}) into {env_dir} failed:\n{done.stderr[-2000:]}")
+        ready.write_text(sha + "\n")
+    where = subprocess.run([str(python), "-c", "import swarmcap; print(swarmcap.__file__)"],
+                           capture_output=True, text=True, check=True).stdout.strip()
+    if not Path(where).resolve().is_relative_to(tree):
+        raise SystemExit(f"swarmcap in {env_dir} imports from {where}, not from the checkout of {rev} at {tree}")
+    return sha, script
+
+
+def _working_commit() -> str:
+    sha = _git("rev-parse", "HEAD")
+    return sha + ("+dirty" if _git("status", "--porcelain", "--untracked-files=no") else "")
+
+
+def against(args) -> int:
+    """``--against REV``: the base commit and the working tree interleaved (module docstring)."""
+    import tempfile
+    import shutil
+
+    from swarmcap.lab.standard_takes import standard_take
+    from swarmcap.track.config import scale_argument
+    from swarmcap.world.take import load_take
+
+    sha, base_script = base_install(args.against, args.cache)
+    script = Path(sys.executable).with_name("swarmcap")
+    new_launcher = [str(script)] if script.exists() else [sys.executable, "-m", "swarmcap.app.cli"]
+    sides = {"base": ([str(base_script)], sha), "new": (new_launcher, _working_commit())}
+    fmt = args.formats.split(",")[0].strip()
+    folder = standard_take(args.take, args.cache, render_scale=1.0, image_format="mp4" if fmt == "mpeg4" else fmt,
+                           codec="mpeg4" if fmt == "mpeg4" else "h264")
+    take = load_take(folder)
+    frames = take.frame_count if args.frames is None else min(args.frames, take.frame_count)
+    take.close()
+    if not 0 < args.short < frames:
+        raise SystemExit(f"--short must lie in 1..{frames - 1}")
+    evidence = args.evidence.split(",")[0].strip()
+    work = tempfile.mkdtemp(prefix="swarmcap-against-")
+    rows = []
+    for scale in [scale_argument(x) for x in args.scales.split(",")]:
+        runs = {side: {"ms": [], "error": [], "summary": [], "startup": []} for side in sides}
+        for r in range(args.repeats):
+            order = ("base", "new") if r % 2 == 0 else ("new", "base")
+            for side in order:
+                launcher = sides[side][0]
+                long_s, summary = _track_process(str(folder), f"{work}/long", frames, scale, args, False, launcher,
+                                                 evidence=evidence)
+                short_s, _ = _track_process(str(folder), f"{work}/short", args.short, scale, args, False, launcher,
+                                            evidence=evidence)
+                ms = (long_s - short_s) / (frames - args.short) * 1e3
+                err = (summary.get("error") or {}).get("mean_mm")
+                runs[side]["ms"].append(ms)
+                runs[side]["error"].append(err)
+                runs[side]["summary"].append(summary["ms_per_frame"])
+                runs[side]["startup"].append(short_s - args.short * ms / 1e3)
+                print(f"  {side} ({sides[side][1][:12]}) run {r}: {ms:.1f} ms/frame (whole process), "
+                      f"summary wall {summary['ms_per_frame'].get('wall') or float('nan'):.1f}, "
+                      f"error {err if err is not None else float('nan'):.1f} mm", flush=True)
+        for side, (launcher, commit) in sides.items():
+            ms, errs = np.array(runs[side]["ms"]), [e for e in runs[side]["error"] if e is not None]
+
+            def med(key):
+                vals = [s_[key] for s_ in runs[side]["summary"] if s_.get(key) is not None]
+                return float(np.median(vals)) if vals else None
+
+            rows.append({"side": side, "commit": commit, "command": " ".join(launcher), "take": args.take,
+                         "format": fmt, "scale": scale, "resolution": f"{round(1920 * scale)}x{round(1080 * scale)}",
+                         "evidence": evidence, "pipeline": "streamed", "frames": frames, "short": args.short,
+                         "repeats": args.repeats, "algorithm": args.algorithm, "particles": args.particles,
+                         "iterations": args.iterations, "seed": 0,
+                         "process_ms_per_frame": float(np.median(ms)),
+                         "process_ms_q1": float(np.percentile(ms, 25)), "process_ms_q3": float(np.percentile(ms, 75)),
+                         "process_ms_min": float(ms.min()), "process_ms_max": float(ms.max()),
+                         "process_ms_per_frame_runs": [float(v) for v in ms],
+                         "startup_s": float(np.median(runs[side]["startup"])),
+                         "error_mean_mm": float(np.median(errs)) if errs else None, "error_mean_mm_runs": errs,
+                         "summary_wall_ms": med("wall"), "summary_read_ms": med("read"),
+                         "summary_observation_ms": med("observation"),
+                         "summary_optimisation_ms": med("optimisation")})
+        base_ms, new_ms = rows[-2]["process_ms_per_frame"], rows[-1]["process_ms_per_frame"]
+        print(f"1/{1 / scale:g}: new {new_ms:.1f} against base {base_ms:.1f} ms/frame ({new_ms / base_ms - 1:+.1%})")
+    shutil.rmtree(work, ignore_errors=True)
+    print_table(rows, [("side", "side", "s"), ("commit", "commit", "s"), ("resolution", "working", "s"),
+                       ("process_ms_per_frame", "process ms/frame", ".1f"), ("process_ms_q1", "q1", ".1f"),
+                       ("process_ms_q3", "q3", ".1f"), ("error_mean_mm", "error mm", ".1f"),
+                       ("startup_s", "start-up s", ".1f"), ("summary_wall_ms", "wall", ".1f"),
+                       ("summary_observation_ms", "observation", ".1f"),
+                       ("summary_optimisation_ms", "optimisation", ".1f")])
+    if args.json:
+        meta = metadata()
+        meta.update(base_commit=sha, new_commit=sides["new"][1], against=args.against)
+        write_json(args.json, rows, meta, "frame_against")
+    return 0
 
 
 def end_to_end(args) -> int:
@@ -199,6 +355,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--short", type=int, default=4, help="end to end: frames of the short run whose time is subtracted")
     p.add_argument("--baseline", help="end to end: also run this command's `track` (e.g. an older checkout's "
                                       "swarmcap script), as a baseline in the same run")
+    p.add_argument("--against", metavar="REV", help="end to end: time commit REV (checked out and installed under "
+                                                    "--cache) and the working tree in turns, in the same run")
     p.add_argument("--recording", help="end to end: a recording folder (e.g. the bundled Pose2Sim trial) "
                                         "instead of a lab take")
     p.add_argument("--config", help="end to end: a TOML of tracker settings for every run")
@@ -219,7 +377,7 @@ def main(argv: list[str] | None = None) -> int:
         args.take = args.take or "cmu_diagonal"
         args.scales = args.scales or "4"
         args.repeats = max(1, args.repeats)
-        return end_to_end(args)
+        return against(args) if args.against else end_to_end(args)
     args.take = args.take or "cmu_straight"
     args.scales = args.scales or "2,4"
     args.frames = args.frames or 12

@@ -259,3 +259,68 @@ def test_rapso_beats_pso_on_noisy_multimodal_tracking():
     rapso = np.array([noisy_tracking_error("rapso", s) for s in seeds])
     assert rapso.mean() < 0.95 * pso.mean()
     assert np.mean(rapso < pso) >= 0.7
+
+
+# -- mirrored re-diversification (the tracker's limb swaps) ----------------------------
+SWAP = np.array([1, 0, 3, 2, 4, 5])          # swap dims 0 <-> 1 and 2 <-> 3 ("left" and "right")
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_mirrored_rows_are_drawn_around_the_permuted_centre(variant):
+    """The last M x m rows of the first batch are the same normal draws as without mirrors,
+    moved from the centre to the permuted centre; the other rows are untouched."""
+    D, center, sigma = 6, np.array([1.0, -1.0, 0.5, -0.5, 0.0, 0.2]), np.full(6, 0.05)
+    perms = np.stack([SWAP, np.array([0, 1, 3, 2, 4, 5])])
+    plain = make_optimiser(config(variant, particles=60, iterations=1), D, *box(D, 3))
+    mirrored = make_optimiser(config(variant, particles=60, iterations=1), D, *box(D, 3))
+    mirrored.set_mirrors(perms, 6)
+    a, b = Recorder(sphere(np.zeros(D))), Recorder(sphere(np.zeros(D)))
+    plain.step(a, center, sigma, np.random.default_rng(4))
+    mirrored.step(b, center, sigma, np.random.default_rng(4))
+    x, y = a.batches[0], b.batches[0]
+    moved = ~np.isclose(x, y).all(axis=1)
+    assert 12 <= moved.sum() <= (12 if variant != "rapso-x3" else 18)
+    # every moved row is its unmirrored draw shifted by (center[perm] - center) of one perm
+    shifts = [center[p] - center for p in perms]
+    for i in np.flatnonzero(moved):
+        assert any(np.allclose(y[i] - x[i], s) for s in shifts), i
+    if variant != "rapso-x3":            # one swarm: 6 rows per perm at the end, the first perm last
+        np.testing.assert_allclose(y[-6:] - x[-6:], np.broadcast_to(shifts[0], (6, D)))
+        np.testing.assert_allclose(y[-12:-6] - x[-12:-6], np.broadcast_to(shifts[1], (6, D)))
+
+
+def two_basins(better: np.ndarray, worse: np.ndarray, gap: float = 0.1):
+    """Two narrow wells, ``better`` deeper by ``gap``: a swarm re-diversified at ``worse`` with a
+    small sigma never reaches ``better``."""
+    def f(x):
+        a = np.sum((x - better) ** 2, axis=1)
+        b = np.sum((x - worse) ** 2, axis=1)
+        return np.minimum(1.0 - np.exp(-a / 0.1), 1.0 - (1.0 - gap) * np.exp(-b / 0.1))
+    return f
+
+
+@pytest.mark.parametrize("variant", ["pso", "rapso", "rapso-x3"])
+def test_mirrors_let_the_swarm_find_the_swapped_basin(variant):
+    """Centre in the worse well, the better well at the centre with its sides swapped: with
+    mirrors the swarm ends in the better well in its own evaluations, without it stays put."""
+    D = 6
+    worse = np.array([0.6, -0.6, 0.3, -0.3, 0.0, 0.1])
+    better = worse[SWAP] + 0.01
+    f = two_basins(better, worse)
+    for mirrors, near in ((None, worse), (SWAP[None], better)):
+        opt = make_optimiser(config(variant, particles=60, iterations=10), D, *box(D, 2))
+        opt.set_mirrors(mirrors, 6)
+        rec = Recorder(f)
+        res = opt.step(rec, worse, np.full(D, 0.05), np.random.default_rng(1))
+        assert np.linalg.norm(res.best - near) < 0.1, (mirrors, res.best)
+        assert res.evaluations == 60 * 11 and all(len(b) == 60 for b in rec.batches)
+
+
+def test_mirrors_are_checked():
+    opt = make_optimiser(SwarmConfig(particles=20, iterations=1), 6, *box(6, 1))
+    with pytest.raises(ValueError, match="permutations of shape"):
+        opt.set_mirrors(np.array([[0, 1, 2]]), 2)
+    with pytest.raises(ValueError, match="fewer than half"):
+        opt.set_mirrors(np.stack([SWAP, SWAP]), 6)
+    opt.set_mirrors(SWAP[None], 0)
+    assert opt.mirror_particles == 0 and len(opt.mirrors) == 0

@@ -54,9 +54,9 @@ def test_step_returns_an_estimate_near_the_truth(take):
         est = tracker.step(take.images(i))
         assert est.frame == i and est.pose.shape == (27,) and est.joints.shape == (15, 3)
         assert 0.0 <= est.fitness < 1.0
-        # the swarm's, and the limb-swap check's: legs and arms, each 100 x (10 + 1), and
-        # the estimate refined as much where a swap looked better
-        assert est.evaluations in (80 * 7 + 2 * 100 * 11, 80 * 7 + 3 * 100 * 11)
+        # the swarm's alone: the limb-swap check's swapped poses are particles of the swarm
+        assert est.evaluations == 80 * 7
+        assert tracker.optimiser.mirror_particles == 8 and len(tracker.optimiser.mirrors) == 2
         assert est.observation_ms > 0 and est.optimisation_ms > 0
         ok = np.all(np.isfinite(truth[i]), axis=1)
         errors.append(np.linalg.norm(est.joints[ok] - truth[i][ok], axis=1).mean())

@@ -15,11 +15,17 @@ costs only 0.01-0.03 more than the true pose's, less than the true pose's own fi
 over a gait cycle (0.15-0.18 on the lab walks): the monitor's jump test never fires, the
 lost frames enter its history and raise the median it tests against, and the per-frame
 swarm N(g, Sigma_0) cannot get back, since that takes two limbs moving far at once. So
-every frame the estimate with each pair in ``swaps`` swapped (``swapped``) is refined by a
-small swarm (``swap_particles`` x ``swap_iterations``); when it fits better than the
-estimate, the estimate is refined by the same swarm too, and the swapped pose replaces it
-only if it still fits better: the two basins are compared at their own optima and at equal
-effort, where f tells them apart, rather than by a threshold.
+every frame ``swap_share`` of the swarm's particles are re-diversified around the centre
+with each pair in ``swaps`` swapped (``swap_permutation``; ``SwarmOptimiser.set_mirrors``)
+rather than around the centre: the swarm compares the two basins in its own launches, at
+no extra evaluations, and follows the swapped one when its particles find it fits better.
+A frame whose estimate lies nearer the swapped centre than the centre, in the pair's dofs,
+is reported ``"swapped"`` (``swapped_pair``).
+
+Sub-swarms on worker daemons run the swarm elsewhere: there each swapped estimate is refined
+by a small swarm here (``swap_particles`` x ``swap_iterations``); when it fits better than
+the estimate, the estimate is refined by the same swarm too, and the swapped pose replaces
+it only if it still fits better (the two basins compared at equal effort).
 """
 from __future__ import annotations
 
@@ -57,12 +63,35 @@ def swapped(pose: np.ndarray, pair: str) -> np.ndarray:
     return LAYOUT.clip(np.asarray(pose, dtype=np.float64)[swap_permutation(pair)])
 
 
+#: radians: a pair whose two sides differ by less (norm over its dofs) counts as unswapped
+MIN_SWAP_RAD = 0.2
+
+
+def swapped_pair(center: np.ndarray, best: np.ndarray, pairs: tuple[str, ...]) -> str:
+    """The first pair of ``pairs`` in whose dofs ``best`` ``(D,)`` lies nearer the swapped
+    ``center`` ``(D,)`` than ``center`` itself (projected on the line between the two, past
+    half-way), or "" (also where the pair's two sides differ by less than ``MIN_SWAP_RAD``)."""
+    center, best = np.asarray(center, np.float64), np.asarray(best, np.float64)
+    for pair in pairs:
+        perm = swap_permutation(pair)
+        dofs = perm != np.arange(len(perm))
+        d = center[perm][dofs] - center[dofs]
+        span = float(d @ d)
+        if span < MIN_SWAP_RAD ** 2:
+            continue
+        if float((best[dofs] - center[dofs]) @ d) / span > 0.5:
+            return pair
+    return ""
+
+
 @dataclass(frozen=True)
 class RecoveryConfig:
     """The ``[recovery]`` table: enabled, window (frames of history), warmup (frames
     before any check), jump, mads, min_coverage, patience, cooldown (frames after a search
     before the next); swaps (limb pairs of ``LIMB_PAIRS`` checked swapped every frame, empty:
-    none), swap_particles x swap_iterations (the swarm that refines each swapped pose)."""
+    none); swap_share (share of the swarm's particles re-diversified around the centre with
+    each pair swapped); swap_particles x swap_iterations (with sub-swarms on workers: the
+    swarm here that refines each swapped estimate)."""
 
     enabled: bool = True
     window: int = 30
@@ -73,6 +102,7 @@ class RecoveryConfig:
     patience: int = 2
     cooldown: int = 10
     swaps: tuple[str, ...] = ("legs", "arms")
+    swap_share: float = 0.1
     swap_particles: int = 100
     swap_iterations: int = 10
 
@@ -82,6 +112,9 @@ class RecoveryConfig:
             raise ValueError(f"recovery: unknown swaps {unknown}; choose from {', '.join(LIMB_PAIRS)}")
         if self.swap_particles < 2 or self.swap_iterations < 0:
             raise ValueError("recovery: need swap_particles >= 2 and swap_iterations >= 0")
+        if not 0 <= self.swap_share * len(self.swaps) <= 0.5:
+            raise ValueError(f"recovery: swap_share {self.swap_share} x {len(self.swaps)} swaps must lie in "
+                             "[0, 0.5] (at least half of the swarm stays around the centre)")
         if self.window < 3 or self.warmup < 1 or self.patience < 1 or self.cooldown < 0:
             raise ValueError("recovery: need window >= 3, warmup >= 1, patience >= 1, cooldown >= 0")
         if not (self.jump >= 0 and self.mads >= 0 and 0 <= self.min_coverage < 1):

@@ -5,8 +5,9 @@
     estimate = tracker.step(images)            # one synchronised frame, one image per camera
 
 Each frame: the images become an ``Observation`` (silhouettes, edge distances), a
-swarm is re-diversified around the last estimate with N(g_{t-1}, Sigma_0) and
-optimised on the OpenCL fitness; the best particle is the estimate.
+swarm is re-diversified around the last estimate with N(g_{t-1}, Sigma_0) (a share of it
+around the estimate with a pair of limbs swapped left for right, ``swarmcap.track.recovery``)
+and optimised on the OpenCL fitness; the best particle is the estimate.
 
 With ``remote=swarmcap.net.on_workers([...])`` (endpoints of ``swarmcap worker``
 daemons) the sub-swarms run on those workers instead (any ``SubSwarmSet``, see
@@ -153,9 +154,22 @@ class Tracker:
         else:
             self.optimiser = make_optimiser(cfg, dim=LAYOUT.size, lower=LAYOUT.lower, upper=LAYOUT.upper,
                                             periodic=periodic)
+        self.optimiser.set_mirrors(*self._mirrors())
         from .subswarm_set import LocalSubSwarms
 
         self.swarms = LocalSubSwarms(self.optimiser, self.fitness, self.sigma, self.config.seed)
+
+    def _mirrors(self) -> tuple[np.ndarray | None, int]:
+        """``(perms (M, D), particles per perm)`` of the swarm's swapped re-diversification:
+        one permutation per ``[recovery] swaps`` pair, ``swap_share`` of the particles each;
+        none when recovery is off or the landmarks tell left from right themselves."""
+        from .recovery import swap_permutation
+
+        rec = self.config.recovery
+        per = int(round(rec.swap_share * self.config.particles))
+        if not (rec.enabled and rec.swaps and per > 0) or self.config.evidence.keypoints:
+            return None, 0
+        return np.stack([swap_permutation(pair) for pair in rec.swaps]), per
 
     def configure(self, config: TrackerConfig) -> None:
         """Switch to other optimiser settings, keeping the compiled kernels and buffers."""
@@ -214,7 +228,8 @@ class Tracker:
         return make_optimiser(swarm, dim=LAYOUT.size, lower=LAYOUT.lower, upper=LAYOUT.upper, periodic=periodic)
 
     def swap_optimiser(self):
-        """A fresh single-swarm optimiser of the swap check's size (``[recovery]`` swap_particles, swap_iterations)."""
+        """A fresh single-swarm optimiser of the remote swap check's size (``[recovery]``
+        swap_particles, swap_iterations)."""
         from ..swarm import make_optimiser
 
         rec = self.config.recovery
@@ -223,8 +238,9 @@ class Tracker:
         return make_optimiser(swarm, dim=LAYOUT.size, lower=LAYOUT.lower, upper=LAYOUT.upper, periodic=periodic)
 
     def check_swaps(self, obs, best: np.ndarray, best_fitness: float):
-        """The estimate against itself with each ``[recovery] swaps`` pair of limbs swapped
-        left for right (``swarmcap.track.recovery``): each swapped pose is refined by the
+        """With sub-swarms on workers, the estimate against itself with each ``[recovery] swaps``
+        pair of limbs swapped left for right (``swarmcap.track.recovery``; in-process swarms
+        compare the swapped basins in their own launches): each swapped pose is refined by the
         swap optimiser, and when it fits better than the estimate, the estimate is refined
         by the same optimiser too, so that the two are compared at equal effort; the
         swapped one replaces the estimate only when it still fits better.
@@ -334,10 +350,11 @@ class Tracker:
             return cached[2]
         return self.fitness.evaluate(obs, best[None], terms=True)[1]
 
-    def _recover(self, obs, best: np.ndarray, best_fitness: float, evaluations: int):
+    def _recover(self, obs, best: np.ndarray, best_fitness: float, evaluations: int, center: np.ndarray):
         """After a degraded fit, a search for the person (``swarmcap.track.recovery``):
         ``(best, fitness, evaluations, recovery)`` with recovery "", "kept", "adopted" or
-        "swapped" (the limb-swap check of every frame first)."""
+        "swapped" (the swarm's swapped basin won, or, with remote sub-swarms, the limb-swap
+        check found it first)."""
         recovery = ""
         if not self.monitor.config.enabled:
             return best, best_fitness, evaluations, recovery
@@ -348,11 +365,19 @@ class Tracker:
             if found is not None:
                 self.monitor.reset()
                 return found[0], found[1], evaluations + 1, "adopted"
-        elif self.monitor.config.swaps:
+        elif self.monitor.config.swaps and self.remote is not None:
             # the landmarks tell left from right themselves: the swap check is for silhouettes alone
             best, best_fitness, spent, which = self.check_swaps(obs, best, best_fitness)
             evaluations += spent
             recovery = "swapped" if which else ""
+        elif self.optimiser.mirror_particles:
+            from .recovery import swapped_pair
+
+            which = swapped_pair(center, best, self.monitor.config.swaps)
+            if which:
+                recovery = "swapped"
+                log.info("frame %d: the swarm followed the %s swapped left for right (f = %.4f)", self.frame,
+                         which, best_fitness)
         if terms is None:
             _, terms = self.fitness.evaluate(obs, best[None], terms=True)
         self._best_terms = (obs, best.copy(), terms)
@@ -397,14 +422,16 @@ class Tracker:
         if self._last is None:
             raise RuntimeError("call start() before step()")
         t1 = time.perf_counter()
-        out = self.swarms.step(self.frame, self.center(), observation=observation, images=images, masks=masks)
+        center = self.center()
+        out = self.swarms.step(self.frame, center, observation=observation, images=images, masks=masks)
         best = np.asarray(out.pose, dtype=np.float64)
         if self.remote is not None:
             best = LAYOUT.clip(best)
         best_fitness, evaluations, recovery = float(out.fitness), int(out.evaluations), ""
         terms = None
         if observation is not None:
-            best, best_fitness, evaluations, recovery = self._recover(observation, best, best_fitness, evaluations)
+            best, best_fitness, evaluations, recovery = self._recover(observation, best, best_fitness, evaluations,
+                                                                          center)
             terms = self._terms(observation, best)
         self._previous, self._last = self._last, best
         if recovery in ("adopted", "swapped"):
