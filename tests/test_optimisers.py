@@ -3,7 +3,7 @@ on functions with known optima, plus the interface contract (batches, budget, bo
 import numpy as np
 import pytest
 
-from swarmcap.swarm import APF, APSO, PSO, RAPSO, SubSwarms, SwarmConfig, make_optimiser
+from swarmcap.swarm import APF, APSO, PSO, RAPSO, MirroredSwarms, SubSwarms, SwarmConfig, make_optimiser
 
 ALGORITHMS = ["pso", "apso", "rapso", "apf"]
 VARIANTS = ALGORITHMS + ["rapso-x3"]
@@ -261,32 +261,35 @@ def test_rapso_beats_pso_on_noisy_multimodal_tracking():
     assert np.mean(rapso < pso) >= 0.7
 
 
-# -- mirrored re-diversification (the tracker's limb swaps) ----------------------------
+# -- mirrored basins (the tracker's limb swaps) ----------------------------------------
 SWAP = np.array([1, 0, 3, 2, 4, 5])          # swap dims 0 <-> 1 and 2 <-> 3 ("left" and "right")
 
 
-@pytest.mark.parametrize("variant", VARIANTS)
-def test_mirrored_rows_are_drawn_around_the_permuted_centre(variant):
-    """The last M x m rows of the first batch are the same normal draws as without mirrors,
-    moved from the centre to the permuted centre; the other rows are untouched."""
+def mirrored(variant: str, main: int, per: int, perms, iterations: int = 10, half: float = 2.0) -> MirroredSwarms:
+    D = 6
+    perms = np.atleast_2d(perms)
+    return MirroredSwarms(make_optimiser(config(variant, particles=main, iterations=iterations), D, *box(D, half)),
+                          [make_optimiser(config(variant, particles=per, iterations=iterations), D, *box(D, half))
+                           for _ in perms], perms)
+
+
+@pytest.mark.parametrize("variant", ALGORITHMS)
+def test_mirrored_swarms_share_one_call_per_iteration(variant):
+    """One fitness call of all particles per iteration; the main swarm's rows are drawn as
+    it would draw them alone, the mirrors' around their permuted centres."""
     D, center, sigma = 6, np.array([1.0, -1.0, 0.5, -0.5, 0.0, 0.2]), np.full(6, 0.05)
     perms = np.stack([SWAP, np.array([0, 1, 3, 2, 4, 5])])
-    plain = make_optimiser(config(variant, particles=60, iterations=1), D, *box(D, 3))
-    mirrored = make_optimiser(config(variant, particles=60, iterations=1), D, *box(D, 3))
-    mirrored.set_mirrors(perms, 6)
+    opt = mirrored(variant, 40, 10, perms, iterations=3, half=3.0)
+    alone = make_optimiser(config(variant, particles=40, iterations=3), D, *box(D, 3.0))
     a, b = Recorder(sphere(np.zeros(D))), Recorder(sphere(np.zeros(D)))
-    plain.step(a, center, sigma, np.random.default_rng(4))
-    mirrored.step(b, center, sigma, np.random.default_rng(4))
-    x, y = a.batches[0], b.batches[0]
-    moved = ~np.isclose(x, y).all(axis=1)
-    assert 12 <= moved.sum() <= (12 if variant != "rapso-x3" else 18)
-    # every moved row is its unmirrored draw shifted by (center[perm] - center) of one perm
-    shifts = [center[p] - center for p in perms]
-    for i in np.flatnonzero(moved):
-        assert any(np.allclose(y[i] - x[i], s) for s in shifts), i
-    if variant != "rapso-x3":            # one swarm: 6 rows per perm at the end, the first perm last
-        np.testing.assert_allclose(y[-6:] - x[-6:], np.broadcast_to(shifts[0], (6, D)))
-        np.testing.assert_allclose(y[-12:-6] - x[-12:-6], np.broadcast_to(shifts[1], (6, D)))
+    res = opt.step(b, center, sigma, np.random.default_rng(4))
+    alone.step(a, center, sigma, np.random.default_rng(4))
+    assert res.evaluations == 60 * 4 and [len(x) for x in b.batches] == [60] * 4
+    np.testing.assert_allclose(b.batches[0][:40], a.batches[0])
+    for j, perm in enumerate(perms):
+        rows = b.batches[0][40 + 10 * j: 50 + 10 * j]
+        assert np.abs(rows.mean(axis=0) - center[perm]).max() < 0.06, (j, rows.mean(axis=0))
+    assert res.best_fitness == min(res.swarm_best_fitness) and 0 <= opt.last_basin <= 2
 
 
 def two_basins(better: np.ndarray, worse: np.ndarray, gap: float = 0.1):
@@ -299,28 +302,24 @@ def two_basins(better: np.ndarray, worse: np.ndarray, gap: float = 0.1):
     return f
 
 
-@pytest.mark.parametrize("variant", ["pso", "rapso", "rapso-x3"])
-def test_mirrors_let_the_swarm_find_the_swapped_basin(variant):
-    """Centre in the worse well, the better well at the centre with its sides swapped: with
-    mirrors the swarm ends in the better well in its own evaluations, without it stays put."""
-    D = 6
+@pytest.mark.parametrize("variant", ALGORITHMS)
+def test_a_mirror_swarm_finds_the_swapped_basin(variant):
+    """Centre in the worse well, the better well near the centre with its sides swapped: the
+    mirror swarm wins there (``last_basin`` 1); without that basin, the main swarm stays in
+    its well and wins (``last_basin`` 0)."""
     worse = np.array([0.6, -0.6, 0.3, -0.3, 0.0, 0.1])
-    better = worse[SWAP] + 0.01
-    f = two_basins(better, worse)
-    for mirrors, near in ((None, worse), (SWAP[None], better)):
-        opt = make_optimiser(config(variant, particles=60, iterations=10), D, *box(D, 2))
-        opt.set_mirrors(mirrors, 6)
-        rec = Recorder(f)
-        res = opt.step(rec, worse, np.full(D, 0.05), np.random.default_rng(1))
-        assert np.linalg.norm(res.best - near) < 0.1, (mirrors, res.best)
-        assert res.evaluations == 60 * 11 and all(len(b) == 60 for b in rec.batches)
+    for better, basin in ((worse[SWAP] + 0.03, 1), (worse[SWAP] + 1.0, 0)):
+        opt = mirrored(variant, 50, 10, SWAP)
+        res = opt.step(two_basins(better, worse), worse, np.full(6, 0.05), np.random.default_rng(1))
+        assert opt.last_basin == basin, (better, res.best, res.swarm_best_fitness)
+        assert np.linalg.norm(res.best - (better if basin else worse)) < 0.1, res.best
 
 
-def test_mirrors_are_checked():
-    opt = make_optimiser(SwarmConfig(particles=20, iterations=1), 6, *box(6, 1))
-    with pytest.raises(ValueError, match="permutations of shape"):
-        opt.set_mirrors(np.array([[0, 1, 2]]), 2)
-    with pytest.raises(ValueError, match="fewer than half"):
-        opt.set_mirrors(np.stack([SWAP, SWAP]), 6)
-    opt.set_mirrors(SWAP[None], 0)
-    assert opt.mirror_particles == 0 and len(opt.mirrors) == 0
+def test_mirrored_swarms_are_checked():
+    with pytest.raises(ValueError, match="one permutation per mirror"):
+        MirroredSwarms(make_optimiser(SwarmConfig(particles=20), 6, *box(6, 1)), [], SWAP[None])
+    with pytest.raises(ValueError, match="permutations of the 6 dofs"):
+        mirrored("pso", 20, 4, np.array([0, 1, 2]))
+    with pytest.raises(ValueError, match="as many iterations"):
+        MirroredSwarms(make_optimiser(SwarmConfig(particles=20, iterations=3), 6, *box(6, 1)),
+                       [make_optimiser(SwarmConfig(particles=4, iterations=2), 6, *box(6, 1))], SWAP[None])

@@ -1,39 +1,17 @@
-"""The limb-swap check inside the swarm: which pairs it mirrors, how many particles, when it
-is off, and which frames it reports as swapped (legs swapped mid-walk and put back:
+"""The limb-swap check inside the swarm's launches: which pairs it mirrors, how many
+particles, when it is off (legs swapped mid-walk and put back:
 test_bootstrap.py::test_legs_swapped_left_for_right_are_swapped_back)."""
 import numpy as np
 import pytest
 
 from swarmcap import TrackerConfig
-from swarmcap.track.recovery import MIN_SWAP_RAD, RecoveryConfig, swap_permutation, swapped, swapped_pair
+from swarmcap.swarm import MirroredSwarms
+from swarmcap.track.recovery import RecoveryConfig, swap_permutation
 from swarmcap.track.whole_take import make_tracker
 from swarmcap.vision.evidence import EvidenceConfig
 from swarmcap.world.pose import LAYOUT
 
 FAST = dict(particles=80, iterations=2, scale=1.0)
-
-
-def legs_apart() -> np.ndarray:
-    pose = LAYOUT.clip(np.zeros(LAYOUT.size))
-    pose[LAYOUT.names.index("hip_l_flex")] = 0.4
-    pose[LAYOUT.names.index("hip_r_flex")] = -0.3
-    pose[LAYOUT.names.index("knee_r")] = 0.5
-    return LAYOUT.clip(pose)
-
-
-def test_swapped_pair_tells_which_side_the_estimate_took():
-    center = legs_apart()
-    assert swapped_pair(center, center, ("legs", "arms")) == ""
-    assert swapped_pair(center, swapped(center, "legs"), ("legs", "arms")) == "legs"
-    assert swapped_pair(center, swapped(center, "legs"), ("arms",)) == ""
-    # most of the way from the centre to its swap: swapped; a quarter of the way: not
-    between = lambda t: center + t * (swapped(center, "legs") - center)
-    assert swapped_pair(center, between(0.75), ("legs",)) == "legs"
-    assert swapped_pair(center, between(0.25), ("legs",)) == ""
-    # legs together: their swap is the same pose, nothing to report
-    together = LAYOUT.clip(np.zeros(LAYOUT.size))
-    assert np.linalg.norm(swapped(together, "legs") - together) < MIN_SWAP_RAD
-    assert swapped_pair(together, swapped(together, "legs"), ("legs",)) == ""
 
 
 def test_swap_share_is_checked():
@@ -54,16 +32,20 @@ def test_swap_share_is_checked():
 def test_the_swarm_mirrors_the_configured_pairs(take, recovery, per, pairs):
     tracker = make_tracker(take, TrackerConfig(**FAST).with_(recovery=recovery))
     opt = tracker.optimiser
-    assert opt.mirror_particles == per
-    assert [list(p) for p in opt.mirrors] == [list(swap_permutation(p)) for p in pairs]
-    # sub-swarms share the mirrored particles out
+    if not per:
+        assert not isinstance(opt, MirroredSwarms) and opt.n == 80
+        return
+    assert isinstance(opt, MirroredSwarms) and opt.n == 80 and opt.main.n == 80 - per * len(pairs)
+    assert [m.n for m in opt.mirrors] == [per] * len(pairs)
+    assert [list(p) for p in opt.perms] == [list(swap_permutation(p)) for p in pairs]
+    # sub-swarms are one optimiser of their own: the swap check refines the swaps after them
     tracker.configure(tracker.config.with_(swarms=2))
-    assert [s.mirror_particles for s in tracker.optimiser.swarms] == [per // 2] * 2
+    assert not isinstance(tracker.optimiser, MirroredSwarms) and tracker._mirrored is False
 
 
 def test_the_landmarks_need_no_mirrors(take):
     config = TrackerConfig(**FAST).with_(evidence=EvidenceConfig(kind="keypoints"))
     assert config.evidence.keypoints
     tracker = make_tracker(take, config)
-    assert tracker.optimiser.mirror_particles == 0
+    assert not isinstance(tracker.optimiser, MirroredSwarms)
 

@@ -56,7 +56,7 @@ def test_step_returns_an_estimate_near_the_truth(take):
         assert 0.0 <= est.fitness < 1.0
         # the swarm's alone: the limb-swap check's swapped poses are particles of the swarm
         assert est.evaluations == 80 * 7
-        assert tracker.optimiser.mirror_particles == 8 and len(tracker.optimiser.mirrors) == 2
+        assert tracker.optimiser.main.n == 64 and [m.n for m in tracker.optimiser.mirrors] == [8, 8]
         assert est.observation_ms > 0 and est.optimisation_ms > 0
         ok = np.all(np.isfinite(truth[i]), axis=1)
         errors.append(np.linalg.norm(est.joints[ok] - truth[i][ok], axis=1).mean())

@@ -15,6 +15,8 @@ What each one is:
   measured finding about this annealing of omega, not a claim about [11].
 - RAPSO: lines 1-19 of the pseudo-code (:mod:`.rapso`).
 - APF: Deutscher and Reid's annealed particle filter, as a baseline at equal evaluations.
+- MirroredSwarms: one of them around the centre and small ones around permuted centres,
+  sharing its launches (:mod:`.basins`).
 
 ``make_optimiser(cfg, dim, lower, upper, periodic)`` returns an object with
 ``step(fitness, center, sigma, rng) -> StepResult``; ``fitness`` maps ``(N, D)`` float64
@@ -52,6 +54,8 @@ failed evaluations   NaN fitness counts as +inf                                 
 sub-swarms           even split of N, one fitness call per iteration, publish      swarms = 1,
                      every m iterations + last, adopt best received if better      exchange_every = 1
 randomness           only the Generator passed to ``step``                         seed (for the caller)
+mirrored basins      :class:`MirroredSwarms`: small swarms around permuted centres    (the tracker's
+                     (limbs swapped), in the main swarm's launches, no exchange    [recovery])
 ===================  ===========================================================  ==============
 
 vmax_scale = 0.5 and beta = 20 were chosen on a drifting 12-D multimodal fitness in [0, 1]
@@ -70,6 +74,7 @@ import numpy as np
 
 from .apf import APF
 from .apso import APSO
+from .basins import MirroredSwarms
 from .config import SwarmConfig
 from .exchange import Exchange, LocalExchange, NullExchange
 from .pso import PSO, StepResult, SwarmOptimiser
@@ -99,6 +104,6 @@ def make_optimiser(
 
 
 __all__ = [
-    "APF", "APSO", "PSO", "RAPSO", "Exchange", "LocalExchange", "NullExchange", "StepResult",
+    "APF", "APSO", "PSO", "RAPSO", "Exchange", "LocalExchange", "MirroredSwarms", "NullExchange", "StepResult",
     "SubSwarms", "SwarmConfig", "SwarmOptimiser", "make_optimiser",
 ]

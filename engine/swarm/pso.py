@@ -8,11 +8,6 @@ then for each step j = 1..J of the frame loop (J = ``cfg.iterations_run``: K, or
 ``loop = "0..K"``): ``propose(j, rng) -> x``, ``update(j, f)``; ``best()`` gives ``(g, y)``
 and ``adopt(pose, fitness)`` takes a best found elsewhere. :meth:`SwarmOptimiser.step` runs
 that loop for one frame against a batched fitness ``(N, D) -> (N,)`` (minimised).
-
-``set_mirrors(perms, particles)`` makes ``begin`` re-diversify ``particles`` of the N
-particles around each permuted centre ``center[perm]`` instead of ``center`` (the tracker's
-left-right limb swaps): other basins that the swarm then compares in its own launches, at
-no extra evaluations.
 """
 from __future__ import annotations
 
@@ -101,34 +96,13 @@ class SwarmOptimiser:
         # scratch, reused every iteration (no per-iteration allocations of (N, D) arrays)
         self._bool_scratch = (np.empty(shape, bool), np.empty(shape, bool))
         self._better = np.empty(self.n, bool)
-        self.mirrors = np.zeros((0, self.dim), dtype=np.intp)
-        self.mirror_particles = 0
-
-    def set_mirrors(self, perms: np.ndarray | None, particles: int) -> None:
-        """Re-diversify ``particles`` particles around ``center[perm]`` for each row of
-        ``perms`` ``(M, D)`` (index permutations of the dofs) from now on; None or ``particles``
-        0: none. The last ``M * particles`` rows are the mirrored ones; they keep their share
-        of the same normal draws, so the rows around ``center`` are drawn as without mirrors."""
-        perms = np.zeros((0, self.dim), dtype=np.intp) if perms is None or particles <= 0 \
-            else np.atleast_2d(np.asarray(perms, dtype=np.intp))
-        if perms.shape[1:] != (self.dim,) or (perms.size and (perms.min() < 0 or perms.max() >= self.dim)):
-            raise ValueError(f"mirrors must be index permutations of shape (M, {self.dim}), got {perms.shape}")
-        if len(perms) * int(particles) > self.n // 2:
-            raise ValueError(f"{len(perms)} mirrors x {particles} particles leave fewer than half of the "
-                             f"{self.n} particles around the centre")
-        self.mirrors = perms
-        self.mirror_particles = int(particles) if len(perms) else 0
 
     # -- protocol -----------------------------------------------------------------
     def begin(self, center: np.ndarray, sigma: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Re-diversify (lines 1-3): x ~ N(center, diag(sigma^2)), clipped (the mirrored rows
-        around their permuted centres, see ``set_mirrors``). Returns x ``(N, D)``."""
+        """Re-diversify (lines 1-3): x ~ N(center, diag(sigma^2)), clipped. Returns x ``(N, D)``."""
         center = np.broadcast_to(np.asarray(center, dtype=np.float64), (self.dim,))
         self.sigma[:] = np.broadcast_to(np.abs(np.asarray(sigma, dtype=np.float64)), (self.dim,))
         ops.rediversify(center, self.sigma, rng, self.x)
-        m = self.mirror_particles
-        for j, perm in enumerate(self.mirrors):
-            self.x[self.n - (j + 1) * m: self.n - j * m] += center[perm] - center
         ops.apply_limits(self.x, None, self.lower, self.upper, self.periodic, scratch=self._bool_scratch)
         self.y = np.inf
         return self.x

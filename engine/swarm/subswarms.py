@@ -74,13 +74,6 @@ class SubSwarms:
         self.frame = 0
         self.adoptions = np.zeros(self.count, dtype=np.int64)
 
-    def set_mirrors(self, perms: np.ndarray | None, particles: int) -> None:
-        """``SwarmOptimiser.set_mirrors`` with ``particles`` of the N shared out: each swarm
-        mirrors its share (at least one particle per mirror when ``particles`` > 0)."""
-        for size, swarm in zip(self.sizes, self.swarms):
-            share = 0 if particles <= 0 else max(1, int(round(particles * size / self.n)))
-            swarm.set_mirrors(perms, share)
-
     def _evaluate_all(self, fitness: Fitness, parts: list[np.ndarray]) -> list[np.ndarray]:
         for (a, b), part in zip(zip(self.bounds[:-1], self.bounds[1:]), parts):
             self.x[a:b] = part

@@ -15,17 +15,18 @@ costs only 0.01-0.03 more than the true pose's, less than the true pose's own fi
 over a gait cycle (0.15-0.18 on the lab walks): the monitor's jump test never fires, the
 lost frames enter its history and raise the median it tests against, and the per-frame
 swarm N(g, Sigma_0) cannot get back, since that takes two limbs moving far at once. So
-every frame ``swap_share`` of the swarm's particles are re-diversified around the centre
-with each pair in ``swaps`` swapped (``swap_permutation``; ``SwarmOptimiser.set_mirrors``)
-rather than around the centre: the swarm compares the two basins in its own launches, at
-no extra evaluations, and follows the swapped one when its particles find it fits better.
-A frame whose estimate lies nearer the swapped centre than the centre, in the pair's dofs,
-is reported ``"swapped"`` (``swapped_pair``).
+every frame, for each pair in ``swaps``, ``swap_share`` of the swarm's particles form a
+small swarm of their own re-diversified around the centre with that pair swapped
+(``swap_permutation``), run in the main swarm's launches without sharing its bests
+(``swarmcap.swarm.MirroredSwarms``): each basin is refined by its own particles, at no
+extra launches or evaluations, and the estimate is the best over the swarms; a frame where
+a swapped swarm won is reported ``"swapped"``.
 
-Sub-swarms on worker daemons run the swarm elsewhere: there each swapped estimate is refined
-by a small swarm here (``swap_particles`` x ``swap_iterations``); when it fits better than
-the estimate, the estimate is refined by the same swarm too, and the swapped pose replaces
-it only if it still fits better (the two basins compared at equal effort).
+Where the swarm is not one swarm in this process (sub-swarms, or sub-swarms on worker
+daemons), each swapped estimate is refined instead by a small swarm of its own
+(``swap_particles`` x ``swap_iterations``); when it fits better than the estimate, the
+estimate is refined by the same swarm too, and the swapped pose replaces it only if it
+still fits better (the two basins compared at equal effort).
 """
 from __future__ import annotations
 
@@ -63,35 +64,14 @@ def swapped(pose: np.ndarray, pair: str) -> np.ndarray:
     return LAYOUT.clip(np.asarray(pose, dtype=np.float64)[swap_permutation(pair)])
 
 
-#: radians: a pair whose two sides differ by less (norm over its dofs) counts as unswapped
-MIN_SWAP_RAD = 0.2
-
-
-def swapped_pair(center: np.ndarray, best: np.ndarray, pairs: tuple[str, ...]) -> str:
-    """The first pair of ``pairs`` in whose dofs ``best`` ``(D,)`` lies nearer the swapped
-    ``center`` ``(D,)`` than ``center`` itself (projected on the line between the two, past
-    half-way), or "" (also where the pair's two sides differ by less than ``MIN_SWAP_RAD``)."""
-    center, best = np.asarray(center, np.float64), np.asarray(best, np.float64)
-    for pair in pairs:
-        perm = swap_permutation(pair)
-        dofs = perm != np.arange(len(perm))
-        d = center[perm][dofs] - center[dofs]
-        span = float(d @ d)
-        if span < MIN_SWAP_RAD ** 2:
-            continue
-        if float((best[dofs] - center[dofs]) @ d) / span > 0.5:
-            return pair
-    return ""
-
-
 @dataclass(frozen=True)
 class RecoveryConfig:
     """The ``[recovery]`` table: enabled, window (frames of history), warmup (frames
     before any check), jump, mads, min_coverage, patience, cooldown (frames after a search
     before the next); swaps (limb pairs of ``LIMB_PAIRS`` checked swapped every frame, empty:
-    none); swap_share (share of the swarm's particles re-diversified around the centre with
-    each pair swapped); swap_particles x swap_iterations (with sub-swarms on workers: the
-    swarm here that refines each swapped estimate)."""
+    none); swap_share (share of the swarm's particles in the small swarm around the centre
+    with each pair swapped); swap_particles x swap_iterations (with sub-swarms: the swarm
+    that refines each swapped estimate after the frame's search)."""
 
     enabled: bool = True
     window: int = 30

@@ -105,6 +105,7 @@ class Tracker:
         self._exchange, self._swarm_ids = exchange, swarm_ids
         self.sigma = self.config.sigma_array
         self.remote = None
+        self._mirrored = False          # the limb-swap check runs in the optimiser's launches
         if remote is not None:
             cfg = self.config if fitness is None else self.config.with_(fitness=fitness)
             self.remote = remote(cameras, body, cfg, backgrounds, preprocess or self.config.preprocess,
@@ -143,31 +144,39 @@ class Tracker:
         return self.preprocessor.observe(images, masks, person=person)
 
     def _build_optimiser(self) -> None:
-        from ..swarm import SubSwarms, make_optimiser
+        from ..swarm import MirroredSwarms, SubSwarms, make_optimiser
 
         periodic = LAYOUT.periodic
         cfg = self.config.swarm_config()
+        perms, per = self._mirrors()
+        self._mirrored = False
         if self._exchange is not None:
             # sub-swarms of this process that share bests with other processes or nodes
             self.optimiser = SubSwarms(cfg, cfg.swarms, self._exchange, dim=LAYOUT.size, lower=LAYOUT.lower,
                                        upper=LAYOUT.upper, periodic=periodic, swarm_ids=self._swarm_ids)
+        elif cfg.swarms == 1 and per:
+            # the limb-swap check: a small swarm per swapped pair, in the main swarm's launches
+            bounds = dict(dim=LAYOUT.size, lower=LAYOUT.lower, upper=LAYOUT.upper, periodic=periodic)
+            main = make_optimiser(cfg.with_(particles=cfg.particles - len(perms) * per), **bounds)
+            mirrors = [make_optimiser(cfg.with_(particles=per), **bounds) for _ in perms]
+            self.optimiser = MirroredSwarms(main, mirrors, perms)
+            self._mirrored = True
         else:
             self.optimiser = make_optimiser(cfg, dim=LAYOUT.size, lower=LAYOUT.lower, upper=LAYOUT.upper,
                                             periodic=periodic)
-        self.optimiser.set_mirrors(*self._mirrors())
         from .subswarm_set import LocalSubSwarms
 
         self.swarms = LocalSubSwarms(self.optimiser, self.fitness, self.sigma, self.config.seed)
 
     def _mirrors(self) -> tuple[np.ndarray | None, int]:
-        """``(perms (M, D), particles per perm)`` of the swarm's swapped re-diversification:
-        one permutation per ``[recovery] swaps`` pair, ``swap_share`` of the particles each;
-        none when recovery is off or the landmarks tell left from right themselves."""
+        """``(perms (M, D), particles per perm)`` of the swarm's limb-swap check: one
+        permutation per ``[recovery] swaps`` pair, ``swap_share`` of the particles each (at
+        least 2); none when recovery is off or the landmarks tell left from right themselves."""
         from .recovery import swap_permutation
 
         rec = self.config.recovery
         per = int(round(rec.swap_share * self.config.particles))
-        if not (rec.enabled and rec.swaps and per > 0) or self.config.evidence.keypoints:
+        if not (rec.enabled and rec.swaps and per >= 2) or self.config.evidence.keypoints:
             return None, 0
         return np.stack([swap_permutation(pair) for pair in rec.swaps]), per
 
@@ -350,7 +359,7 @@ class Tracker:
             return cached[2]
         return self.fitness.evaluate(obs, best[None], terms=True)[1]
 
-    def _recover(self, obs, best: np.ndarray, best_fitness: float, evaluations: int, center: np.ndarray):
+    def _recover(self, obs, best: np.ndarray, best_fitness: float, evaluations: int):
         """After a degraded fit, a search for the person (``swarmcap.track.recovery``):
         ``(best, fitness, evaluations, recovery)`` with recovery "", "kept", "adopted" or
         "swapped" (the swarm's swapped basin won, or, with remote sub-swarms, the limb-swap
@@ -365,19 +374,15 @@ class Tracker:
             if found is not None:
                 self.monitor.reset()
                 return found[0], found[1], evaluations + 1, "adopted"
-        elif self.monitor.config.swaps and self.remote is not None:
+        elif self.monitor.config.swaps and not self._mirrored:
             # the landmarks tell left from right themselves: the swap check is for silhouettes alone
             best, best_fitness, spent, which = self.check_swaps(obs, best, best_fitness)
             evaluations += spent
             recovery = "swapped" if which else ""
-        elif self.optimiser.mirror_particles:
-            from .recovery import swapped_pair
-
-            which = swapped_pair(center, best, self.monitor.config.swaps)
-            if which:
-                recovery = "swapped"
-                log.info("frame %d: the swarm followed the %s swapped left for right (f = %.4f)", self.frame,
-                         which, best_fitness)
+        elif self.monitor.config.swaps and self.optimiser.last_basin > 0:
+            recovery = "swapped"
+            log.info("frame %d: the swarm around the %s swapped left for right fit better (f = %.4f)", self.frame,
+                     self.monitor.config.swaps[self.optimiser.last_basin - 1], best_fitness)
         if terms is None:
             _, terms = self.fitness.evaluate(obs, best[None], terms=True)
         self._best_terms = (obs, best.copy(), terms)
@@ -422,16 +427,14 @@ class Tracker:
         if self._last is None:
             raise RuntimeError("call start() before step()")
         t1 = time.perf_counter()
-        center = self.center()
-        out = self.swarms.step(self.frame, center, observation=observation, images=images, masks=masks)
+        out = self.swarms.step(self.frame, self.center(), observation=observation, images=images, masks=masks)
         best = np.asarray(out.pose, dtype=np.float64)
         if self.remote is not None:
             best = LAYOUT.clip(best)
         best_fitness, evaluations, recovery = float(out.fitness), int(out.evaluations), ""
         terms = None
         if observation is not None:
-            best, best_fitness, evaluations, recovery = self._recover(observation, best, best_fitness, evaluations,
-                                                                          center)
+            best, best_fitness, evaluations, recovery = self._recover(observation, best, best_fitness, evaluations)
             terms = self._terms(observation, best)
         self._previous, self._last = self._last, best
         if recovery in ("adopted", "swapped"):
