@@ -16,7 +16,7 @@ FAST = dict(particles=80, iterations=2, scale=1.0)
 
 def test_swap_share_is_checked():
     with pytest.raises(ValueError, match="swap_share"):
-        RecoveryConfig(swap_share=0.3)             # two pairs: 60 % of the swarm
+        RecoveryConfig(swap_share=1.5)
     assert RecoveryConfig(swaps=("legs",), swap_share=0.5).swap_share == 0.5
     with pytest.raises(ValueError, match="swap_share"):
         RecoveryConfig(swap_share=-0.1)
@@ -35,7 +35,7 @@ def test_the_swarm_mirrors_the_configured_pairs(take, recovery, per, pairs):
     if not per:
         assert not isinstance(opt, MirroredSwarms) and opt.n == 80
         return
-    assert isinstance(opt, MirroredSwarms) and opt.n == 80 and opt.main.n == 80 - per * len(pairs)
+    assert isinstance(opt, MirroredSwarms) and opt.main.n == 80 and opt.n == 80 + per * len(pairs)
     assert [m.n for m in opt.mirrors] == [per] * len(pairs)
     assert [list(p) for p in opt.perms] == [list(swap_permutation(p)) for p in pairs]
     # sub-swarms are one optimiser of their own: the swap check refines the swaps after them

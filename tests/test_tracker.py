@@ -54,9 +54,9 @@ def test_step_returns_an_estimate_near_the_truth(take):
         est = tracker.step(take.images(i))
         assert est.frame == i and est.pose.shape == (27,) and est.joints.shape == (15, 3)
         assert 0.0 <= est.fitness < 1.0
-        # the swarm's alone: the limb-swap check's swapped poses are particles of the swarm
-        assert est.evaluations == 80 * 7
-        assert tracker.optimiser.main.n == 64 and [m.n for m in tracker.optimiser.mirrors] == [8, 8]
+        # the swarm's and the limb-swap check's small swarms' (legs, arms: 8 each), in the same launches
+        assert est.evaluations == (80 + 2 * 8) * 7
+        assert tracker.optimiser.main.n == 80 and [m.n for m in tracker.optimiser.mirrors] == [8, 8]
         assert est.observation_ms > 0 and est.optimisation_ms > 0
         ok = np.all(np.isfinite(truth[i]), axis=1)
         errors.append(np.linalg.norm(est.joints[ok] - truth[i][ok], axis=1).mean())

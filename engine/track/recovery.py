@@ -15,12 +15,12 @@ costs only 0.01-0.03 more than the true pose's, less than the true pose's own fi
 over a gait cycle (0.15-0.18 on the lab walks): the monitor's jump test never fires, the
 lost frames enter its history and raise the median it tests against, and the per-frame
 swarm N(g, Sigma_0) cannot get back, since that takes two limbs moving far at once. So
-every frame, for each pair in ``swaps``, ``swap_share`` of the swarm's particles form a
-small swarm of their own re-diversified around the centre with that pair swapped
-(``swap_permutation``), run in the main swarm's launches without sharing its bests
+every frame, for each pair in ``swaps``, a small swarm of ``swap_share`` times the main
+swarm's particles is re-diversified around the centre with that pair swapped
+(``swap_permutation``) and run in the main swarm's launches without sharing its bests
 (``swarmcap.swarm.MirroredSwarms``): each basin is refined by its own particles, at no
-extra launches or evaluations, and the estimate is the best over the swarms; a frame where
-a swapped swarm won is reported ``"swapped"``.
+extra launches, and the estimate is the best over the swarms; a frame where a swapped
+swarm won is reported ``"swapped"``.
 
 Where the swarm is not one swarm in this process (sub-swarms, or sub-swarms on worker
 daemons), each swapped estimate is refined instead by a small swarm of its own
@@ -69,8 +69,8 @@ class RecoveryConfig:
     """The ``[recovery]`` table: enabled, window (frames of history), warmup (frames
     before any check), jump, mads, min_coverage, patience, cooldown (frames after a search
     before the next); swaps (limb pairs of ``LIMB_PAIRS`` checked swapped every frame, empty:
-    none); swap_share (share of the swarm's particles in the small swarm around the centre
-    with each pair swapped); swap_particles x swap_iterations (with sub-swarms: the swarm
+    none); swap_share (particles of the small swarm around the centre with each pair
+    swapped, as a share of ``particles``); swap_particles x swap_iterations (with sub-swarms: the swarm
     that refines each swapped estimate after the frame's search)."""
 
     enabled: bool = True
@@ -92,9 +92,9 @@ class RecoveryConfig:
             raise ValueError(f"recovery: unknown swaps {unknown}; choose from {', '.join(LIMB_PAIRS)}")
         if self.swap_particles < 2 or self.swap_iterations < 0:
             raise ValueError("recovery: need swap_particles >= 2 and swap_iterations >= 0")
-        if not 0 <= self.swap_share * len(self.swaps) <= 0.5:
-            raise ValueError(f"recovery: swap_share {self.swap_share} x {len(self.swaps)} swaps must lie in "
-                             "[0, 0.5] (at least half of the swarm stays around the centre)")
+        if not 0 <= self.swap_share <= 1:
+            raise ValueError(f"recovery: swap_share {self.swap_share} must lie in [0, 1] (each swap's swarm "
+                             "as a share of the main swarm's particles)")
         if self.window < 3 or self.warmup < 1 or self.patience < 1 or self.cooldown < 0:
             raise ValueError("recovery: need window >= 3, warmup >= 1, patience >= 1, cooldown >= 0")
         if not (self.jump >= 0 and self.mads >= 0 and 0 <= self.min_coverage < 1):

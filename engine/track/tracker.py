@@ -5,9 +5,10 @@
     estimate = tracker.step(images)            # one synchronised frame, one image per camera
 
 Each frame: the images become an ``Observation`` (silhouettes, edge distances), a
-swarm is re-diversified around the last estimate with N(g_{t-1}, Sigma_0) (a share of it
-around the estimate with a pair of limbs swapped left for right, ``swarmcap.track.recovery``)
-and optimised on the OpenCL fitness; the best particle is the estimate.
+swarm is re-diversified around the last estimate with N(g_{t-1}, Sigma_0) (and a small
+swarm around the estimate with each pair of limbs swapped left for right, in the same
+launches, ``swarmcap.track.recovery``) and optimised on the OpenCL fitness; the best
+particle is the estimate.
 
 With ``remote=swarmcap.net.on_workers([...])`` (endpoints of ``swarmcap worker``
 daemons) the sub-swarms run on those workers instead (any ``SubSwarmSet``, see
@@ -157,7 +158,7 @@ class Tracker:
         elif cfg.swarms == 1 and per:
             # the limb-swap check: a small swarm per swapped pair, in the main swarm's launches
             bounds = dict(dim=LAYOUT.size, lower=LAYOUT.lower, upper=LAYOUT.upper, periodic=periodic)
-            main = make_optimiser(cfg.with_(particles=cfg.particles - len(perms) * per), **bounds)
+            main = make_optimiser(cfg, **bounds)
             mirrors = [make_optimiser(cfg.with_(particles=per), **bounds) for _ in perms]
             self.optimiser = MirroredSwarms(main, mirrors, perms)
             self._mirrored = True
@@ -170,8 +171,9 @@ class Tracker:
 
     def _mirrors(self) -> tuple[np.ndarray | None, int]:
         """``(perms (M, D), particles per perm)`` of the swarm's limb-swap check: one
-        permutation per ``[recovery] swaps`` pair, ``swap_share`` of the particles each (at
-        least 2); none when recovery is off or the landmarks tell left from right themselves."""
+        permutation per ``[recovery] swaps`` pair, a swarm of ``swap_share`` x ``particles``
+        each (at least 2); none when recovery is off or the landmarks tell left from right
+        themselves."""
         from .recovery import swap_permutation
 
         rec = self.config.recovery
