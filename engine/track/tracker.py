@@ -239,8 +239,8 @@ class Tracker:
         return make_optimiser(swarm, dim=LAYOUT.size, lower=LAYOUT.lower, upper=LAYOUT.upper, periodic=periodic)
 
     def swap_optimiser(self):
-        """A fresh single-swarm optimiser of the remote swap check's size (``[recovery]``
-        swap_particles, swap_iterations)."""
+        """A fresh single-swarm optimiser of the refining swap check's size (sub-swarms;
+        ``[recovery]`` swap_particles, swap_iterations)."""
         from ..swarm import make_optimiser
 
         rec = self.config.recovery
@@ -249,9 +249,9 @@ class Tracker:
         return make_optimiser(swarm, dim=LAYOUT.size, lower=LAYOUT.lower, upper=LAYOUT.upper, periodic=periodic)
 
     def check_swaps(self, obs, best: np.ndarray, best_fitness: float):
-        """With sub-swarms on workers, the estimate against itself with each ``[recovery] swaps``
-        pair of limbs swapped left for right (``swarmcap.track.recovery``; in-process swarms
-        compare the swapped basins in their own launches): each swapped pose is refined by the
+        """With sub-swarms (here or on workers), the estimate against itself with each
+        ``[recovery] swaps`` pair of limbs swapped left for right (``swarmcap.track.recovery``;
+        one swarm here runs the swapped basins in its own launches): each swapped pose is refined by the
         swap optimiser, and when it fits better than the estimate, the estimate is refined
         by the same optimiser too, so that the two are compared at equal effort; the
         swapped one replaces the estimate only when it still fits better.
@@ -364,8 +364,8 @@ class Tracker:
     def _recover(self, obs, best: np.ndarray, best_fitness: float, evaluations: int):
         """After a degraded fit, a search for the person (``swarmcap.track.recovery``):
         ``(best, fitness, evaluations, recovery)`` with recovery "", "kept", "adopted" or
-        "swapped" (the swarm's swapped basin won, or, with remote sub-swarms, the limb-swap
-        check found it first)."""
+        "swapped" (a swapped pair's swarm won, or, with sub-swarms, the limb-swap check found
+        a better pose first)."""
         recovery = ""
         if not self.monitor.config.enabled:
             return best, best_fitness, evaluations, recovery
@@ -376,15 +376,15 @@ class Tracker:
             if found is not None:
                 self.monitor.reset()
                 return found[0], found[1], evaluations + 1, "adopted"
-        elif self.monitor.config.swaps and not self._mirrored:
+        elif self.config.recovery.swaps and not self._mirrored:
             # the landmarks tell left from right themselves: the swap check is for silhouettes alone
             best, best_fitness, spent, which = self.check_swaps(obs, best, best_fitness)
             evaluations += spent
             recovery = "swapped" if which else ""
-        elif self.monitor.config.swaps and self.optimiser.last_basin > 0:
+        elif self.config.recovery.swaps and self.optimiser.last_basin > 0:
             recovery = "swapped"
             log.info("frame %d: the swarm around the %s swapped left for right fit better (f = %.4f)", self.frame,
-                     self.monitor.config.swaps[self.optimiser.last_basin - 1], best_fitness)
+                     self.config.recovery.swaps[self.optimiser.last_basin - 1], best_fitness)
         if terms is None:
             _, terms = self.fitness.evaluate(obs, best[None], terms=True)
         self._best_terms = (obs, best.copy(), terms)
