@@ -14,20 +14,19 @@ from swarmcap.world.pose import LAYOUT
 FAST = dict(particles=80, iterations=2, scale=1.0)
 
 
-def test_swap_share_is_checked():
-    with pytest.raises(ValueError, match="swap_share"):
-        RecoveryConfig(swap_share=1.5)
-    assert RecoveryConfig(swaps=("legs",), swap_share=0.5).swap_share == 0.5
-    with pytest.raises(ValueError, match="swap_share"):
-        RecoveryConfig(swap_share=-0.1)
+def test_swap_swarm_is_checked():
+    for bad in (1, -2):
+        with pytest.raises(ValueError, match="swap_swarm"):
+            RecoveryConfig(swap_swarm=bad)
+    assert RecoveryConfig(swaps=("legs",), swap_swarm=50).swap_swarm == 50
 
 
 @pytest.mark.parametrize("recovery, per, pairs", [
-    (RecoveryConfig(), 8, ("legs", "arms")),
-    (RecoveryConfig(swaps=("arms",), swap_share=0.25), 20, ("arms",)),
+    (RecoveryConfig(), 30, ("legs", "arms")),
+    (RecoveryConfig(swaps=("arms",), swap_swarm=20), 20, ("arms",)),
     (RecoveryConfig(swaps=()), 0, ()),
     (RecoveryConfig(enabled=False), 0, ()),
-    (RecoveryConfig(swap_share=0.0), 0, ()),
+    (RecoveryConfig(swap_swarm=0), 0, ()),
 ])
 def test_the_swarm_mirrors_the_configured_pairs(take, recovery, per, pairs):
     tracker = make_tracker(take, TrackerConfig(**FAST).with_(recovery=recovery))

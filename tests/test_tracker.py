@@ -54,9 +54,10 @@ def test_step_returns_an_estimate_near_the_truth(take):
         est = tracker.step(take.images(i))
         assert est.frame == i and est.pose.shape == (27,) and est.joints.shape == (15, 3)
         assert 0.0 <= est.fitness < 1.0
-        # the swarm's and the limb-swap check's small swarms' (legs, arms: 8 each), in the same launches
-        assert est.evaluations == (80 + 2 * 8) * 7
-        assert tracker.optimiser.main.n == 80 and [m.n for m in tracker.optimiser.mirrors] == [8, 8]
+        # the swarm's and the limb-swap check's small swarms' (legs, arms: 30 each), in the same
+        # launches; where a swapped swarm won, its estimate refined by 100 x (10 + 1)
+        assert est.evaluations in ((80 + 2 * 30) * 7, (80 + 2 * 30) * 7 + 100 * 11)
+        assert tracker.optimiser.main.n == 80 and [m.n for m in tracker.optimiser.mirrors] == [30, 30]
         assert est.observation_ms > 0 and est.optimisation_ms > 0
         ok = np.all(np.isfinite(truth[i]), axis=1)
         errors.append(np.linalg.norm(est.joints[ok] - truth[i][ok], axis=1).mean())

@@ -15,12 +15,13 @@ costs only 0.01-0.03 more than the true pose's, less than the true pose's own fi
 over a gait cycle (0.15-0.18 on the lab walks): the monitor's jump test never fires, the
 lost frames enter its history and raise the median it tests against, and the per-frame
 swarm N(g, Sigma_0) cannot get back, since that takes two limbs moving far at once. So
-every frame, for each pair in ``swaps``, a small swarm of ``swap_share`` times the main
-swarm's particles is re-diversified around the centre with that pair swapped
+every frame, for each pair in ``swaps``, a small swarm of ``swap_swarm`` particles is
+re-diversified around the centre with that pair swapped
 (``swap_permutation``) and run in the main swarm's launches without sharing its bests
 (``swarmcap.swarm.MirroredSwarms``): each basin is refined by its own particles, at no
-extra launches, and the estimate is the best over the swarms; a frame where a swapped
-swarm won is reported ``"swapped"``.
+extra launches, and the estimate is the best over the swarms. A frame where a swapped
+swarm won is reported ``"swapped"``, and its estimate, found by the small swarm, is refined
+by a swarm of ``swap_particles`` x ``swap_iterations`` (those frames only).
 
 Where the swarm is not one swarm in this process (sub-swarms, or sub-swarms on worker
 daemons), each swapped estimate is refined instead by a small swarm of its own
@@ -69,9 +70,10 @@ class RecoveryConfig:
     """The ``[recovery]`` table: enabled, window (frames of history), warmup (frames
     before any check), jump, mads, min_coverage, patience, cooldown (frames after a search
     before the next); swaps (limb pairs of ``LIMB_PAIRS`` checked swapped every frame, empty:
-    none); swap_share (particles of the small swarm around the centre with each pair
-    swapped, as a share of ``particles``); swap_particles x swap_iterations (with sub-swarms: the swarm
-    that refines each swapped estimate after the frame's search)."""
+    none); swap_swarm (particles of the small swarm around the centre with each pair
+    swapped, beside the main swarm; 0: the sub-swarms' refining check instead); swap_particles x
+    swap_iterations (the swarm that refines a swapped swarm's estimate, and with sub-swarms
+    each swapped estimate after the frame's search)."""
 
     enabled: bool = True
     window: int = 30
@@ -82,7 +84,7 @@ class RecoveryConfig:
     patience: int = 2
     cooldown: int = 10
     swaps: tuple[str, ...] = ("legs", "arms")
-    swap_share: float = 0.1
+    swap_swarm: int = 30
     swap_particles: int = 100
     swap_iterations: int = 10
 
@@ -92,9 +94,8 @@ class RecoveryConfig:
             raise ValueError(f"recovery: unknown swaps {unknown}; choose from {', '.join(LIMB_PAIRS)}")
         if self.swap_particles < 2 or self.swap_iterations < 0:
             raise ValueError("recovery: need swap_particles >= 2 and swap_iterations >= 0")
-        if not 0 <= self.swap_share <= 1:
-            raise ValueError(f"recovery: swap_share {self.swap_share} must lie in [0, 1] (each swap's swarm "
-                             "as a share of the main swarm's particles)")
+        if self.swap_swarm == 1 or self.swap_swarm < 0:
+            raise ValueError(f"recovery: swap_swarm {self.swap_swarm} must be 0 (off) or at least 2 particles")
         if self.window < 3 or self.warmup < 1 or self.patience < 1 or self.cooldown < 0:
             raise ValueError("recovery: need window >= 3, warmup >= 1, patience >= 1, cooldown >= 0")
         if not (self.jump >= 0 and self.mads >= 0 and 0 <= self.min_coverage < 1):

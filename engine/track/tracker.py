@@ -171,13 +171,12 @@ class Tracker:
 
     def _mirrors(self) -> tuple[np.ndarray | None, int]:
         """``(perms (M, D), particles per perm)`` of the swarm's limb-swap check: one
-        permutation per ``[recovery] swaps`` pair, a swarm of ``swap_share`` x ``particles``
-        each (at least 2); none when recovery is off or the landmarks tell left from right
-        themselves."""
+        permutation per ``[recovery] swaps`` pair, a swarm of ``swap_swarm`` particles each;
+        none when recovery is off or the landmarks tell left from right themselves."""
         from .recovery import swap_permutation
 
         rec = self.config.recovery
-        per = int(round(rec.swap_share * self.config.particles))
+        per = int(rec.swap_swarm)
         if not (rec.enabled and rec.swaps and per >= 2) or self.config.evidence.keypoints:
             return None, 0
         return np.stack([swap_permutation(pair) for pair in rec.swaps]), per
@@ -382,6 +381,13 @@ class Tracker:
             evaluations += spent
             recovery = "swapped" if which else ""
         elif self.config.recovery.swaps and self.optimiser.last_basin > 0:
+            # a small swarm's estimate: refined as the refining check refines a swapped pose
+            rng = np.random.default_rng([self.config.seed, self.frame, 92])
+            refined = self.swap_optimiser().step(lambda poses: self.fitness.evaluate(obs, poses), best, self.sigma,
+                                                 rng)
+            evaluations += int(refined.evaluations)
+            if float(refined.best_fitness) < best_fitness:
+                best, best_fitness = np.asarray(refined.best, dtype=np.float64), float(refined.best_fitness)
             recovery = "swapped"
             log.info("frame %d: the swarm around the %s swapped left for right fit better (f = %.4f)", self.frame,
                      self.config.recovery.swaps[self.optimiser.last_basin - 1], best_fitness)
