@@ -5,8 +5,10 @@
     estimate = tracker.step(images)            # one synchronised frame, one image per camera
 
 Each frame: the images become an ``Observation`` (silhouettes, edge distances), a
-swarm is re-diversified around the last estimate with N(g_{t-1}, Sigma_0) and
-optimised on the OpenCL fitness; the best particle is the estimate.
+swarm is re-diversified around the last estimate with N(g_{t-1}, Sigma_0) (and a small
+swarm around the estimate with each pair of limbs swapped left for right, in the same
+launches, ``swarmcap.track.recovery``) and optimised on the OpenCL fitness; the best
+particle is the estimate.
 
 With ``remote=swarmcap.net.on_workers([...])`` (endpoints of ``swarmcap worker``
 daemons) the sub-swarms run on those workers instead (any ``SubSwarmSet``, see
@@ -104,6 +106,7 @@ class Tracker:
         self._exchange, self._swarm_ids = exchange, swarm_ids
         self.sigma = self.config.sigma_array
         self.remote = None
+        self._mirrored = False          # the limb-swap check runs in the optimiser's launches
         if remote is not None:
             cfg = self.config if fitness is None else self.config.with_(fitness=fitness)
             self.remote = remote(cameras, body, cfg, backgrounds, preprocess or self.config.preprocess,
@@ -142,20 +145,41 @@ class Tracker:
         return self.preprocessor.observe(images, masks, person=person)
 
     def _build_optimiser(self) -> None:
-        from ..swarm import SubSwarms, make_optimiser
+        from ..swarm import MirroredSwarms, SubSwarms, make_optimiser
 
         periodic = LAYOUT.periodic
         cfg = self.config.swarm_config()
+        perms, per = self._mirrors()
+        self._mirrored = False
         if self._exchange is not None:
             # sub-swarms of this process that share bests with other processes or nodes
             self.optimiser = SubSwarms(cfg, cfg.swarms, self._exchange, dim=LAYOUT.size, lower=LAYOUT.lower,
                                        upper=LAYOUT.upper, periodic=periodic, swarm_ids=self._swarm_ids)
+        elif cfg.swarms == 1 and per:
+            # the limb-swap check: a small swarm per swapped pair, in the main swarm's launches
+            bounds = dict(dim=LAYOUT.size, lower=LAYOUT.lower, upper=LAYOUT.upper, periodic=periodic)
+            main = make_optimiser(cfg, **bounds)
+            mirrors = [make_optimiser(cfg.with_(particles=per), **bounds) for _ in perms]
+            self.optimiser = MirroredSwarms(main, mirrors, perms)
+            self._mirrored = True
         else:
             self.optimiser = make_optimiser(cfg, dim=LAYOUT.size, lower=LAYOUT.lower, upper=LAYOUT.upper,
                                             periodic=periodic)
         from .subswarm_set import LocalSubSwarms
 
         self.swarms = LocalSubSwarms(self.optimiser, self.fitness, self.sigma, self.config.seed)
+
+    def _mirrors(self) -> tuple[np.ndarray | None, int]:
+        """``(perms (M, D), particles per perm)`` of the swarm's limb-swap check: one
+        permutation per ``[recovery] swaps`` pair, a swarm of ``swap_swarm`` particles each;
+        none when recovery is off or the landmarks tell left from right themselves."""
+        from .recovery import swap_permutation
+
+        rec = self.config.recovery
+        per = int(rec.swap_swarm)
+        if not (rec.enabled and rec.swaps and per >= 2) or self.config.evidence.keypoints:
+            return None, 0
+        return np.stack([swap_permutation(pair) for pair in rec.swaps]), per
 
     def configure(self, config: TrackerConfig) -> None:
         """Switch to other optimiser settings, keeping the compiled kernels and buffers."""
@@ -214,7 +238,8 @@ class Tracker:
         return make_optimiser(swarm, dim=LAYOUT.size, lower=LAYOUT.lower, upper=LAYOUT.upper, periodic=periodic)
 
     def swap_optimiser(self):
-        """A fresh single-swarm optimiser of the swap check's size (``[recovery]`` swap_particles, swap_iterations)."""
+        """A fresh single-swarm optimiser of the refining swap check's size (sub-swarms;
+        ``[recovery]`` swap_particles, swap_iterations)."""
         from ..swarm import make_optimiser
 
         rec = self.config.recovery
@@ -223,8 +248,9 @@ class Tracker:
         return make_optimiser(swarm, dim=LAYOUT.size, lower=LAYOUT.lower, upper=LAYOUT.upper, periodic=periodic)
 
     def check_swaps(self, obs, best: np.ndarray, best_fitness: float):
-        """The estimate against itself with each ``[recovery] swaps`` pair of limbs swapped
-        left for right (``swarmcap.track.recovery``): each swapped pose is refined by the
+        """With sub-swarms (here or on workers), the estimate against itself with each
+        ``[recovery] swaps`` pair of limbs swapped left for right (``swarmcap.track.recovery``;
+        one swarm here runs the swapped basins in its own launches): each swapped pose is refined by the
         swap optimiser, and when it fits better than the estimate, the estimate is refined
         by the same optimiser too, so that the two are compared at equal effort; the
         swapped one replaces the estimate only when it still fits better.
@@ -337,7 +363,8 @@ class Tracker:
     def _recover(self, obs, best: np.ndarray, best_fitness: float, evaluations: int):
         """After a degraded fit, a search for the person (``swarmcap.track.recovery``):
         ``(best, fitness, evaluations, recovery)`` with recovery "", "kept", "adopted" or
-        "swapped" (the limb-swap check of every frame first)."""
+        "swapped" (a swapped pair's swarm won, or, with sub-swarms, the limb-swap check found
+        a better pose first)."""
         recovery = ""
         if not self.monitor.config.enabled:
             return best, best_fitness, evaluations, recovery
@@ -348,11 +375,22 @@ class Tracker:
             if found is not None:
                 self.monitor.reset()
                 return found[0], found[1], evaluations + 1, "adopted"
-        elif self.monitor.config.swaps:
+        elif self.config.recovery.swaps and not self._mirrored:
             # the landmarks tell left from right themselves: the swap check is for silhouettes alone
             best, best_fitness, spent, which = self.check_swaps(obs, best, best_fitness)
             evaluations += spent
             recovery = "swapped" if which else ""
+        elif self.config.recovery.swaps and self.optimiser.last_basin > 0:
+            # a small swarm's estimate: refined as the refining check refines a swapped pose
+            rng = np.random.default_rng([self.config.seed, self.frame, 92])
+            refined = self.swap_optimiser().step(lambda poses: self.fitness.evaluate(obs, poses), best, self.sigma,
+                                                 rng)
+            evaluations += int(refined.evaluations)
+            if float(refined.best_fitness) < best_fitness:
+                best, best_fitness = np.asarray(refined.best, dtype=np.float64), float(refined.best_fitness)
+            recovery = "swapped"
+            log.info("frame %d: the swarm around the %s swapped left for right fit better (f = %.4f)", self.frame,
+                     self.config.recovery.swaps[self.optimiser.last_basin - 1], best_fitness)
         if terms is None:
             _, terms = self.fitness.evaluate(obs, best[None], terms=True)
         self._best_terms = (obs, best.copy(), terms)
