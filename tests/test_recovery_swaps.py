@@ -7,7 +7,7 @@ import pytest
 from swarmcap import TrackerConfig
 from swarmcap.swarm import MirroredSwarms
 from swarmcap.track.recovery import RecoveryConfig, swap_permutation
-from swarmcap.track.whole_take import make_tracker
+from swarmcap.runs.whole_take import make_tracker
 from swarmcap.vision.evidence import EvidenceConfig
 from swarmcap.world.pose import LAYOUT
 

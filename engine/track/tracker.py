@@ -29,6 +29,7 @@ from ..world.body import Body
 from ..world.cameras import CameraGroup
 from .config import TrackerConfig
 from ..world.kinematics import forward_kinematics
+from ..world.random_streams import stream
 from ..world.pose import LAYOUT
 
 if TYPE_CHECKING:
@@ -259,7 +260,7 @@ class Tracker:
 
         rec = self.config.recovery
         spent, which = 0, ""
-        rng = np.random.default_rng([self.config.seed, self.frame, 92])
+        rng = stream(self.config.seed, self.frame, "swap_check")
         evaluate = lambda poses: self.fitness.evaluate(obs, poses)
         start, unswapped = best, None
         for pair in rec.swaps:
@@ -290,7 +291,7 @@ class Tracker:
         factory = self.search_optimiser
         if self._grid is None or self._grid.cameras is not obs.cameras:
             self._grid = VoxelGrid.around_cameras(obs.cameras, voxel=max(init.voxel, 60.0))
-        rng = np.random.default_rng([cfg.seed, self.frame, 91])
+        rng = stream(cfg.seed, self.frame, "research")
         found = search_start(self.fitness, factory, obs, init, rng, body=body if body is not None else None,
                              grid=self._grid, around=around)
         if found is None:
@@ -382,7 +383,7 @@ class Tracker:
             recovery = "swapped" if which else ""
         elif self.config.recovery.swaps and self.optimiser.last_basin > 0:
             # a small swarm's estimate: refined as the refining check refines a swapped pose
-            rng = np.random.default_rng([self.config.seed, self.frame, 92])
+            rng = stream(self.config.seed, self.frame, "swap_check")
             refined = self.swap_optimiser().step(lambda poses: self.fitness.evaluate(obs, poses), best, self.sigma,
                                                  rng)
             evaluations += int(refined.evaluations)

@@ -12,7 +12,7 @@ import numpy as np
 #: use -> tag; tags are never reused (a new use takes a new number)
 STREAMS = {
     "research": 91,         # the search for the person again after the fit degraded (a re-initialisation)
-    "swap_check": 92,       # the limb-swap check of every frame
+    "swap_check": 92,       # the limb-swap check: a swapped pose (or a small swarm's estimate) refined
     "width_fit": 93,        # the shoulder and hip widths fitted at the start
     "start_heading": 94,    # the start's best hypothesis turned to face where the person walks
 }
