@@ -316,3 +316,16 @@ def test_every_frame_source_keeps_the_declared_protocol(tmp_path):
     assert isinstance(_PaddedSource(src, (8, 6)), FrameSource)
     assert isinstance(_MemoryView([np.zeros((4, 6, 3), np.uint8)], 1.0, (6, 4)), FrameSource)
     assert not isinstance(object(), FrameSource)
+
+
+def test_no_module_draws_from_a_stream_by_a_literal_tag():
+    """Tags live in ``swarmcap.world.random_streams.STREAMS`` only (a literal ``[seed, frame,
+    92]`` elsewhere is how two searches came to share a stream)."""
+    import re
+
+    root = Path(__file__).resolve().parents[1]
+    literal = re.compile(r"default_rng\(\[[^\]]*,\s*\d+\s*\]\)")
+    found = [f"{p.relative_to(root)}:{i}" for base in ("engine", "net") for p in sorted((root / base).rglob("*.py"))
+             for i, line in enumerate(p.read_text().splitlines(), 1)
+             if literal.search(line) and p.name != "random_streams.py" and "lab" not in p.parts]
+    assert not found, found
