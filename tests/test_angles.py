@@ -1,0 +1,180 @@
+"""Joint angles (ISB / OpenSim conventions, degrees) against hand-made poses and joints; gait events."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from swarmcap import JOINT_NAMES, LAYOUT, default_body, forward_kinematics
+from swarmcap.world.joint_angles import (ANGLE_NAMES, POSITION_ANGLE_NAMES, angle_error, gait_cycles,
+                                          heel_strikes, is_walk, model_angles, normalised_cycles,
+                                          pose_ranges_of_motion, position_angles)
+
+BODY = default_body()
+J = {n: i for i, n in enumerate(JOINT_NAMES)}
+
+
+def _pose(**dofs_deg) -> np.ndarray:
+    """The pose standing upright at the origin with every angle 0 but ``dofs_deg`` (degrees)."""
+    p = np.zeros(LAYOUT.size)
+    p[2] = 1000.0
+    for name, deg in dofs_deg.items():
+        p[LAYOUT.index(name)] = math.radians(deg)
+    return p
+
+
+def _angle(pose: np.ndarray, name: str) -> float:
+    return float(model_angles(pose[None])[0, ANGLE_NAMES.index(name)])
+
+
+def _pos_angle(joints: np.ndarray, name: str) -> float:
+    return float(position_angles(joints[None])[0, POSITION_ANGLE_NAMES.index(name)])
+
+
+def _sagittal(d: np.ndarray) -> tuple[float, float]:
+    """Flexion (the limb's angle forward of straight down in the sagittal plane) and its angle
+    out of the sagittal plane, toward +x (degrees), of a direction in the upright body's axes."""
+    d = d / np.linalg.norm(d)
+    return math.degrees(math.atan2(d[1], -d[2])), math.degrees(math.asin(d[0]))
+
+
+def test_a_knee_bent_30_degrees_reads_30():
+    for side in ("l", "r"):
+        pose = _pose(**{f"knee_{side}": 30.0})
+        joints = forward_kinematics(pose, BODY).joints[0]
+        # by hand: the shin points 30 degrees backward of straight down
+        shin = joints[J[f"ankle_{side}"]] - joints[J[f"knee_{side}"]]
+        np.testing.assert_allclose(shin / np.linalg.norm(shin), [0, -math.sin(math.radians(30)),
+                                                                 -math.cos(math.radians(30))], atol=1e-9)
+        assert _angle(pose, f"knee_angle_{side}") == pytest.approx(30.0, abs=1e-6)
+        assert _pos_angle(joints, f"knee_angle_{side}") == pytest.approx(30.0, abs=1e-6)
+        others = [n for n in ANGLE_NAMES if n != f"knee_angle_{side}"]
+        assert np.allclose(model_angles(pose[None])[0, [ANGLE_NAMES.index(n) for n in others]], 0, atol=1e-6)
+
+
+@pytest.mark.parametrize("side", ["r", "l"])
+def test_a_hip_flexed_20_and_abducted_10_reads_so_in_the_jcs(side):
+    outward = 1.0 if side == "r" else -1.0                   # the right leg abducts toward +x
+    pose = _pose(**{f"hip_{side}_flex": 20.0, f"hip_{side}_abd": 10.0})
+    joints = forward_kinematics(pose, BODY).joints[0]
+    thigh = joints[J[f"knee_{side}"]] - joints[J[f"hip_{side}"]]
+    flex, out_of_plane = _sagittal(thigh)
+    # Grood & Suntay: flexion in the sagittal plane, abduction = the femur's angle out of it
+    assert flex == pytest.approx(20.0, abs=1e-6) and outward * out_of_plane == pytest.approx(10.0, abs=1e-6)
+    assert _angle(pose, f"hip_flexion_{side}") == pytest.approx(20.0, abs=1e-6)
+    assert _angle(pose, f"hip_adduction_{side}") == pytest.approx(-10.0, abs=1e-6)     # abduction is negative
+    assert _angle(pose, f"hip_rotation_{side}") == pytest.approx(0.0, abs=1e-6)
+    assert _pos_angle(joints, f"hip_flexion_{side}") == pytest.approx(20.0, abs=1e-6)
+    assert _pos_angle(joints, f"hip_adduction_{side}") == pytest.approx(-10.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("side", ["r", "l"])
+def test_internal_hip_rotation_is_positive_on_both_sides(side):
+    """Knee bent 90: rotating the thigh internally swings the foot outward."""
+    outward = 1.0 if side == "r" else -1.0
+    pose = _pose(**{f"hip_{side}_twist": 30.0, f"knee_{side}": 90.0})
+    joints = forward_kinematics(pose, BODY).joints[0]
+    shin = joints[J[f"ankle_{side}"]] - joints[J[f"knee_{side}"]]
+    s = shin / np.linalg.norm(shin)
+    np.testing.assert_allclose(s, [outward * 0.5, -math.cos(math.radians(30)), 0.0], atol=1e-9)
+    assert _angle(pose, f"hip_rotation_{side}") == pytest.approx(30.0, abs=1e-6)
+    assert _angle(pose, f"knee_angle_{side}") == pytest.approx(90.0, abs=1e-6)
+    assert _angle(pose, f"hip_flexion_{side}") == pytest.approx(0.0, abs=1e-6)
+
+
+def test_the_sequence_is_flexion_then_adduction_then_rotation():
+    """Flexion 40, abduction 25, internal rotation 30 together: a wrong Euler order gives other numbers."""
+    pose = _pose(hip_r_flex=40.0, hip_r_abd=25.0, hip_r_twist=30.0, knee_r=60.0)
+    got = {n: _angle(pose, n) for n in ("hip_flexion_r", "hip_adduction_r", "hip_rotation_r", "knee_angle_r")}
+    assert got == pytest.approx({"hip_flexion_r": 40.0, "hip_adduction_r": -25.0, "hip_rotation_r": 30.0,
+                                 "knee_angle_r": 60.0}, abs=1e-6)
+    joints = forward_kinematics(pose, BODY).joints[0]
+    flex, out_of_plane = _sagittal(joints[J["knee_r"]] - joints[J["hip_r"]])
+    assert flex == pytest.approx(40.0, abs=1e-6) and out_of_plane == pytest.approx(25.0, abs=1e-6)
+    assert _pos_angle(joints, "hip_flexion_r") == pytest.approx(40.0, abs=1e-6)
+
+
+def test_shoulders_and_elbows():
+    pose = _pose(shoulder_r_abd=120.0, shoulder_l_flex=70.0, elbow_l=90.0, elbow_r=45.0)
+    joints = forward_kinematics(pose, BODY).joints[0]
+    arm = joints[J["elbow_r"]] - joints[J["shoulder_r"]]
+    np.testing.assert_allclose(arm / np.linalg.norm(arm), [math.sin(math.radians(120)), 0, -math.cos(math.radians(120))],
+                               atol=1e-9)                    # raised sideways above the horizontal
+    assert _angle(pose, "arm_add_r") == pytest.approx(-120.0, abs=1e-6)
+    assert _angle(pose, "arm_flex_r") == pytest.approx(0.0, abs=1e-6)
+    assert _pos_angle(joints, "arm_add_r") == pytest.approx(-120.0, abs=1e-6)
+    assert _angle(pose, "arm_flex_l") == pytest.approx(70.0, abs=1e-6)
+    assert _angle(pose, "elbow_flex_l") == pytest.approx(90.0, abs=1e-6)
+    assert _angle(pose, "elbow_flex_r") == pytest.approx(45.0, abs=1e-6)
+    assert _pos_angle(joints, "elbow_flex_l") == pytest.approx(90.0, abs=1e-6)
+    assert _pos_angle(joints, "arm_flex_l") == pytest.approx(70.0, abs=1e-6)
+    fore = joints[J["wrist_l"]] - joints[J["elbow_l"]]
+    # arm 70 forward, forearm a further 90: the forearm points 160 degrees forward of straight down
+    assert _sagittal(fore)[0] == pytest.approx(160.0, abs=1e-6)
+
+
+def test_angles_follow_the_body_however_it_stands_and_nan_rows_stay_nan():
+    rng = np.random.default_rng(3)
+    poses = np.tile(_pose(hip_l_flex=35.0, knee_l=50.0, elbow_r=80.0, shoulder_r_abd=30.0), (4, 1))
+    poses[:, 3:6] = rng.uniform(-0.5, 0.5, (4, 3))            # yaw, pitch, roll of the whole body
+    poses[:, 0:2] = rng.uniform(-2000, 2000, (4, 2))
+    poses[2] = np.nan
+    A = model_angles(poses)
+    assert np.isnan(A[2]).all()
+    keep = [0, 1, 3]
+    np.testing.assert_allclose(A[keep, ANGLE_NAMES.index("hip_flexion_l")], 35.0, atol=1e-6)
+    np.testing.assert_allclose(A[keep, ANGLE_NAMES.index("arm_add_r")], -30.0, atol=1e-6)
+    B = position_angles(forward_kinematics(poses[keep], BODY).joints)
+    np.testing.assert_allclose(B[:, POSITION_ANGLE_NAMES.index("knee_angle_l")], 50.0, atol=1e-6)
+    np.testing.assert_allclose(B[:, POSITION_ANGLE_NAMES.index("hip_flexion_l")], 35.0, atol=1e-6)
+    with pytest.raises(ValueError, match="shape"):
+        model_angles(np.zeros((3, 5)))
+    with pytest.raises(ValueError, match="shape"):
+        position_angles(np.zeros((3, 14, 3)))
+
+
+def test_ranges_of_motion_and_errors():
+    knee = np.linspace(5, 65, 20)
+    poses = np.stack([_pose(knee_r=k) for k in knee])
+    rom = pose_ranges_of_motion(poses)["angles"]
+    assert rom["knee_angle_r"] == {"min": 5.0, "max": 65.0, "range": 60.0}
+    assert rom["knee_angle_l"]["range"] == 0.0
+    json.dumps(rom)
+    e = angle_error(np.array([10.0, 12.0, np.nan, 14.0]), np.array([9.0, 10.0, 3.0, 11.0]))
+    assert e.frames == 3 and e.bias == pytest.approx(2.0) and e.rmse == pytest.approx(math.sqrt((1 + 4 + 9) / 3))
+
+
+def _walk(fps: float, seconds: float, cycle_s: float):
+    """Joints of a model walking along +y on the spot (a treadmill) with the ankles swinging
+    forward and back with period ``cycle_s``; the right side half a cycle after the left."""
+    t = np.arange(int(fps * seconds)) / fps
+    P = np.tile(_pose(), (len(t), 1))
+    swing = 25.0 * np.sin(2 * np.pi * t / cycle_s)
+    P[:, LAYOUT.index("hip_l_flex")] = np.radians(swing)
+    P[:, LAYOUT.index("hip_r_flex")] = np.radians(-swing)
+    return t, forward_kinematics(P, BODY).joints, swing
+
+
+def test_heel_strikes_at_the_ankles_forward_peaks_and_cycles_normalised():
+    fps, cycle = 50.0, 1.2
+    t, joints, swing = _walk(fps, 4.5, cycle)
+    strikes = heel_strikes(joints, fps)
+    # left heel strike at the left leg's most forward: sin peaks at t = 0.3, 1.5, 2.7, 3.9 s
+    np.testing.assert_array_equal(strikes["l"], np.round(np.array([0.3, 1.5, 2.7, 3.9]) * fps).astype(int))
+    np.testing.assert_array_equal(strikes["r"], np.round(np.array([0.9, 2.1, 3.3]) * fps).astype(int))
+    assert is_walk(strikes, fps)
+    cycles = gait_cycles(strikes["l"], fps)
+    assert cycles == [(15, 75), (75, 135), (135, 195)]
+    norm = normalised_cycles(swing, cycles)
+    assert norm.shape == (3, 101)
+    np.testing.assert_allclose(norm[:, 0], 25.0, atol=0.1)     # the cycle starts at the peak
+    np.testing.assert_allclose(norm[:, 50], -25.0, atol=0.1)   # and is at the far end half way
+    # standing still is not a walk, and a turned subject still gets the strikes
+    _, still, _ = _walk(fps, 4.5, cycle)
+    still[:] = still[:1]
+    assert not is_walk(heel_strikes(still, fps), fps)
+    c, s = math.cos(1.0), math.sin(1.0)
+    turned = joints @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]]).T
+    np.testing.assert_array_equal(heel_strikes(turned, fps)["l"], strikes["l"])
