@@ -178,3 +178,85 @@ def test_heel_strikes_at_the_ankles_forward_peaks_and_cycles_normalised():
     c, s = math.cos(1.0), math.sin(1.0)
     turned = joints @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]]).T
     np.testing.assert_array_equal(heel_strikes(turned, fps)["l"], strikes["l"])
+
+
+# ----------------------------------------------------------------------------- in the exports and the report
+
+def _walking_run(tmp_path, knee_offset_deg: float = 5.0):
+    """A run walking on the spot for 4 s at 25 fps, and a ground truth whose knees bend
+    ``knee_offset_deg`` more than the run's."""
+    from runfactory import write_run
+    from swarmcap.world.joints_csv import write_joints_csv
+
+    fps = 25.0
+    t = np.arange(100) / fps
+    P = np.tile(_pose(), (len(t), 1))
+    swing = np.radians(25.0) * np.sin(2 * np.pi * t / 1.1)
+    P[:, LAYOUT.index("hip_l_flex")], P[:, LAYOUT.index("hip_r_flex")] = swing, -swing
+    P[:, LAYOUT.index("knee_l")] = np.radians(30.0) * (1 + np.sin(2 * np.pi * t / 1.1 - 1.0))
+    P[:, LAYOUT.index("knee_r")] = np.radians(30.0) * (1 + np.sin(2 * np.pi * t / 1.1 + np.pi - 1.0))
+    P[:, LAYOUT.index("elbow_l")] = P[:, LAYOUT.index("elbow_r")] = np.radians(20.0)
+    run = write_run(tmp_path / "run", poses=P, fps=fps)
+    truth = P.copy()
+    for k in ("knee_l", "knee_r"):
+        truth[:, LAYOUT.index(k)] += np.radians(knee_offset_deg)
+    write_joints_csv(tmp_path / "truth.csv", forward_kinematics(truth, BODY).joints, JOINT_NAMES, np.arange(len(t)))
+    return run, tmp_path / "truth.csv", P
+
+
+def test_the_report_has_the_angle_curves_the_gait_cycle_and_the_errors(tmp_path):
+    import re
+
+    from swarmcap.app.cli import main
+
+    run, truth, poses = _walking_run(tmp_path)
+    out = tmp_path / "report.html"
+    assert main(["report", str(run), "--out", str(out), "--overlays", "0", "--truth", str(truth), "--quiet"]) == 0
+    text = out.read_text()
+    assert ">Joint angles</h2>" in text and "The take is a walk" in text
+    assert 'alt="Joint angles: angle curves"' in text and 'alt="Joint angles: gait cycle"' in text
+    # the truth's knees bend 5 degrees more: RMSE 5, bias -5; the hips agree
+    rows = dict(re.findall(r"<tr><td>(\w+)</td><td>[^<]*</td><td class=\"num\">([-\d.]+)</td>", text))
+    assert float(rows["knee_angle_r"]) == pytest.approx(5.0, abs=0.05)
+    assert float(rows["knee_angle_l"]) == pytest.approx(5.0, abs=0.05)
+    assert float(rows["hip_flexion_r"]) == pytest.approx(0.0, abs=0.05)
+    assert "<td class=\"num\">-5.0</td>" in re.search(r"<td>knee_angle_r</td><td>three-point</td>.*?</tr>", text).group(0)
+    # ranges of motion of the model: the knee swings 0..60
+    lo, hi = re.search(r"<td>knee_angle_l</td><td class=\"num\">([-\d.]+)</td><td class=\"num\">([-\d.]+)</td>", text).groups()
+    assert float(lo) == pytest.approx(0.0, abs=0.5) and float(hi) == pytest.approx(60.0, abs=0.5)
+
+
+def test_a_run_standing_still_has_no_gait_cycle_plot(tmp_path):
+    from runfactory import write_run
+    from swarmcap.app.cli import main
+
+    run = write_run(tmp_path / "run", poses=np.tile(_pose(knee_l=10.0), (50, 1)))
+    assert main(["report", str(run), "--out", str(tmp_path / "r.html"), "--overlays", "0", "--quiet"]) == 0
+    text = (tmp_path / "r.html").read_text()
+    assert "Not a walk" in text and 'alt="Joint angles: angle curves"' in text and "gait cycle\"" not in text
+
+
+def test_opensim_coordinates_join_the_angles_csv(tmp_path):
+    from swarmcap.app.cli import main
+    from swarmcap.export.angles import opensim_angles
+    from swarmcap.export.run import load_run
+
+    run, _, poses = _walking_run(tmp_path)
+    (run / "opensim").mkdir()
+    times = np.arange(2, 98) / 25.0
+    ankle = 10 * np.sin(times)
+    (run / "opensim" / "ik.mot").write_text(
+        "Coordinates\nversion=1\nnRows=96\nnColumns=3\ninDegrees=yes\nendheader\ntime\tknee_angle_r\tankle_angle_r\n"
+        + "".join(f"{t:.6f}\t{k:.6f}\t{a:.6f}\n" for t, k, a in zip(times, 2 * ankle, ankle)))
+    got = opensim_angles(load_run(run))
+    assert set(got) == {"knee_angle_r", "ankle_angle_r"}
+    assert np.isnan(got["ankle_angle_r"][:2]).all() and got["ankle_angle_r"][2] == pytest.approx(ankle[0], abs=1e-6)
+    out = tmp_path / "angles.csv"
+    assert main(["export", str(run), "--out", str(out)]) == 0
+    lines = out.read_text().splitlines()
+    head = lines[0].split(",")
+    assert head[-3:] == ["opensim_knee_angle_r", "opensim_ankle_angle_r", "filled"]
+    row = lines[1 + 10].split(",")
+    assert float(row[head.index("opensim_ankle_angle_r")]) == pytest.approx(ankle[8], abs=1e-3)
+    assert float(row[head.index("knee_angle_l")]) == pytest.approx(model_angles(poses[10:11])[0, ANGLE_NAMES.index("knee_angle_l")], abs=1e-3)
+    assert row[head.index("opensim_knee_angle_r") - 0] != "" and lines[1].split(",")[head.index("opensim_ankle_angle_r")] == ""

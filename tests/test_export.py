@@ -10,6 +10,7 @@ from swarmcap.app.cli import main
 from swarmcap.export.markers import MARKER_NAMES, from_y_up
 from swarmcap.export.run import RunError, load_run
 from swarmcap.mocap.trc import read_trc
+from swarmcap.world.joint_angles import ANGLE_NAMES, model_angles
 
 
 @pytest.fixture
@@ -209,6 +210,9 @@ def test_json_one_record_per_frame(tmp_path):
     assert rec["fitness"] > 0 and set(rec["ms"]) == {"observation", "optimisation"} and rec["filled"] == []
     np.testing.assert_allclose(rec["joints"]["knee_r"], csv_joints(run_dir)[2, JOINT_NAMES.index("knee_r")], atol=1e-3)
     assert doc["frames"][3]["filled"] == list(JOINT_NAMES)
+    assert doc["angle_names"] == list(ANGLE_NAMES) and list(rec["angles"]) == list(ANGLE_NAMES)
+    np.testing.assert_allclose([rec["angles"][n] for n in ANGLE_NAMES], model_angles(synthetic_poses()[2:3])[0],
+                               atol=1e-3)
 
 
 def test_angle_csv_in_degrees_with_layout_names(tmp_path):
@@ -217,11 +221,13 @@ def test_angle_csv_in_degrees_with_layout_names(tmp_path):
     out = tmp_path / "angles.csv"
     assert main(["export", str(run_dir), "--format", "csv", "--out", str(out)]) == 0
     lines = out.read_text().splitlines()
-    assert lines[0].split(",") == ["frame", "time_s", *LAYOUT.names, "filled"]
+    assert lines[0].split(",") == ["frame", "time_s", *LAYOUT.names, *ANGLE_NAMES, "filled"]
     row = np.array([float(v) for v in lines[6].split(",")])
     assert row[0] == 5 and row[-1] == 0
+    end = 2 + LAYOUT.size
     np.testing.assert_allclose(row[2:5], poses[5, :3], atol=1e-3)                 # mm
-    np.testing.assert_allclose(row[5:-1], np.degrees(poses[5, 3:]), atol=1e-3)    # degrees
+    np.testing.assert_allclose(row[5:end], np.degrees(poses[5, 3:]), atol=1e-3)   # degrees
+    np.testing.assert_allclose(row[end:-1], model_angles(poses[5:6])[0], atol=1e-3)
 
 
 def test_frames_range_and_format_from_suffix(run_dir, tmp_path, capsys):

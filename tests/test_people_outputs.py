@@ -248,7 +248,7 @@ def test_bvh_and_joint_angles_are_one_file_per_person(pair, tmp_path):
         assert list(table[:, 0]) == list(range(FIRST[k], FRAMES))
         is_angle = np.array([a in ("x", "y", "z") for a in LAYOUT.axes])
         want = np.where(is_angle, np.degrees(pair["people"][k].poses), pair["people"][k].poses)
-        np.testing.assert_allclose(table[:, 2:-1], want, atol=0.01)
+        np.testing.assert_allclose(table[:, 2:2 + LAYOUT.size], want, atol=0.01)
     assert not (tmp_path / "walk.bvh").exists() and not (tmp_path / "angles.csv").exists()
 
 

@@ -173,3 +173,112 @@ def people_plots(people, truths: Mapping | None = None) -> Mapping[str, bytes]:
                                           [(f"person {p.id}", p.colour, p.run.frames,
                                             p.run.observation_ms + p.run.optimisation_ms) for p in timed])
     return out
+
+
+# ----------------------------------------------------------------------------- joint angles
+
+#: The panels of the angle plots: one row of leg angles, one of arm angles (OpenSim's stems).
+ANGLE_ROWS = (("hip_flexion", "hip_adduction", "hip_rotation", "knee_angle", "ankle_angle"),
+              ("arm_flex", "arm_add", "arm_rot", "elbow_flex"))
+SIDE_STYLE = {"l": {"color": "#1f77b4", "linestyle": "-"}, "r": {"color": "#d62728", "linestyle": "--"}}
+
+
+def _angle_grid(curves: Mapping[str, np.ndarray]):
+    """A figure with one panel per stem that has a curve in ``curves`` (name -> values); the panels by stem."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    rows = [[s for s in row if any(f"{s}_{side}" in curves for side in "lr")] for row in ANGLE_ROWS]
+    rows = [r for r in rows if r]
+    ncols = max((len(r) for r in rows), default=1)
+    fig = Figure(figsize=(3.3 * ncols, 2.9 * max(len(rows), 1) + 0.6), dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = {}
+    for i, row in enumerate(rows):
+        for k, stem in enumerate(row):
+            ax = fig.add_subplot(len(rows), ncols, i * ncols + k + 1)
+            ax.set_title(stem, fontsize=10)
+            ax.grid(True, alpha=0.3)
+            axes[stem] = ax
+    return fig, axes
+
+
+def angle_curves(frames: np.ndarray, angles: Mapping[str, np.ndarray], strikes: Mapping[str, np.ndarray] | None = None,
+                 reference: Mapping[str, np.ndarray] | None = None, opensim: Mapping[str, np.ndarray] | None = None,
+                 reference_label: str = "reference") -> bytes:
+    """Joint angles (degrees) against frames ``(T,)``, one panel per joint, left (solid) and right
+    (dashed) overlaid; ``strikes`` side -> heel-strike indices (vertical lines); ``reference`` and
+    ``opensim`` name -> ``(T,)`` drawn thin in black and dotted."""
+    reference, opensim = reference or {}, opensim or {}
+    fig, axes = _angle_grid({**angles, **opensim})
+    for stem, ax in axes.items():
+        for side in "lr":
+            name = f"{stem}_{side}"
+            if name in angles and np.isfinite(angles[name]).any():
+                ax.plot(frames, angles[name], linewidth=1.6, label=f"{'left' if side == 'l' else 'right'}",
+                        **SIDE_STYLE[side])
+            if name in opensim and np.isfinite(opensim[name]).any():
+                ax.plot(frames, opensim[name], linewidth=1.2, linestyle=":", color=SIDE_STYLE[side]["color"],
+                        label=f"OpenSim {side}")
+            if name in reference and np.isfinite(reference[name]).any():
+                ax.plot(frames, reference[name], linewidth=1.0, color="black",
+                        linestyle=SIDE_STYLE[side]["linestyle"], label=f"{reference_label} {side}")
+            for s in (strikes or {}).get(side, []):
+                ax.axvline(frames[int(s)], color=SIDE_STYLE[side]["color"], linewidth=0.6, alpha=0.5)
+        ax.set_xlabel("frame", fontsize=8)
+        ax.set_ylabel("[deg]", fontsize=8)
+        ax.tick_params(labelsize=8)
+    first = next(iter(axes.values()), None)
+    if first is not None:
+        first.legend(fontsize=7, loc="best")
+    what = "thin black: " + reference_label if reference else ""
+    fig.suptitle("Joint angles (ISB / OpenSim conventions; left solid, right dashed; vertical lines: heel strikes"
+                 + (f"; {what}" if what else "") + ")", fontsize=10)
+    return _png(fig)
+
+
+def gait_cycle_curves(angles: Mapping[str, np.ndarray], cycles: Mapping[str, list], reference: Mapping[str, np.ndarray] | None = None,
+                      opensim: Mapping[str, np.ndarray] | None = None, reference_label: str = "reference") -> bytes:
+    """Angles normalised to the gait cycle (0-100 % from one heel strike of a side to its next):
+    the mean over cycles and +- one standard deviation, left and right overlaid; ``cycles`` side ->
+    ``[(start, end), ...]`` frame indices; the reference's and OpenSim's means beside."""
+    import warnings as _warnings
+
+    from ..world.joint_angles import normalised_cycles
+
+    reference, opensim = reference or {}, opensim or {}
+    fig, axes = _angle_grid({**angles, **opensim})
+    pct = np.linspace(0, 100, 101)
+
+    def mean_sd(values, side):
+        c = normalised_cycles(values, cycles.get(side, []))
+        with _warnings.catch_warnings():
+            _warnings.simplefilter("ignore", RuntimeWarning)
+            return np.nanmean(c, axis=0), np.nanstd(c, axis=0), len(c)
+
+    for stem, ax in axes.items():
+        for side in "lr":
+            name = f"{stem}_{side}"
+            if not cycles.get(side):
+                continue
+            style = SIDE_STYLE[side]
+            if name in angles and np.isfinite(angles[name]).any():
+                m, sd, n = mean_sd(angles[name], side)
+                ax.plot(pct, m, linewidth=1.6, label=f"{'left' if side == 'l' else 'right'} ({n} cycles)", **style)
+                ax.fill_between(pct, m - sd, m + sd, color=style["color"], alpha=0.15, linewidth=0)
+            if name in opensim and np.isfinite(opensim[name]).any():
+                ax.plot(pct, mean_sd(opensim[name], side)[0], linewidth=1.2, linestyle=":", color=style["color"],
+                        label=f"OpenSim {side}")
+            if name in reference and np.isfinite(reference[name]).any():
+                ax.plot(pct, mean_sd(reference[name], side)[0], linewidth=1.0, color="black",
+                        linestyle=style["linestyle"], label=f"{reference_label} {side}")
+        ax.set_xlim(0, 100)
+        ax.set_xlabel("% gait cycle", fontsize=8)
+        ax.set_ylabel("[deg]", fontsize=8)
+        ax.tick_params(labelsize=8)
+    first = next(iter(axes.values()), None)
+    if first is not None:
+        first.legend(fontsize=7, loc="best")
+    fig.suptitle("Joint angles over the gait cycle (heel strike to heel strike of the same side; mean +- sd)",
+                 fontsize=10)
+    return _png(fig)

@@ -5,7 +5,12 @@ error against ground truth when the take has one, per joint), the run's warnings
 frame range (poor fit, uncertain start, unexplained foreground), the plots (matplotlib,
 ``swarmcap.app.plots``), a few overlay frames of the model on all views, and OpenSim's
 inverse-kinematics errors when ``swarmcap opensim`` was run (``--opensim DIR``, default
-``RUN/opensim`` when it exists).
+``RUN/opensim`` when it exists), and the joint angles (ISB / OpenSim conventions,
+``swarmcap.world.joint_angles``): their ranges of motion, the curves per joint with left and
+right overlaid and the heel strikes found from the feet, the curves over the gait cycle
+when the take is a walk, OpenSim's coordinates beside them where it ran, and, where the
+take has a ground truth or ``--truth`` is given, the reference's curves and the angle
+errors (RMSE and bias, degrees) measured the same way on both.
 
 A run of several people gives one page with a table of the people (each in their colour:
 frames, fitness, joint error against the true person matched to them), the identity
@@ -128,6 +133,58 @@ def _opensim_section(folder: Path) -> str:
     return f"<h2>OpenSim</h2><p class=\"sub\">{html.escape(str(folder))}</p>{verdict}{table}{plot}"
 
 
+def _angles_section(run: Run, truth: np.ndarray | None, truth_label: str, opensim: Path | None,
+                    title: str = "Joint angles") -> str:
+    """Ranges of motion, angle curves (and over the gait cycle for a walk), errors against ``truth``."""
+    from ..export.angles import opensim_angles, reference_errors, run_angles
+    from ..world.joint_angles import (ANGLE_NAMES, POSITION_ANGLE_NAMES, POSITION_METHOD, gait_cycles, heel_strikes,
+                                      is_walk, position_angles, ranges_of_motion, stem)
+    from .plots import angle_curves, gait_cycle_curves
+
+    A, names, source = run_angles(run), ANGLE_NAMES, "the body model's segment frames"
+    if not np.isfinite(A).any():           # no pose vectors: what the joints allow
+        A, names, source = position_angles(run.joints), POSITION_ANGLE_NAMES, "the joint positions (no checkpoint.npz)"
+    angles = {n: A[:, k] for k, n in enumerate(names)}
+    reference = None
+    if truth is not None and np.isfinite(truth).any():
+        R = position_angles(truth)
+        reference = {n: R[:, k] for k, n in enumerate(POSITION_ANGLE_NAMES)}
+    extra = opensim_angles(run, opensim) if opensim is not None else {}
+    strikes = heel_strikes(run.joints, run.fps)
+    cycles = {side: gait_cycles(strikes[side], run.fps) for side in "lr"}
+    walk = is_walk(strikes, run.fps)
+    events = "; ".join(f"{'left' if side == 'l' else 'right'}: " + (", ".join(str(int(run.frames[i])) for i in strikes[side])
+                                                                    or "none") for side in "lr")
+    parts = [f"<h2>{html.escape(title)}</h2>",
+             f"<p>From {source}, in degrees; ISB joint coordinate systems with OpenSim's names and signs "
+             "(positive: flexion, adduction, internal rotation, knee and elbow flexion). Heel strikes (from the ankles' "
+             f"forward distance from the pelvis), frames: {html.escape(events)}. "
+             + ("The take is a walk: the curves are also shown over the gait cycle." if walk else
+                "Not a walk (no whole gait cycle on each side): no gait-cycle curves.") + "</p>"]
+    rom = ranges_of_motion(A, names)
+    rows = [(n, r["min"], r["max"], r["range"]) for n, r in rom.items() if r is not None]
+    for n, col in extra.items():
+        r = ranges_of_motion(col[:, None], [n])[n]
+        if r is not None:
+            rows.append((f"{n} (OpenSim)", r["min"], r["max"], r["range"]))
+    parts.append('<div class="cols"><div><h3>Range of motion</h3>' + _table(rows, ("angle", "min [deg]", "max [deg]", "range [deg]"))
+                 + "</div>")
+    if reference is not None:
+        err = reference_errors(run.joints, truth)
+        erows = [(n, POSITION_METHOD[stem(n)], e["rmse_deg"], e["bias_deg"], e["frames"]) for n, e in err.items()
+                 if e["rmse_deg"] is not None]
+        parts.append(f"<div><h3>Against {html.escape(truth_label)}</h3><p class=\"sub\">Both from joint positions, "
+                     "the same way (bias: estimate minus reference).</p>"
+                     + _table(erows, ("angle", "from", "RMSE [deg]", "bias [deg]", "frames")) + "</div>")
+    parts.append("</div>")
+    plots = [angle_curves(run.frames, angles, strikes, reference, extra, reference_label=truth_label)]
+    if walk:
+        plots.append(gait_cycle_curves(angles, cycles, reference, extra, reference_label=truth_label))
+    parts += [f"<p>{_img(png, 'image/png', f'{title}: {what}')}</p>"
+              for png, what in zip(plots, ("angle curves", "gait cycle"))]
+    return "\n".join(parts)
+
+
 def report_html(run: Run, take, opensim: Path | None = None, overlays: int = 4, progress: bool = True,
                 truth_path: str | None = None) -> str:
     from tqdm import tqdm
@@ -139,7 +196,7 @@ def report_html(run: Run, take, opensim: Path | None = None, overlays: int = 4, 
     truth = truth_of(run, take, truth_path)
     T = len(run.frames)
     picks = sorted({int(round(k * (T - 1) / max(overlays - 1, 1))) for k in range(overlays)}) if take is not None else []
-    bar = tqdm(total=2 + len(picks), unit="part", desc="report", disable=not progress)
+    bar = tqdm(total=3 + len(picks), unit="part", desc="report", disable=not progress)
     parts = [f"<h1>swarmcap run</h1><p class=\"sub\">{html.escape(str(run.path))} &middot; report made "
              f"{time.strftime('%Y-%m-%d %H:%M')}</p>",
              '<div class="cols"><div><h2>Settings</h2>' + _table(_settings_rows(run)) + "</div>",
@@ -154,6 +211,8 @@ def report_html(run: Run, take, opensim: Path | None = None, overlays: int = 4, 
     plots = run_plots(run, truth)
     parts.append("<h2>Plots</h2><div class=\"grid\">" +
                  "".join(f"<div>{_img(png, 'image/png', name)}</div>" for name, png in plots.items()) + "</div>")
+    label = Path(truth_path).name if truth_path else "ground truth"
+    parts.append(_angles_section(run, truth, label, opensim if opensim is not None and (opensim / "ik.mot").exists() else None))
     bar.update(1)
     if picks:
         columns = columns_for(take)
@@ -224,7 +283,7 @@ def report_people_html(people, take, run_dir: Path, opensim: Path | None = None,
     frames = people_frames(people)
     T = len(frames)
     picks = sorted({int(round(k * (T - 1) / max(overlays - 1, 1))) for k in range(overlays)}) if take is not None else []
-    bar = tqdm(total=2 + len(picks), unit="part", desc="report", disable=not progress)
+    bar = tqdm(total=3 + len(picks), unit="part", desc="report", disable=not progress)
     first = people[0].run
     summary = _read_top_summary(run_dir)
     settings = [("run", str(run_dir)), *_settings_rows(first)[1:-1]]
@@ -246,6 +305,12 @@ def report_people_html(people, take, run_dir: Path, opensim: Path | None = None,
     plots = people_plots(people, truths)
     parts.append("<h2>Plots</h2><div class=\"grid\">" +
                  "".join(f"<div>{_img(png, 'image/png', name)}</div>" for name, png in plots.items()) + "</div>")
+    for p in people:
+        truth = truths.get(p.id)
+        folder = opensim / p.folder if opensim is not None and (opensim / p.folder / "ik.mot").exists() else None
+        parts.append(_angles_section(p.run, None if truth is None else truth[1],
+                                     Path(truth_path).name if truth_path else "ground truth", folder,
+                                     title=f"Joint angles of person {p.id}"))
     bar.update(1)
     if picks:
         columns = columns_for(take)

@@ -6,6 +6,7 @@ with one record per frame::
 
     {"frame": 0, "time_s": 0.0, "pose": [27 numbers: mm and radians],
      "joints": {"pelvis": [x, y, z], ...} (mm, world, Z up),
+     "angles": {"hip_flexion_r": 12.3, ...} (degrees, ISB / OpenSim conventions; null without a pose),
      "fitness": 0.17, "ms": {"observation": 16.1, "optimisation": 44.5},
      "filled": ["pelvis", ...] (joints interpolated across a gap), "missing": [...]}
 
@@ -13,7 +14,11 @@ Values that are unknown are ``null``. A run of several people gives one file wit
 ``"people": [{"id", "colour", "first_frame", "last_frame"}, ...]`` and one record per
 frame and person, each with ``"person": k``, ordered by frame then person. CSV: ``frame,time_s``, then the 27 degrees of
 freedom named as in ``pose_layout.toml`` (root_x/y/z in mm, every angle in degrees),
-then ``filled`` (1 when the frame was interpolated across a gap).
+then the joint angles as gait labs read them (``swarmcap.world.joint_angles.ANGLE_NAMES``,
+OpenSim's names: ``hip_flexion_r`` ... ``elbow_flex_l``, degrees), then, where
+``swarmcap opensim`` ran (``RUN/opensim/ik.mot``), OpenSim's coordinates as
+``opensim_<name>`` (``opensim_ankle_angle_r`` among them), then ``filled`` (1 when the
+frame was interpolated across a gap).
 """
 from __future__ import annotations
 
@@ -23,7 +28,9 @@ import math
 
 import numpy as np
 
+from ..world.joint_angles import ANGLE_NAMES
 from ..world.pose import JOINT_NAMES, LAYOUT
+from .angles import opensim_angles, run_angles
 from .run import Run, RunError
 
 
@@ -35,6 +42,7 @@ def _num(v) -> float | None:
 def _records(run: Run, person: int | None = None) -> list[dict]:
     missing = run.missing()
     filled = run.filled if run.filled is not None else np.zeros_like(missing)
+    angles = run_angles(run)
     frames = []
     for t, f in enumerate(run.frames):
         rec = {"frame": int(f), **({} if person is None else {"person": int(person)}),
@@ -42,6 +50,8 @@ def _records(run: Run, person: int | None = None) -> list[dict]:
                "pose": None if run.poses is None else [_num(v) for v in run.poses[t]],
                "joints": {n: (None if missing[t, j] else [round(float(v), 4) for v in run.joints[t, j]])
                           for j, n in enumerate(JOINT_NAMES)},
+               "angles": None if not np.isfinite(angles[t]).any() else
+               {n: (None if not math.isfinite(v) else round(float(v), 4)) for n, v in zip(ANGLE_NAMES, angles[t])},
                "fitness": None if run.fitness is None else _num(run.fitness[t]),
                "ms": None if run.observation_ms is None else
                {"observation": _num(run.observation_ms[t]), "optimisation": _num(run.optimisation_ms[t])},
@@ -54,9 +64,11 @@ def _records(run: Run, person: int | None = None) -> list[dict]:
 def _header(run: Run) -> dict:
     return {"format": "swarmcap-run", "version": 1,
             "units": {"joints": "mm, world frame, Z up, floor at z = 0", "pose": "root_x/y/z mm, angles radians",
+                      "angles": "degrees; ISB joint coordinate systems, OpenSim's names and signs",
                       "ms": "milliseconds per frame"},
             "fps": run.fps, "smoothing": run.smoothing.describe(run.fps), "max_gap_frames": run.max_gap,
-            "take": run.summary.get("take"), "pose_names": list(LAYOUT.names), "joint_names": list(JOINT_NAMES)}
+            "take": run.summary.get("take"), "pose_names": list(LAYOUT.names), "joint_names": list(JOINT_NAMES),
+            "angle_names": list(ANGLE_NAMES)}
 
 
 def json_text(run: Run) -> str:
@@ -75,15 +87,19 @@ def json_people_text(people) -> str:
 
 
 def angles_csv_text(run: Run) -> str:
-    """Pose vectors as a table: translations in mm, angles in degrees; empty cells for untracked frames."""
+    """Pose vectors (translations in mm, angles in degrees), the joint angles (degrees) and
+    OpenSim's coordinates where it ran, as a table; empty cells for untracked frames."""
     if run.poses is None:
         raise RunError(f"{run.path}: joint angles need the run's pose vectors (checkpoint.npz)")
     is_angle = np.array([a in ("x", "y", "z") for a in LAYOUT.axes])
     filled = run.filled.any(axis=1) if run.filled is not None else np.zeros(len(run.frames), bool)
     buf = io.StringIO()
-    buf.write(",".join(["frame", "time_s", *LAYOUT.names, "filled"]) + "\n")
+    opensim = opensim_angles(run)
+    extra = np.column_stack([run_angles(run), *opensim.values()])
+    buf.write(",".join(["frame", "time_s", *LAYOUT.names, *ANGLE_NAMES, *(f"opensim_{n}" for n in opensim),
+                        "filled"]) + "\n")
     for t, f in enumerate(run.frames):
-        row = np.where(is_angle, np.degrees(run.poses[t]), run.poses[t])
+        row = np.concatenate([np.where(is_angle, np.degrees(run.poses[t]), run.poses[t]), extra[t]])
         cells = ["" if not math.isfinite(v) else f"{v:.4f}" for v in row]
         buf.write(f"{int(f)},{run.times[t]:.6f}," + ",".join(cells) + f",{int(filled[t])}\n")
     return buf.getvalue()

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..world.joint_angles import pose_ranges_of_motion
 from ..world.people_run import PersonResult as PersonFiles, write_people_run as write_layout
 from ..world.take import Take
 from .config import TrackerConfig
@@ -73,6 +74,7 @@ def write_people_run(out: str | os.PathLike, take: Take, config: TrackerConfig, 
         r.assess(config.warnings, take.cameras.names, w3=config.fitness.w3)
         own = r.summary()
         own.pop("frames", None)
+        own["range_of_motion"] = pose_ranges_of_motion(r.poses, p.body)
         entry = {k: v for k, v in entries[p.id].items() if k in ("height_mm", "fitness_mean", "start", "error")}
         files.append(PersonFiles(id=p.id, frames=r.frames, joints=_smoothed(r, p.body, take.fps, smoothing, max_gap),
                                  raw_joints=r.joints, poses=r.poses, body=p.body,

@@ -25,6 +25,7 @@ import numpy as np
 from ..world.atomic import write_bytes_atomic, write_text_atomic
 from ..world.body import Body
 from .config import TrackerConfig
+from ..world.joint_angles import pose_ranges_of_motion
 from ..world.joints_csv import joints_csv_text
 from .metrics import frame_errors, summarize
 from ..world.pose import JOINT_NAMES, LAYOUT
@@ -367,7 +368,8 @@ class TrackRun:
             self.body.save(self.out / "body.toml")
         summary = {**self.settings, **result.summary(), "complete": bool(final and len(result.frames) == self.frames),
                    "frames_total": self.frames, "fps": self.take.fps, "smoothing": self.smoothing.spec(),
-                   "max_gap": self.max_gap, **_optimisation_counts(self.config)}
+                   "max_gap": self.max_gap, **_optimisation_counts(self.config),
+                   "range_of_motion": pose_ranges_of_motion(result.poses, self.body)}
         write_text_atomic(self.out / "summary.json", json.dumps(summary, indent=2) + "\n")
 
     # ---------------------------------------------------------------- the start, kept for resuming
