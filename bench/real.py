@@ -12,7 +12,10 @@ each with ``--seeds`` seeds, and scores each run's ``poses.csv`` against Pose2Si
 BODY_25B keypoints triangulated and filtered, frames 0-49): the mean distance over the 12
 limb joints (hips, knees, ankles, shoulders, elbows, wrists), per joint, per frame, its
 worst frame (over all seeds; the means are over seeds), also after the run's joints are smoothed as the reference was
-(Butterworth, 6 Hz), the re-initialisations (``summary.json``) and wall ms per frame (the
+(Butterworth, 6 Hz), the joint-angle errors (RMSE and bias in degrees per angle, both
+sides through ``swarmcap.world.joint_angles.position_angles``: three-point knee and elbow
+flexion, hip and shoulder flexion and adduction; ``swarmcap.bench.angles``), the
+re-initialisations (``summary.json``) and wall ms per frame (the
 whole process, minus the start-up of ``swarmcap inspect`` on the same folder, divided by
 the frames). The baseline measured in the same run is decoding alone: reading all
 frames of the four videos through the take loader, in ms per frame.
@@ -52,6 +55,9 @@ TUNED_LINE = "tuned on this trial (frames 0-49 of the reference): " + "; ".join(
 from swarmcap.track.metrics import LIMB_JOINTS as LIMBS  # noqa: E402
 from swarmcap.track.metrics import limb_errors  # noqa: E402
 
+#: The angle errors in the runs' table (three-point flexion; every angle is in the JSON).
+ANGLE_COLUMNS = ("knee_angle_r", "knee_angle_l", "elbow_flex_r", "elbow_flex_l")
+
 
 def _swarmcap(*args: str) -> tuple[float, subprocess.CompletedProcess]:
     t0 = time.perf_counter()
@@ -67,7 +73,8 @@ def decode_ms(take) -> float:
 
 
 def score(run: Path, reference: np.ndarray, fps: float) -> dict:
-    """Errors of a run's poses against the reference ``(T, 15, 3)`` over the limb joints."""
+    """Errors of a run's poses against the reference ``(T, 15, 3)`` over the limb joints, and its angle errors."""
+    from swarmcap.export.angles import reference_errors
     from swarmcap.track.smoothing import Smoothing, smooth_poses
     from swarmcap.world.body import load_body
     from swarmcap.world.joints_csv import read_joints_csv
@@ -86,6 +93,8 @@ def score(run: Path, reference: np.ndarray, fps: float) -> dict:
         out[name] = {"mean_mm": float(e.mean()), "std_mm": float(per_frame.std()), "worst_frame_mm": float(per_frame.max()),
                      "worst_frame": int(per_frame.argmax()), "per_joint_mm": dict(zip(LIMBS, e.mean(axis=0).round(1).tolist())),
                      "per_frame_mm": per_frame.round(1).tolist()}
+        n = min(len(J), len(reference))
+        out[name]["angles"] = reference_errors(J[:n], reference[:n])
     summary = json.loads((run / "summary.json").read_text())
     out["frames_tracked"] = int(summary["frames"])
     out["tracking_ms_per_frame"] = summary["ms_per_frame"].get("wall")          # median, end to end
@@ -102,7 +111,9 @@ def _mean_of(per_seed: list[dict], variant: str) -> dict:
     return {"mean_mm": float(np.mean(means)), "seed_spread_mm": float(np.ptp(means)),
             "per_seed_mean_mm": means, "std_mm": float(np.mean([v["std_mm"] for v in vs])),
             "worst_frame_mm": float(max(v["worst_frame_mm"] for v in vs)),
-            "per_joint_mm": {j: float(np.mean([v["per_joint_mm"][j] for v in vs])) for j in LIMBS}}
+            "per_joint_mm": {j: float(np.mean([v["per_joint_mm"][j] for v in vs])) for j in LIMBS},
+            "angles_rmse_deg": {a: float(np.mean([v["angles"][a]["rmse_deg"] for v in vs])) for a in vs[0]["angles"]},
+            "angles_bias_deg": {a: float(np.mean([v["angles"][a]["bias_deg"] for v in vs])) for a in vs[0]["angles"]}}
 
 
 def frame0_offsets(take, reference: np.ndarray, run: Path) -> dict:
@@ -221,7 +232,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                          "frames": min(s["frames_tracked"] for s in per_seed),
                          "ms": float(np.median([s["wall_ms_per_frame"] for s in per_seed])),
                          "track_ms": float(np.median([s["tracking_ms_per_frame"] for s in per_seed])),
-                         "start_s": float(np.median([s["start_s"] for s in per_seed])), "decode_ms": decode})
+                         "start_s": float(np.median([s["start_s"] for s in per_seed])), "decode_ms": decode,
+                         **{f"{a} deg": v["angles_rmse_deg"][a] for a in ANGLE_COLUMNS}})
     first = "reference-start" if evidences == ["background"] else f"{evidences[0]}-reference-start"
     offsets = frame0_offsets(take, reference, out / f"{first}-seed0")
     from dataclasses import replace as _replace
@@ -233,7 +245,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             ("spread", "seed spread", ".1f"), ("std", "std over frames", ".1f"), ("worst", "worst frame mm", ".1f"),
             ("reinit", "re-inits", "d"), ("frames", "frames", "d"), ("ms", "wall ms/frame", ".1f"),
             ("start_s", "of which start s", ".1f"), ("track_ms", "tracking ms/frame", ".1f"),
-            ("decode_ms", "decode-only ms/frame", ".1f")]
+            ("decode_ms", "decode-only ms/frame", ".1f")] + [(f"{a} deg", f"{a} RMSE deg", ".1f") for a in ANGLE_COLUMNS]
     print_table(rows, cols)
     joint_rows = [{"joint": j, **{n: results[n]["raw"]["per_joint_mm"][j] for n in results},
                    "fit": offsets["fit_residual_mm"][j], "frame0": offsets["tracked_frame0_mm"][j]} for j in LIMBS]

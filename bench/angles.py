@@ -1,0 +1,222 @@
+"""Joint-angle errors in degrees: against the ground truth on the lab takes, against Pose2Sim's reference on the real trial.
+
+``python -m swarmcap.bench.angles [--lab cmu_straight,opensim_straight] [--real] [--seeds 1]
+[--json FILE] [--markdown FILE]`` tracks, as whole processes:
+
+- each lab take (``swarmcap.lab.standard_takes``, rendered at 960x540) with
+  ``swarmcap track TAKE --scale 2 --algorithm rapso --particles 300 --iterations 20``
+  (the settings of ``swarmcap.bench.accuracy``'s RAPSO 300x20 cells);
+- the bundled balancing trial as ``swarmcap.bench.real`` does by default
+  (``--scale 4 --init reference_frames_0-49.trc``, the default evidence);
+
+and scores every run's angles against its reference, per angle (OpenSim's names, right
+and left): RMSE and bias (estimate minus reference, mean) in degrees. References are
+joint positions, so both sides go through ``swarmcap.world.joint_angles.position_angles``:
+knee and elbow flexion from three points, hip and shoulder flexion and adduction from
+the limb's axis in a pelvis or trunk frame made of the hips, shoulders and neck. The real
+trial is scored raw and after the run's poses are smoothed as the reference was
+(Butterworth, 6 Hz), on the reference's frames (0-49 for the bundled one; ``--reference``
+gives another TRC of the trial, ``--frames A:B`` a range).
+
+``--runs DIR [DIR ...]`` scores existing run folders instead of tracking (a lab run against
+its take's ground truth; a run of a Pose2Sim trial against ``--reference`` or the trial's
+``reference_frames_0-49.trc``).
+
+The targets of issue 28: lab takes knee and hip flexion RMSE <= 4 degrees, elbows <= 6;
+real trial knee and elbow flexion RMSE <= 5 degrees.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .common import metadata, print_table, write_json
+
+#: The columns of the tables: the angles that joint positions give, right then left.
+SHOWN = ("knee_angle_r", "knee_angle_l", "hip_flexion_r", "hip_flexion_l", "elbow_flex_r", "elbow_flex_l",
+         "hip_adduction_r", "hip_adduction_l", "arm_flex_r", "arm_flex_l", "arm_add_r", "arm_add_l")
+#: RMSE targets (degrees): lab (knee, hip flexion, elbow) and real trial (knee, elbow).
+LAB_TARGETS = {"knee_angle": 4.0, "hip_flexion": 4.0, "elbow_flex": 6.0}
+REAL_TARGETS = {"knee_angle": 5.0, "elbow_flex": 5.0}
+LAB_TRACK = ("--scale", "2", "--algorithm", "rapso", "--particles", "300", "--iterations", "20")
+
+
+def _swarmcap(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "swarmcap.app.cli", *args], capture_output=True, text=True)
+
+
+def _track(take: Path, out: Path, seed: int, extra: Sequence[str]) -> float:
+    t0 = time.perf_counter()
+    done = _swarmcap("track", str(take), "--out", str(out), "--restart", "--quiet", "--seed", str(seed), *extra)
+    if done.returncode != 0:
+        raise SystemExit(f"swarmcap track {take} failed:\n{done.stderr[-3000:]}")
+    return time.perf_counter() - t0
+
+
+def _on_frames(track, frames: np.ndarray) -> np.ndarray:
+    """A reference ``JointTrack``'s joints on ``frames`` ``(T, 15, 3)``, NaN where it has none."""
+    ref = track.as_model_joints()
+    at = {int(f): i for i, f in enumerate(track.frames)}
+    out = np.full((len(frames), ref.shape[1], 3), np.nan)
+    for t, f in enumerate(frames):
+        if int(f) in at:
+            out[t] = ref[at[int(f)]]
+    return out
+
+
+def parse_frames(text: str | None) -> tuple[int, int] | None:
+    if not text:
+        return None
+    try:
+        a, b = (int(v) for v in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--frames takes FIRST:LAST, got {text!r}") from None
+    return a, b
+
+
+def score(run_dir: Path, reference_path: Path | None = None, frames: tuple[int, int] | None = None,
+          smoothed: bool = False) -> dict:
+    """Angle errors of one run folder: ``{"reference", "frames", "variants": {variant: {angle: {rmse_deg,
+    bias_deg, frames}}}}``; variants "raw" and, with ``smoothed``, "butterworth 6 Hz"."""
+    from swarmcap.export.angles import reference_errors
+    from swarmcap.export.run import load_run
+    from swarmcap.track.smoothing import Smoothing
+    from swarmcap.world.take import load_take
+
+    run = load_run(run_dir)
+    take = load_take(run.take_path) if run.take_path is not None else None
+    if reference_path is None and take is not None and take.ground_truth is not None:
+        track, label = take.ground_truth, "ground truth"
+    else:
+        from swarmcap.mocap.keypoints import read_keypoints
+
+        if reference_path is None:
+            if run.take_path is None or not (run.take_path / "reference_frames_0-49.trc").exists():
+                raise SystemExit(f"{run_dir}: no ground truth in its take and no --reference")
+            reference_path = run.take_path / "reference_frames_0-49.trc"
+        track, label = read_keypoints(reference_path, take.cameras if take is not None else None), reference_path.name
+    variants = {"raw": run}
+    if smoothed and run.poses is not None:
+        variants["butterworth 6 Hz"] = run.processed(Smoothing.parse("butterworth:6"))
+    out = {"run": str(run_dir), "reference": label, "variants": {}}
+    for name, r in variants.items():
+        ref = _on_frames(track, r.frames)
+        keep = np.ones(len(r.frames), bool)
+        if frames is not None:
+            keep = (r.frames >= frames[0]) & (r.frames <= frames[1])
+        keep &= np.isfinite(ref).all(axis=(1, 2))
+        if not keep.any():
+            raise SystemExit(f"{run_dir}: the reference has none of the run's frames"
+                             + (f" {frames[0]}-{frames[1]}" if frames else ""))
+        out["frames"] = [int(r.frames[keep][0]), int(r.frames[keep][-1])]
+        out["variants"][name] = reference_errors(r.joints[keep], ref[keep])
+    return out
+
+
+def _rows(label: str, scored: dict) -> list[dict]:
+    rows = []
+    for variant, errors in scored["variants"].items():
+        a, b = scored["frames"]
+        rows.append({"run": label, "joints": variant, "frames": f"{a}-{b}",
+                     **{n: errors[n]["rmse_deg"] for n in SHOWN}, **{f"bias {n}": errors[n]["bias_deg"] for n in SHOWN}})
+    return rows
+
+
+def _verdicts(rows: list[dict], targets: dict[str, float], what: str) -> list[str]:
+    lines = []
+    for r in rows:
+        if r["joints"] != "raw":
+            continue
+        bad = [f"{n} {r[n]:.1f}" for n in SHOWN if n.rsplit("_", 1)[0] in targets and r[n] is not None
+               and r[n] > targets[n.rsplit("_", 1)[0]]]
+        lines.append(f"{what} {r['run']} frames {r['frames']}: " + ("all within the targets" if not bad else
+                                                                      "over the target: " + ", ".join(bad)))
+    return lines
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m swarmcap.bench.angles", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--lab", default="cmu_straight,opensim_straight",
+                   help="comma-separated standard lab takes to track and score ('' for none)")
+    p.add_argument("--real", action="store_true", help="also track and score the bundled balancing trial")
+    p.add_argument("--runs", nargs="+", help="score these run folders instead of tracking")
+    p.add_argument("--reference", help="a TRC of the trial's keypoints to score against (default: the trial's "
+                                       "reference_frames_0-49.trc, or the take's ground truth)")
+    p.add_argument("--frames", type=parse_frames, help="score only the take's frames FIRST:LAST")
+    p.add_argument("--seeds", type=int, default=1)
+    p.add_argument("--out", default="runs/angles", help="run folders (default runs/angles)")
+    p.add_argument("--cache", default="runs/takes", help="where the lab takes are rendered (once)")
+    p.add_argument("--json")
+    p.add_argument("--markdown")
+    args = p.parse_args(argv)
+
+    from swarmcap.lab.standard_takes import standard_take
+    from swarmcap.world.recordings import bundled_recording
+
+    out = Path(args.out)
+    reference = Path(args.reference) if args.reference else None
+    results, lab_rows, real_rows, walls = {}, [], [], {}
+    if args.runs:
+        for d in args.runs:
+            s = score(Path(d), reference, args.frames, smoothed=True)
+            results[d] = s
+            (real_rows if s["reference"] != "ground truth" else lab_rows).extend(_rows(Path(d).name, s))
+    else:
+        for name in [n.strip() for n in args.lab.split(",") if n.strip()]:
+            folder = standard_take(name, args.cache, progress=False)
+            for seed in range(args.seeds):
+                run = out / f"{name}-seed{seed}"
+                walls[run.name] = _track(folder, run, seed, LAB_TRACK)
+                s = score(run, None, args.frames)
+                results[run.name] = s
+                lab_rows.extend(_rows(run.name, s))
+        if args.real:
+            folder = bundled_recording("pose2sim_balancing")
+            trc = folder / "reference_frames_0-49.trc"
+            for seed in range(args.seeds):
+                run = out / f"real-reference-start-seed{seed}"
+                walls[run.name] = _track(folder, run, seed, ("--scale", "4", "--init", str(trc)))
+                for rng in ([args.frames] if args.frames else [None]):
+                    s = score(run, reference, rng, smoothed=True)
+                    results[run.name] = s
+                    real_rows.extend(_rows(run.name, s))
+    cols = [("run", "run", "s"), ("joints", "joints", "s"), ("frames", "frames", "s")] + \
+           [(n, n, ".1f") for n in SHOWN]
+    bias_cols = cols[:3] + [(f"bias {n}", n, "+.1f") for n in SHOWN]
+    import io
+
+    buf = io.StringIO()
+    for title, rows, targets, what in (("lab takes against the ground truth", lab_rows, LAB_TARGETS, "lab"),
+                                       ("real trial against Pose2Sim's reference", real_rows, REAL_TARGETS, "real")):
+        if not rows:
+            continue
+        print(f"RMSE [deg], {title}", file=buf)
+        print_table(rows, cols, file=buf)
+        print(f"\nbias [deg] (estimate minus reference), {title}", file=buf)
+        print_table(rows, bias_cols, file=buf)
+        print("", file=buf)
+        for line in _verdicts(rows, targets, what):
+            print(line, file=buf)
+        print("", file=buf)
+    print(buf.getvalue(), end="")
+    if args.markdown:
+        Path(args.markdown).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.markdown).write_text(buf.getvalue())
+    if args.json:
+        write_json(args.json, lab_rows + real_rows,
+                   {**metadata(), "targets": {"lab": LAB_TARGETS, "real": REAL_TARGETS}, "lab_track": list(LAB_TRACK),
+                    "wall_s": walls, "results": results,
+                    "method": "both sides through swarmcap.world.joint_angles.position_angles"}, "angles")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
