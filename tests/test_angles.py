@@ -146,12 +146,12 @@ def test_ranges_of_motion_and_errors():
     assert e.frames == 3 and e.bias == pytest.approx(2.0) and e.rmse == pytest.approx(math.sqrt((1 + 4 + 9) / 3))
 
 
-def _walk(fps: float, seconds: float, cycle_s: float):
+def _walk(fps: float, seconds: float, cycle_s: float, amplitude_deg: float = 25.0):
     """Joints of a model walking along +y on the spot (a treadmill) with the ankles swinging
     forward and back with period ``cycle_s``; the right side half a cycle after the left."""
     t = np.arange(int(fps * seconds)) / fps
     P = np.tile(_pose(), (len(t), 1))
-    swing = 25.0 * np.sin(2 * np.pi * t / cycle_s)
+    swing = amplitude_deg * np.sin(2 * np.pi * t / cycle_s)
     P[:, LAYOUT.index("hip_l_flex")] = np.radians(swing)
     P[:, LAYOUT.index("hip_r_flex")] = np.radians(-swing)
     return t, forward_kinematics(P, BODY).joints, swing
@@ -175,6 +175,8 @@ def test_heel_strikes_at_the_ankles_forward_peaks_and_cycles_normalised():
     _, still, _ = _walk(fps, 4.5, cycle)
     still[:] = still[:1]
     assert not is_walk(heel_strikes(still, fps), fps)
+    _, sway, _ = _walk(fps, 4.5, cycle, amplitude_deg=3.0)      # the ankles sway +-45 mm: balancing, not steps
+    assert not is_walk(heel_strikes(sway, fps), fps)
     c, s = math.cos(1.0), math.sin(1.0)
     turned = joints @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]]).T
     np.testing.assert_array_equal(heel_strikes(turned, fps)["l"], strikes["l"])
@@ -260,3 +262,30 @@ def test_opensim_coordinates_join_the_angles_csv(tmp_path):
     assert float(row[head.index("opensim_ankle_angle_r")]) == pytest.approx(ankle[8], abs=1e-3)
     assert float(row[head.index("knee_angle_l")]) == pytest.approx(model_angles(poses[10:11])[0, ANGLE_NAMES.index("knee_angle_l")], abs=1e-3)
     assert row[head.index("opensim_knee_angle_r") - 0] != "" and lines[1].split(",")[head.index("opensim_ankle_angle_r")] == ""
+
+
+def test_the_report_opens_in_headless_chromium_with_the_angle_plots(tmp_path):
+    from test_live import CHROMIUM, Browser
+
+    if not CHROMIUM.exists():
+        pytest.skip("needs Debian's chromium at /usr/bin/chromium (apt-get install chromium)")
+    import time
+
+    from swarmcap.app.cli import main
+
+    run, truth, _ = _walking_run(tmp_path)
+    out = tmp_path / "report.html"
+    assert main(["report", str(run), "--out", str(out), "--overlays", "0", "--truth", str(truth), "--quiet"]) == 0
+    browser = Browser(tmp_path / "profile")
+    try:
+        browser.open(out.as_uri())
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 30 and not (browser.eval("document.readyState") == "complete"
+                                                  and browser.eval("document.images.length")):
+            time.sleep(0.2)
+        sizes = browser.eval("[...document.images].filter(i => i.alt.startsWith('Joint angles'))"
+                             ".map(i => [i.complete, i.naturalWidth, i.naturalHeight])")
+        assert len(sizes) == 2 and all(ok and w > 600 and h > 300 for ok, w, h in sizes), sizes
+        assert browser.eval("[...document.querySelectorAll('h2')].map(h => h.textContent).includes('Joint angles')")
+    finally:
+        browser.close()

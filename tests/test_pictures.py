@@ -70,11 +70,11 @@ def test_report_is_one_offline_page(tracked, tmp_path, capsys):
     assert main(["report", str(run), "--out", str(out), "--overlays", "2", "--quiet"]) == 0
     text = out.read_text()
     assert text.startswith("<!DOCTYPE html>") and text.rstrip().endswith("</html>")
-    for section in ("Settings", "Summary", "Error per joint", "Plots", "The model over the views"):
+    for section in ("Settings", "Summary", "Error per joint", "Plots", "Joint angles", "The model over the views"):
         assert f">{section}</h2>" in text, section
     assert not re.search(r'src="(?!data:)', text)           # nothing to fetch: every image is inline
     images = re.findall(r'src="data:image/(png|jpeg);base64,([^"]+)"', text)
-    assert len(images) == 4 + 2                             # four plots, two overlay frames
+    assert len(images) == 4 + 1 + 2                         # four plots, the angle curves, two overlay frames
     for _, data in images:
         assert _is_png(base64.b64decode(data)) if _ == "png" else cv2.imdecode(
             np.frombuffer(base64.b64decode(data), np.uint8), cv2.IMREAD_COLOR) is not None
