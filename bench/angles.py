@@ -111,7 +111,7 @@ def score(run_dir: Path, reference_path: Path | None = None, frames: tuple[int, 
         keep = np.ones(len(r.frames), bool)
         if frames is not None:
             keep = (r.frames >= frames[0]) & (r.frames <= frames[1])
-        keep &= np.isfinite(ref).all(axis=(1, 2))
+        keep &= np.isfinite(ref).any(axis=(1, 2))
         if not keep.any():
             raise SystemExit(f"{run_dir}: the reference has none of the run's frames"
                              + (f" {frames[0]}-{frames[1]}" if frames else ""))
