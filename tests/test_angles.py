@@ -289,3 +289,35 @@ def test_the_report_opens_in_headless_chromium_with_the_angle_plots(tmp_path):
         assert browser.eval("[...document.querySelectorAll('h2')].map(h => h.textContent).includes('Joint angles')")
     finally:
         browser.close()
+
+
+def test_the_model_angles_agree_with_opensims_inverse_kinematics(tmp_path):
+    """OpenSim's own IK of the CMU walk (retargeted onto the model): its knee, hip adduction and
+    rotation, arm adduction and rotation follow the model's angles, sign included."""
+    pytest.importorskip("opensim")
+    from runfactory import write_run
+    from swarmcap.app.cli import main
+    from swarmcap.export.angles import opensim_angles
+    from swarmcap.export.run import load_run
+    from swarmcap.mocap import bundled, load_motion
+    from swarmcap.mocap.retarget import retarget
+
+    r = retarget(load_motion(bundled("cmu_02_01/02_01.amc")), fps=25.0)
+    poses = r.poses[:40].copy()
+    t = np.arange(len(poses)) / 25.0
+    poses[:, LAYOUT.index("hip_r_abd")] = np.radians(15.0) * np.sin(2 * np.pi * t)      # abduction sweeps
+    poses[:, LAYOUT.index("hip_l_twist")] = np.radians(20.0) * np.sin(2 * np.pi * t)    # internal/external
+    poses[:, LAYOUT.index("knee_l")] = np.radians(45.0)                                 # so the twist shows
+    run_dir = write_run(tmp_path / "run", poses=poses, body=r.body, fps=25.0)
+    assert main(["opensim", str(run_dir), "--out", str(run_dir / "opensim")]) == 0
+    run = load_run(run_dir)
+    os_angles = opensim_angles(run)
+    model = model_angles(poses, r.body)
+    # (the arms' few degrees of offset: OpenSim's thorax frame is not the model's torso frame)
+    for name, tol in (("knee_angle_r", 3.0), ("knee_angle_l", 3.0), ("hip_adduction_r", 3.0), ("hip_rotation_l", 3.0),
+                      ("arm_add_r", 9.0), ("arm_add_l", 9.0)):
+        e = angle_error(os_angles[name], model[:, ANGLE_NAMES.index(name)])
+        assert e.rmse < tol, (name, e)
+    # and the sweeps are there with their sign: abduction reads negative adduction, both sides
+    assert np.corrcoef(os_angles["hip_adduction_r"], -np.sin(2 * np.pi * t))[0, 1] > 0.95
+    assert np.corrcoef(os_angles["hip_rotation_l"], np.sin(2 * np.pi * t))[0, 1] > 0.95

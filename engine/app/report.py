@@ -150,6 +150,8 @@ def _angles_section(run: Run, truth: np.ndarray | None, truth_label: str, opensi
         R = position_angles(truth)
         reference = {n: R[:, k] for k, n in enumerate(POSITION_ANGLE_NAMES)}
     extra = opensim_angles(run, opensim) if opensim is not None else {}
+    # a coordinate OpenSim never moved carries nothing (the ankles: swarmcap gives no foot markers)
+    extra = {n: v for n, v in extra.items() if np.isfinite(v).any() and np.nanmax(v) > np.nanmin(v)}
     strikes = heel_strikes(run.joints, run.fps)
     cycles = {side: gait_cycles(strikes[side], run.fps) for side in "lr"}
     walk = is_walk(strikes, run.fps)
