@@ -79,3 +79,19 @@ def test_report_is_one_offline_page(tracked, tmp_path, capsys):
         assert _is_png(base64.b64decode(data)) if _ == "png" else cv2.imdecode(
             np.frombuffer(base64.b64decode(data), np.uint8), cv2.IMREAD_COLOR) is not None
     assert "joint error against ground truth" in text and "rapso" in text
+
+
+def test_summary_has_the_ranges_of_motion_of_the_joint_angles(tracked):
+    import json
+
+    from swarmcap.world.joint_angles import ANGLE_NAMES, model_angles
+
+    _, run = tracked
+    rom = json.loads((run / "summary.json").read_text())["range_of_motion"]
+    assert rom["units"] == "degrees" and list(rom["angles"]) == list(ANGLE_NAMES)
+    with np.load(run / "checkpoint.npz") as z:
+        angles = model_angles(z["poses"])
+    k = ANGLE_NAMES.index("knee_angle_r")
+    got = rom["angles"]["knee_angle_r"]
+    assert got["min"] == pytest.approx(angles[:, k].min(), abs=0.01) and got["max"] == pytest.approx(angles[:, k].max(), abs=0.01)
+    assert got["range"] == pytest.approx(got["max"] - got["min"], abs=0.02)
