@@ -261,7 +261,10 @@ def test_opensim_coordinates_join_the_angles_csv(tmp_path):
     row = lines[1 + 10].split(",")
     assert float(row[head.index("opensim_ankle_angle_r")]) == pytest.approx(ankle[8], abs=1e-3)
     assert float(row[head.index("knee_angle_l")]) == pytest.approx(model_angles(poses[10:11])[0, ANGLE_NAMES.index("knee_angle_l")], abs=1e-3)
-    assert row[head.index("opensim_knee_angle_r") - 0] != "" and lines[1].split(",")[head.index("opensim_ankle_angle_r")] == ""
+    assert lines[1].split(",")[head.index("opensim_ankle_angle_r")] == ""          # frame 0: no row in the .mot
+    assert main(["export", str(run), "--out", str(tmp_path / "run.json")]) == 0
+    rec = json.loads((tmp_path / "run.json").read_text())["frames"][10]
+    assert rec["opensim"]["ankle_angle_r"] == pytest.approx(ankle[8], abs=1e-6) and set(rec["opensim"]) == set(got)
 
 
 def test_the_report_opens_in_headless_chromium_with_the_angle_plots(tmp_path):

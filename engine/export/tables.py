@@ -7,6 +7,7 @@ with one record per frame::
     {"frame": 0, "time_s": 0.0, "pose": [27 numbers: mm and radians],
      "joints": {"pelvis": [x, y, z], ...} (mm, world, Z up),
      "angles": {"hip_flexion_r": 12.3, ...} (degrees, ISB / OpenSim conventions; null without a pose),
+     "opensim": {"hip_flexion_r": 11.9, ..., "ankle_angle_r": 0.0} (OpenSim's ik.mot, degrees; only where it ran),
      "fitness": 0.17, "ms": {"observation": 16.1, "optimisation": 44.5},
      "filled": ["pelvis", ...] (joints interpolated across a gap), "missing": [...]}
 
@@ -43,6 +44,7 @@ def _records(run: Run, person: int | None = None) -> list[dict]:
     missing = run.missing()
     filled = run.filled if run.filled is not None else np.zeros_like(missing)
     angles = run_angles(run)
+    opensim = opensim_angles(run)
     frames = []
     for t, f in enumerate(run.frames):
         rec = {"frame": int(f), **({} if person is None else {"person": int(person)}),
@@ -52,6 +54,7 @@ def _records(run: Run, person: int | None = None) -> list[dict]:
                           for j, n in enumerate(JOINT_NAMES)},
                "angles": None if not np.isfinite(angles[t]).any() else
                {n: (None if not math.isfinite(v) else round(float(v), 4)) for n, v in zip(ANGLE_NAMES, angles[t])},
+               **({} if not opensim else {"opensim": {n: _num(v[t]) for n, v in opensim.items()}}),
                "fitness": None if run.fitness is None else _num(run.fitness[t]),
                "ms": None if run.observation_ms is None else
                {"observation": _num(run.observation_ms[t]), "optimisation": _num(run.optimisation_ms[t])},
