@@ -13,9 +13,11 @@ and scores every run's angles against its reference, per angle (OpenSim's names,
 and left): RMSE and bias (estimate minus reference, mean) in degrees. References are
 joint positions, so both sides go through ``swarmcap.world.joint_angles.position_angles``:
 knee and elbow flexion from three points, hip and shoulder flexion and adduction from
-the limb's axis in a pelvis or trunk frame made of the hips, shoulders and neck. The real
-trial is scored raw and after the run's poses are smoothed as the reference was
-(Butterworth, 6 Hz), on the reference's frames (0-49 for the bundled one; ``--reference``
+the limb's axis in a pelvis or trunk frame made of the hips, shoulders and neck. Each run
+is scored raw, and beside it the floor: the run's body fitted to the reference on every
+frame by inverse kinematics (what a tracker with that body could reach). The real trial is
+also scored after the run's poses are smoothed as the reference was (Butterworth, 6 Hz),
+on the reference's frames (0-49 for the bundled one; ``--reference``
 gives another TRC of the trial, ``--frames A:B`` a range).
 
 ``--runs DIR [DIR ...]`` scores existing run folders instead of tracking (a lab run against
@@ -28,7 +30,6 @@ real trial knee and elbow flexion RMSE <= 5 degrees.
 from __future__ import annotations
 
 import argparse
-import json
 import subprocess
 import sys
 import time
@@ -81,13 +82,36 @@ def parse_frames(text: str | None) -> tuple[int, int] | None:
     return a, b
 
 
+#: The variant that scores the run's body fitted to the reference on every frame: what the model can reach.
+FLOOR = "reference fitted (floor)"
+
+
+def _floor(run, reference: np.ndarray):
+    """The run with its joints replaced by the run's body fitted to ``reference (T, 15, 3)`` on
+    every frame (inverse kinematics from the run's pose): the angle errors a tracker with this
+    body could not go below (the rigid segments cannot follow the reference's bone lengths)."""
+    from dataclasses import replace
+
+    from swarmcap.world.ik import inverse_kinematics
+    from swarmcap.world.kinematics import forward_kinematics
+
+    joints = np.full_like(run.joints, np.nan)
+    for t in range(len(run.frames)):
+        if np.isfinite(reference[t]).any(axis=1).sum() >= 10:
+            init = run.poses[t] if run.poses is not None and np.isfinite(run.poses[t]).all() else None
+            joints[t] = forward_kinematics(inverse_kinematics(reference[t], run.body, init=init), run.body).joints[0]
+    return replace(run, joints=joints)
+
+
 def score(run_dir: Path, reference_path: Path | None = None, frames: tuple[int, int] | None = None,
           smoothed: bool = False) -> dict:
     """Angle errors of one run folder: ``{"reference", "frames", "variants": {variant: {angle: {rmse_deg,
     bias_deg, frames}}}}``; variants "raw" and, with ``smoothed``, "butterworth 6 Hz"."""
     from swarmcap.export.angles import reference_errors
     from swarmcap.export.run import load_run
+    from swarmcap.track.metrics import joint_errors
     from swarmcap.track.smoothing import Smoothing
+    from swarmcap.world.pose import JOINT_NAMES
     from swarmcap.world.take import load_take
 
     run = load_run(run_dir)
@@ -105,6 +129,8 @@ def score(run_dir: Path, reference_path: Path | None = None, frames: tuple[int, 
     variants = {"raw": run}
     if smoothed and run.poses is not None:
         variants["butterworth 6 Hz"] = run.processed(Smoothing.parse("butterworth:6"))
+    if run.body is not None:
+        variants[FLOOR] = _floor(run, _on_frames(track, run.frames))
     out = {"run": str(run_dir), "reference": label, "variants": {}}
     for name, r in variants.items():
         ref = _on_frames(track, r.frames)
@@ -117,6 +143,9 @@ def score(run_dir: Path, reference_path: Path | None = None, frames: tuple[int, 
                              + (f" {frames[0]}-{frames[1]}" if frames else ""))
         out["frames"] = [int(r.frames[keep][0]), int(r.frames[keep][-1])]
         out["variants"][name] = reference_errors(r.joints[keep], ref[keep])
+        if name == "raw":
+            e = joint_errors(r.joints[keep], ref[keep])
+            out["joint_mm"] = {j: float(np.nanmean(e[:, k])) for k, j in enumerate(JOINT_NAMES) if np.isfinite(e[:, k]).any()}
     return out
 
 
@@ -132,7 +161,7 @@ def _rows(label: str, scored: dict) -> list[dict]:
 def _verdicts(rows: list[dict], targets: dict[str, float], what: str) -> list[str]:
     lines = []
     for r in rows:
-        if r["joints"] != "raw":
+        if r["joints"] != "raw":      # the verdicts are on the raw estimates
             continue
         bad = [f"{n} {r[n]:.1f}" for n in SHOWN if n.rsplit("_", 1)[0] in targets and r[n] is not None
                and r[n] > targets[n.rsplit("_", 1)[0]]]

@@ -690,13 +690,50 @@ def t_people(r: Results, prefix: str) -> str:
                              "--json bench/results/people_cost.json"))
 
 
+#: The angles of the angle tables: three-point knee and elbow flexion, hip flexion (swarmcap.bench.angles).
+ANGLE_COLUMNS = ("knee_angle_r", "knee_angle_l", "hip_flexion_r", "hip_flexion_l", "elbow_flex_r", "elbow_flex_l")
+
+
+def _angle_rows(data: dict) -> list[list]:
+    """Rows of ``angles*.json`` by take (seeds pooled: mean RMSE, with the range over seeds) and variant."""
+    groups: dict[tuple[str, str, str], list[dict]] = {}
+    for x in data["rows"]:
+        take = re.sub(r"-seed\d+$", "", x["run"])
+        groups.setdefault((take, x["joints"], x["frames"]), []).append(x)
+    rows = []
+    for (take, joints, frames), xs in groups.items():
+        cells = []
+        for a in ANGLE_COLUMNS:
+            v = [x[a] for x in xs if x.get(a) is not None]
+            b = statistics.fmean(x[f"bias {a}"] for x in xs if x.get(f"bias {a}") is not None) if v else None
+            text = "-" if not v else f"{statistics.fmean(v):.1f}" + (f" ({min(v):.1f}-{max(v):.1f})" if len(v) > 1 else "")
+            cells.append(text if b is None else f"{text}, {b:+.1f}")
+        rows.append([take, joints, frames, len(xs)] + cells)
+    return rows
+
+
+def t_angles(r: Results, prefix: str) -> str:
+    """Joint-angle RMSE and bias (degrees) against the ground truth of the lab takes and the real trial's reference."""
+    out = []
+    for name, command in (("angles.json", "python -m swarmcap.bench.angles --lab cmu_straight,opensim_straight --real "
+                                          "--json bench/results/angles.json"),
+                          ("angles_lab_seeds3.json", "python -m swarmcap.bench.angles --lab cmu_straight,cmu_diagonal,"
+                                                     "opensim_straight,opensim_diagonal --seeds 3 "
+                                                     "--json bench/results/angles_lab_seeds3.json")):
+        if not (r.root / name).exists():
+            continue
+        out.append(table(["take", "joints", "frames", "seeds"] + [f"{a} RMSE, bias" for a in ANGLE_COLUMNS],
+                         _angle_rows(r(name))) + "\n\n" + source(r, prefix, name, command=command))
+    return "\n\n".join(out)
+
+
 TABLES: dict[str, Callable[[Results, str], str]] = {
     "headline": t_headline, "takes": t_takes, "accuracy": t_accuracy, "accuracy_rapso": t_accuracy_rapso,
     "rapso_readings": t_rapso_readings, "swarms": t_swarms, "edge_tuning": t_edge_tuning, "arms_band": t_arms_band,
     "real": t_real, "real_joints": t_real_joints, "person": t_person, "kernels_f3": t_kernels_f3,
     "frame_recording": t_frame_recording, "parsec": t_parsec, "parsec_tracked": t_parsec_tracked, "kernels": t_kernels, "frame_e2e": t_frame_e2e, "frame_e2e_loaded": t_frame_e2e_loaded, "cpu": t_cpu,
     "cluster_speed": t_cluster_speed, "cluster_accuracy": t_cluster_accuracy, "cluster_model": t_cluster_model,
-    "iou": t_iou, "people": t_people, "live": t_live, "live_real": t_live_real,
+    "iou": t_iou, "people": t_people, "live": t_live, "live_real": t_live_real, "angles": t_angles,
 }
 
 
