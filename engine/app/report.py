@@ -198,7 +198,7 @@ def report_html(run: Run, take, opensim: Path | None = None, overlays: int = 4, 
     truth = truth_of(run, take, truth_path)
     T = len(run.frames)
     picks = sorted({int(round(k * (T - 1) / max(overlays - 1, 1))) for k in range(overlays)}) if take is not None else []
-    bar = tqdm(total=3 + len(picks), unit="part", desc="report", disable=not progress)
+    bar = tqdm(total=2 + len(picks), unit="part", desc="report", disable=not progress)
     parts = [f"<h1>swarmcap run</h1><p class=\"sub\">{html.escape(str(run.path))} &middot; report made "
              f"{time.strftime('%Y-%m-%d %H:%M')}</p>",
              '<div class="cols"><div><h2>Settings</h2>' + _table(_settings_rows(run)) + "</div>",
@@ -285,7 +285,7 @@ def report_people_html(people, take, run_dir: Path, opensim: Path | None = None,
     frames = people_frames(people)
     T = len(frames)
     picks = sorted({int(round(k * (T - 1) / max(overlays - 1, 1))) for k in range(overlays)}) if take is not None else []
-    bar = tqdm(total=3 + len(picks), unit="part", desc="report", disable=not progress)
+    bar = tqdm(total=2 + len(picks), unit="part", desc="report", disable=not progress)
     first = people[0].run
     summary = _read_top_summary(run_dir)
     settings = [("run", str(run_dir)), *_settings_rows(first)[1:-1]]
