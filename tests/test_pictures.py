@@ -70,12 +70,28 @@ def test_report_is_one_offline_page(tracked, tmp_path, capsys):
     assert main(["report", str(run), "--out", str(out), "--overlays", "2", "--quiet"]) == 0
     text = out.read_text()
     assert text.startswith("<!DOCTYPE html>") and text.rstrip().endswith("</html>")
-    for section in ("Settings", "Summary", "Error per joint", "Plots", "The model over the views"):
+    for section in ("Settings", "Summary", "Error per joint", "Plots", "Joint angles", "The model over the views"):
         assert f">{section}</h2>" in text, section
     assert not re.search(r'src="(?!data:)', text)           # nothing to fetch: every image is inline
     images = re.findall(r'src="data:image/(png|jpeg);base64,([^"]+)"', text)
-    assert len(images) == 4 + 2                             # four plots, two overlay frames
+    assert len(images) == 4 + 1 + 2                         # four plots, the angle curves, two overlay frames
     for _, data in images:
         assert _is_png(base64.b64decode(data)) if _ == "png" else cv2.imdecode(
             np.frombuffer(base64.b64decode(data), np.uint8), cv2.IMREAD_COLOR) is not None
     assert "joint error against ground truth" in text and "rapso" in text
+
+
+def test_summary_has_the_ranges_of_motion_of_the_joint_angles(tracked):
+    import json
+
+    from swarmcap.world.joint_angles import ANGLE_NAMES, model_angles
+
+    _, run = tracked
+    rom = json.loads((run / "summary.json").read_text())["range_of_motion"]
+    assert rom["units"] == "degrees" and list(rom["angles"]) == list(ANGLE_NAMES)
+    with np.load(run / "checkpoint.npz") as z:
+        angles = model_angles(z["poses"])
+    k = ANGLE_NAMES.index("knee_angle_r")
+    got = rom["angles"]["knee_angle_r"]
+    assert got["min"] == pytest.approx(angles[:, k].min(), abs=0.01) and got["max"] == pytest.approx(angles[:, k].max(), abs=0.01)
+    assert got["range"] == pytest.approx(got["max"] - got["min"], abs=0.02)

@@ -25,6 +25,7 @@ from ..world.atomic import write_bytes_atomic, write_text_atomic
 from ..world.body import Body
 from ..track.config import TrackerConfig
 from ..evaluate.metrics import frame_errors, summarize
+from ..world.joint_angles import pose_ranges_of_motion
 from ..world.pose import JOINT_NAMES, LAYOUT
 from ..world.take import Take, TakeError
 from .prepare import Start, prepare, start_body, start_joints
@@ -364,7 +365,8 @@ class TrackRun:
             self.body.save(self.out / BODY)
         summary = {**self.settings, **result.summary(), "complete": bool(final and len(result.frames) == self.frames),
                    "frames_total": self.frames, "fps": self.take.fps, "smoothing": self.smoothing.spec(),
-                   "max_gap": self.max_gap, **_optimisation_counts(self.config)}
+                   "max_gap": self.max_gap, **_optimisation_counts(self.config),
+                   "range_of_motion": pose_ranges_of_motion(result.poses, self.body)}
         write_summary(self.out, summary)
 
     # ---------------------------------------------------------------- the start, kept for resuming
