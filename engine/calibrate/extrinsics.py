@@ -84,6 +84,7 @@ class ExtrinsicsConfig:
     height_mm: float | None = None
     segment: tuple[str, float] | None = None
     origin_frame: int = 0
+    landmarks: tuple[int, ...] = tuple(range(N_LANDMARKS))
 
 
 @dataclass
@@ -149,7 +150,7 @@ def _reproject_normalised(R, t, X):
 
 # ------------------------------------------------------------------ the steps
 
-def _observations(track: PersonTrack, cameras: CameraGroup, min_vis: float):
+def _observations(track: PersonTrack, cameras: CameraGroup, min_vis: float, use=tuple(range(N_LANDMARKS))):
     """Normalised coordinates ``(V, P, 2)``, weights ``(V, P)`` of the P = F x 33 points, and
     the same for the mirrored landmarks."""
     V, F = track.landmarks.shape[:2]
@@ -166,7 +167,8 @@ def _observations(track: PersonTrack, cameras: CameraGroup, min_vis: float):
     w = np.where(np.isfinite(xy).all(axis=2) & (vis.reshape(V, -1) >= min_vis), vis.reshape(V, -1), 0.0)
     vis_m = vis[:, :, MIRROR_INDEX].reshape(V, -1)
     w_m = np.where(np.isfinite(xy_m).all(axis=2) & (vis_m >= min_vis), vis_m, 0.0)
-    return xy, w, xy_m, w_m
+    keep = np.tile(np.isin(np.arange(N_LANDMARKS), use), len(track.frames))
+    return xy, w * keep, xy_m, w_m * keep
 
 
 #: Robust estimators tried for each pair's essential matrix (BlazePose's landmarks are noisy
@@ -400,7 +402,7 @@ def calibrate_extrinsics(track: PersonTrack, cameras: CameraGroup, config: Extri
     warnings: list[str] = []
     notes: list[str] = []
     focal = np.array([np.sqrt(c.matrix[0, 0] * c.matrix[1, 1]) for c in cameras])
-    xy, w, xy_m, w_m = _observations(track, cameras, cfg.min_visibility)
+    xy, w, xy_m, w_m = _observations(track, cameras, cfg.min_visibility, cfg.landmarks)
     seen = (w > 0).reshape(V, F, N_LANDMARKS).any(axis=2)
     frames_seen = (seen.sum(axis=0) >= 2)
     if frames_seen.sum() < cfg.min_frames:
