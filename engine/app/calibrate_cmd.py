@@ -1,8 +1,10 @@
-"""``swarmcap calibrate {intrinsics,convert,check}``: camera calibration for users."""
+"""``swarmcap calibrate {intrinsics,extrinsics,convert,check}``: camera calibration for users."""
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
+
+import numpy as np
 
 
 def _intrinsics(args) -> int:
@@ -59,6 +61,95 @@ def _intrinsics(args) -> int:
               f"({100 * (K[1, 1] / R[1, 1] - 1):+.2f} %), principal point off by "
               f"({K[0, 2] - R[0, 2]:+.1f}, {K[1, 2] - R[1, 2]:+.1f}) px")
     print(f"wrote {out}" + (f" (kept {', '.join(c.name for c in others)})" if others else ""))
+    return 0
+
+
+def _frames(spec: str | None, step: int | None, count: int, most: int = 300) -> list[int]:
+    """Frame indices of ``--frames A:B`` (default all) every ``--step`` (default: at most ``most``)."""
+    lo, hi = 0, count
+    if spec:
+        try:
+            a, b = spec.split(":")
+            lo, hi = int(a or 0), int(b or count)
+        except ValueError:
+            raise ValueError(f"--frames {spec!r}: expected START:END (frame indices)") from None
+        if not 0 <= lo < hi <= count:
+            raise ValueError(f"--frames {spec!r}: the recording has frames 0..{count - 1}")
+    if step is None:
+        step = max(1, -(-(hi - lo) // most))
+    if step < 1:
+        raise ValueError(f"--step {step}: must be >= 1")
+    return list(range(lo, hi, step))
+
+
+def _segment(spec: str | None):
+    from ..calibrate.extrinsics import SEGMENTS
+
+    if spec is None:
+        return None
+    name, _, mm = spec.partition("=")
+    if name not in SEGMENTS:
+        raise ValueError(f"--segment {spec!r}: segment must be one of {', '.join(SEGMENTS)}")
+    try:
+        length = float(mm)
+    except ValueError:
+        raise ValueError(f"--segment {spec!r}: expected NAME=MM, e.g. thigh=430") from None
+    if not length > 0:
+        raise ValueError(f"--segment {spec!r}: the length must be > 0 mm")
+    return name, length
+
+
+def _extrinsics(args) -> int:
+    import json
+
+    from ..calibrate.extrinsics import ExtrinsicsConfig, calibrate_extrinsics
+    from ..calibrate.landmarks import cached_landmarks
+    from ..calibrate.writers import write_calibration
+    from ..world.atomic import write_text_atomic
+    from ..world.calibration import load_calibration
+    from ..world.cameras import Camera, CameraGroup
+    from ..world.take import load_take
+
+    source = args.refine or args.intrinsics
+    take = load_take(args.recording, calibration=source)
+    cams = take.cameras
+    if args.focal is not None:
+        if not args.focal > 0:
+            raise ValueError(f"--focal {args.focal}: must be > 0 px")
+        cams = CameraGroup(Camera(c.name, c.size, [[args.focal, 0, (c.size[0] - 1) / 2], [0, args.focal, (c.size[1] - 1) / 2],
+                                                   [0, 0, 1]], np.zeros(5), c.rvec, c.tvec) for c in cams)
+    intrinsics = CameraGroup(Camera(c.name, c.size, c.matrix, c.dist) for c in cams)
+    frames = _frames(args.frames, args.step, take.frame_count)
+    out = Path(args.out)
+    cache = Path(args.landmarks) if args.landmarks else out.with_name(out.stem + ".landmarks.npz")
+    track = cached_landmarks(take, frames, cache, progress=not args.quiet)
+    if args.height is not None and not 0.5 < args.height < 2.6:
+        raise ValueError(f"--height {args.height}: expected the person's height in metres (0.5 to 2.6)")
+    config = ExtrinsicsConfig(refine_focal=args.refine_focal or args.focal is not None,
+                              refine_distortion=args.refine_distortion,
+                              height_mm=None if args.height is None else 1000.0 * args.height,
+                              segment=_segment(args.segment), origin_frame=max(0, np.searchsorted(frames, args.origin_frame)))
+    start = load_calibration(args.refine) if args.refine else None
+    if start is not None:
+        start = CameraGroup(start[c.name] for c in intrinsics)
+    res = calibrate_extrinsics(track, intrinsics, config, start=start)
+    write_calibration(res.cameras, args.to, out)
+    report = Path(args.report) if args.report else out.with_name(out.stem + ".report.json")
+    write_text_atomic(report, json.dumps(res.report(), indent=1) + "\n")
+    said = "refined from " + str(args.refine) if args.refine else f"intrinsics from {source or 'the recording'}"
+    if args.focal is not None:
+        said = f"focal length guessed at {args.focal:g} px and refined"
+    print(f"{len(intrinsics)} cameras placed from the person in {len(frames)} frames ({said}); landmarks in {cache}")
+    for name, e in res.per_camera.items():
+        c = res.cameras[name].center
+        print(f"  {name}: centre ({c[0] / 1000:.2f}, {c[1] / 1000:.2f}, {c[2] / 1000:.2f}) m, reprojection RMS "
+              f"{e['rms']:.1f} px, median {e['median']:.1f} px over {e['observations']} landmarks")
+    print(f"  scale: {res.scale}")
+    for n in res.notes:
+        print(f"  {n}")
+    for w in res.warnings:
+        print(f"  ! {w}")
+    print(f"wrote {out} ({args.to}) and {report}")
     return 0
 
 
@@ -148,6 +239,26 @@ def main(argv: list[str]) -> int:
     i.add_argument("--compare", help="a calibration of the same camera to compare the focal lengths and "
                                      "principal point with (e.g. the lab's Qualisys .qca.txt)")
     i.add_argument("--quiet", action="store_true", help="no progress bar")
+    e = sub.add_parser("extrinsics", help="place the cameras from the person in a recording; write a calibration")
+    e.add_argument("recording", help="a take or trial folder (swarmcap, Pose2Sim, Anipose, EasyMocap layouts)")
+    e.add_argument("--intrinsics", help="calibration whose intrinsics are used (its poses are ignored); default "
+                                        "the recording's own")
+    e.add_argument("--focal", type=float, help="a guess of every camera's focal length (px), refined with the rest")
+    e.add_argument("--refine", metavar="CALIB", help="start from this calibration and correct it (its world is kept)")
+    e.add_argument("--height", type=float, help="the person's height in metres (sets the scale)")
+    e.add_argument("--segment", help="a segment length instead, NAME=MM (thigh, shank, upper_arm, forearm, "
+                                     "shoulders, hips)")
+    e.add_argument("--origin-frame", type=int, default=0, help="the origin is on the floor under the mid-hip at "
+                                                               "this frame (default 0)")
+    e.add_argument("--frames", help="START:END of the frames used (default all)")
+    e.add_argument("--step", type=int, help="use every STEP-th frame (default: at most 300 frames)")
+    e.add_argument("--refine-focal", action="store_true", help="also fit each camera's focal length")
+    e.add_argument("--refine-distortion", action="store_true", help="also fit each camera's k1 and k2")
+    e.add_argument("--to", default="anipose", choices=FORMATS, help="format written (default anipose)")
+    e.add_argument("--out", required=True, help="calibration to write")
+    e.add_argument("--landmarks", help="landmarks cache (.npz; default beside --out); reused when it fits")
+    e.add_argument("--report", help="JSON report (default <out>.report.json)")
+    e.add_argument("--quiet", action="store_true", help="no progress bar")
     c = sub.add_parser("convert", help="convert a calibration between formats")
     c.add_argument("input", help="any calibration swarmcap reads (TOML, intri/extri.yml, .qca.txt, .cal folder)")
     c.add_argument("--to", required=True, choices=FORMATS)
@@ -166,4 +277,6 @@ def main(argv: list[str]) -> int:
         return _intrinsics(args)
     if args.what == "convert":
         return _convert(args)
+    if args.what == "extrinsics":
+        return _extrinsics(args)
     return _check(args)

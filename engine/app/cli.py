@@ -26,7 +26,9 @@ BENCHMARKS = ("kernels", "preprocess", "iou", "accuracy", "frame", "cluster", "p
 OUTPUT_COMMANDS = {
     "export": ("swarmcap.app.export_cmd", "write a run as TRC, C3D, BVH, JSON or a CSV of joint angles"),
     "opensim": ("swarmcap.app.opensim_cmd", "scale an OpenSim model to a run and solve inverse kinematics"),
-    "calibrate": ("swarmcap.app.calibrate_cmd", "camera calibration: intrinsics from board images, convert, check"),
+    "calibrate": ("swarmcap.app.calibrate_cmd", "camera calibration: intrinsics from board images, extrinsics "
+                                                "from the person, convert, check"),
+    "sync": ("swarmcap.app.sync_cmd", "each camera's time offset, from the person's motion"),
     "render": ("swarmcap.app.render", "a video of the model over all views, every frame"),
     "report": ("swarmcap.app.report", "one offline HTML page of a run: settings, plots, overlays, summary"),
     "batch": ("swarmcap.app.batch", "every trial of a session folder, as dask tasks: session.csv and a session page"),

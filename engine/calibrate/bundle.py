@@ -45,7 +45,7 @@ def project(points: np.ndarray, rvec: np.ndarray, tvec: np.ndarray, K: np.ndarra
     radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
     xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
     yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-    u = K[:, 0, 0] * xd + K[:, 0, 1] * yd + K[:, 0, 2]
+    u = K[:, 0, 0] * xd + K[:, 0, 2]                    # cv2.projectPoints ignores the skew
     v = K[:, 1, 1] * yd + K[:, 1, 2]
     return np.stack([u, v], axis=1)
 

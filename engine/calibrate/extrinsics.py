@@ -270,16 +270,20 @@ def _triangulate_checked(R, t, xy, w, focal, cfg, rounds: int = 3):
     return X, w
 
 
-def _unswap(R, t, X, xy, w, xy_m, w_m, F, focal) -> np.ndarray:
-    """Swap (in place) the sides of each view-frame that reprojects better mirrored; returns
-    which were swapped ``(V, F)`` bool."""
+def _unswap(R, t, xy, w, xy_m, w_m, F, focal, cfg) -> np.ndarray:
+    """Swap (in place) the sides of each view-frame that reprojects better mirrored onto the
+    points the other views triangulate (a swapped view pulls the points of all views toward
+    itself); returns which were swapped ``(V, F)`` bool."""
     V = len(xy)
     swapped = np.zeros((V, F), bool)
-    proj, _ = _reproject_normalised(R, t, np.nan_to_num(X))
-    known = np.isfinite(X).all(axis=1)
     for v in range(V):
-        e = np.linalg.norm(proj[v] - np.nan_to_num(xy[v]), axis=1) * focal[v]
-        e_m = np.linalg.norm(proj[v] - np.nan_to_num(xy_m[v]), axis=1) * focal[v]
+        others = w.copy()
+        others[v] = 0.0
+        X, _ = _triangulate_checked(R, t, xy, others, focal, cfg)
+        proj, _ = _reproject_normalised(R[v:v + 1], t[v:v + 1], np.nan_to_num(X))
+        known = np.isfinite(X).all(axis=1)
+        e = np.linalg.norm(proj[0] - np.nan_to_num(xy[v]), axis=1) * focal[v]
+        e_m = np.linalg.norm(proj[0] - np.nan_to_num(xy_m[v]), axis=1) * focal[v]
         ok, ok_m = (w[v] > 0) & known, (w_m[v] > 0) & known
         for f in range(F):
             s = slice(f * N_LANDMARKS, (f + 1) * N_LANDMARKS)
@@ -367,6 +371,8 @@ def _world_frame(points: np.ndarray, cfg: ExtrinsicsConfig, warnings: list[str],
         how = ("an adult's mean limb lengths (thigh, shank, upper arm, forearm of a 1700 mm adult): give "
                "--height or --segment for the person's own scale")
         warnings.append(f"scale from {how}; lengths may be off by 10 % or more")
+    if not (np.isfinite(s) and s > 0):
+        raise ExtrinsicsError(f"no scale: the landmarks {how} needs are never triangulated")
     stature = float(np.nanpercentile(heights, 95)) * s / EYE_HEIGHT
     notes.append(f"the person's stature as placed: {stature:.0f} mm (from the eye height)")
     return Rw, tw, float(s), how, f0
@@ -474,8 +480,7 @@ def calibrate_extrinsics(track: PersonTrack, cameras: CameraGroup, config: Extri
         R, t = rodrigues(ba0.rvecs), ba0.tvecs
         notes.append(f"rig started from the best of {tried} pair-pose hypotheses (mean reprojection "
                      f"{best[0]:.1f} px, capped at {3 * cfg.ransac_px:g}, on every {step}th frame)")
-    X, _ = _triangulate_checked(R, t, xy, w, focal, cfg)
-    swapped = _unswap(R, t, X, xy, w, xy_m, w_m, F, focal)
+    swapped = _unswap(R, t, xy, w, xy_m, w_m, F, focal, cfg)
     notes.append(f"{int(swapped.sum())} view-frames of {V * F} had left and right swapped by BlazePose: swapped back")
     use_m = np.repeat(swapped, N_LANDMARKS, axis=1)
     px = np.where(use_m[..., None], lm_px_m, lm_px)

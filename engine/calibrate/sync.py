@@ -8,13 +8,15 @@ Two cameras see one person: at the right offset every landmark pair obeys one ep
 geometry; at a wrong one the person has moved between the two images and the landmarks
 fit no geometry as well. For each camera against the first:
 
-1. **Integer search**: for every offset in ``[-max_offset, max_offset]``, an essential
-   matrix (LMedS) is fitted to the landmark pairs, and the cost is the median Sampson
-   distance (px) of all pairs under it.
-2. **Sub-frame**: around the best integer offset, the other camera's landmarks are
-   resampled (linear interpolation between frames) at offsets 0.05 frame apart, the
-   essential matrix refitted at each, and a parabola through the costs near the least
-   gives the offset.
+1. **Whole frames**: for every offset in ``[-max_offset, max_offset]`` an essential matrix
+   (LMedS) is fitted to the landmark pairs and scored by their mean capped Sampson distance
+   (px); under the geometry of the best, every offset is scored again (three rounds: a
+   geometry fitted at a wrong offset absorbs part of the motion).
+2. **Sub-frame**: near the true offset the mean squared Sampson distance grows as the
+   square of the offset's error, so a parabola through it gives the fraction: at quarter
+   frames within one frame of the best, the other camera's landmarks resampled (linear
+   interpolation), each offset scored under its own geometry (LMedS, then the pose refined
+   on the Sampson distances): a geometry fitted at one offset draws the minimum toward it.
 3. **Confidence**: how much higher the cost is one frame away than at the minimum, over the
    spread of the costs: near 0 a flat curve (the person barely moves, or one view is
    unreliable), near 1 a sharp one.
@@ -30,14 +32,14 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from scipy.optimize import least_squares
 
 from ..world.atomic import write_text_atomic
 from ..world.cameras import CameraGroup
 from .landmarks import PersonTrack
 
-#: Resampling step of the sub-frame search (frames), and its half-width around the integer best.
-SUBFRAME_STEP = 0.05
-SUBFRAME_HALF = 1.0
+#: Frames each side of the best whole offset that the sub-frame parabola spans.
+SUBFRAME_REACH = 1
 
 
 class SyncError(ValueError):
@@ -105,12 +107,37 @@ def _pairs(s0: np.ndarray, s1: np.ndarray, offset: float) -> tuple[np.ndarray, n
     return x0[ok], x1[ok]
 
 
-def _fit(a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
-    """LMedS essential matrix of normalised pairs, or None."""
+#: Most pairs an essential matrix is fitted to (every k-th pair beyond it).
+FIT_PAIRS = 1500
+
+
+def _fit(a: np.ndarray, b: np.ndarray, refine: bool = False) -> np.ndarray | None:
+    """Essential matrix of normalised pairs (at most ``FIT_PAIRS`` of them), or None: LMedS,
+    and with ``refine`` the relative pose refined on the Sampson distances of its inliers
+    (soft L1)."""
     if len(a) < 30:
         return None
-    E, _ = cv2.findEssentialMat(a, b, np.eye(3), method=cv2.LMEDS, prob=0.999)
-    return None if E is None or E.shape[0] < 3 else E[:3]
+    k = max(1, len(a) // FIT_PAIRS)
+    a, b = a[::k], b[::k]
+    E, mask = cv2.findEssentialMat(a, b, np.eye(3), method=cv2.LMEDS, prob=0.999)
+    if E is None or E.shape[0] < 3:
+        return None
+    if not refine:
+        return E[:3]
+    _, R, t, _ = cv2.recoverPose(E[:3], a, b, np.eye(3), mask=mask.copy())
+    keep = mask.ravel() > 0
+    a, b = a[keep], b[keep]
+    scale = float(np.median(_sampson(E[:3], a, b))) + 1e-9
+
+    def essential(x):
+        R_ = cv2.Rodrigues(x[:3])[0]
+        t_ = x[3:] / np.linalg.norm(x[3:])
+        return np.array([[0, -t_[2], t_[1]], [t_[2], 0, -t_[0]], [-t_[1], t_[0], 0]]) @ R_
+
+    x0 = np.concatenate([cv2.Rodrigues(R)[0].ravel(), t.ravel()])
+    res = least_squares(lambda x: _sampson(essential(x), a, b), x0, loss="soft_l1", f_scale=2 * scale,
+                        max_nfev=50)
+    return essential(res.x)
 
 
 def _sampson(E: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -142,6 +169,15 @@ def _essential(a, b) -> np.ndarray:
     t = b.tvec - R @ a.tvec
     tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
     return tx @ R
+
+
+def _squared(E: np.ndarray | None, a: np.ndarray, b: np.ndarray, focal: float) -> float:
+    """Mean of the squared Sampson distances (px²), each capped at ``CAP_PX``²: near the true
+    offset it grows as the square of the offset's error (the person's speed times the time
+    apart), so a parabola through it gives the sub-frame offset."""
+    if E is None or len(a) < 30:
+        return float("inf")
+    return float(np.minimum((_sampson(E, a, b) * focal) ** 2, CAP_PX ** 2).mean())
 
 
 def _search(s0, s1, focal: float, max_offset: int, E_known: np.ndarray | None = None):
@@ -195,6 +231,7 @@ def find_offsets(track: PersonTrack, cameras: CameraGroup, max_offset: int = 10,
     series = _normalised_series(track, cameras, min_visibility)
     focal = np.array([np.sqrt(c.matrix[0, 0] * c.matrix[1, 1]) for c in cameras])
     found, costs, pairs, warnings = {}, {}, {}, []
+    # every pair, the offsets then solved jointly (o_b - o_a = the pair's, weighted)
     for a, b in combinations(range(V), 2):
         f = float(np.sqrt(focal[a] * focal[b]))
         E_known = _essential(cameras[a], cameras[b]) if use_poses else None
@@ -256,13 +293,24 @@ def _pair_offset(s0, s1, f: float, max_offset: int, E_known):
     best, curve, E = _search(s0, s1, f, max_offset, E_known)
     if best is None:
         return None
-    grid = np.arange(best - SUBFRAME_HALF, best + SUBFRAME_HALF + 1e-9, SUBFRAME_STEP)
-    sub = np.array([_cost(E, *_pairs(s0, s1, float(o)), f) for o in grid])
-    k = int(np.nanargmin(sub))
-    lo, hi = max(0, k - 4), min(len(grid), k + 5)
-    A = np.polyfit(grid[lo:hi] - grid[k], sub[lo:hi], 2)
-    est = grid[k] - A[1] / (2 * A[0]) if A[0] > 0 else grid[k]
-    est = float(np.clip(est, grid[lo], grid[hi - 1]))
+    # sub-frame: a parabola through the squared distances at the whole offsets around the
+    # best (whole offsets only: resampled landmarks are smoother than the measured ones, and
+    # would draw the minimum toward half frames)
+    # sub-frame: each offset's own geometry (a geometry fitted at one offset favours it), at
+    # quarter frames around the best, the other camera resampled; a parabola through them
+    if E_known is None:
+        near = best + np.arange(-SUBFRAME_REACH, SUBFRAME_REACH + 1e-9, 0.25)
+        sq = np.array([_squared(_fit(*_pairs(s0, s1, float(o)), refine=True), *_pairs(s0, s1, float(o)), f)
+                       for o in near])
+    else:
+        near = best + np.arange(-SUBFRAME_REACH, SUBFRAME_REACH + 1e-9, 0.25)
+        sq = np.array([_squared(E, *_pairs(s0, s1, float(o)), f) for o in near])
+    ok = np.isfinite(sq)
+    est = float(best)
+    if ok.sum() >= 3:
+        A = np.polyfit(near[ok] - best, sq[ok], 2)
+        if A[0] > 0:
+            est = float(np.clip(best - A[1] / (2 * A[0]), best - 1.0, best + 1.0))
     finite = {o: v for o, v in curve.items() if np.isfinite(v)}
     vals = np.array(list(finite.values()))
     rise = np.nanmean([finite.get(best - 1, np.nan), finite.get(best + 1, np.nan)]) - finite[best]
