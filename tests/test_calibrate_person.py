@@ -197,3 +197,29 @@ def test_cli_places_the_cameras_from_a_landmarks_file(tmp_path, capsys):
     assert main(["calibrate", "extrinsics", str(root), "--landmarks", str(cache), "--height", "17.2",
                  "--out", str(out), "--quiet"]) == 2
     assert "--height 17.2" in capsys.readouterr().err
+
+
+def test_track_reads_each_camera_at_its_offset(tmp_path, capsys):
+    """A take whose every image holds its frame number: with offsets, the take's frame k shows
+    the same common time in every camera (frame k + max(offset) - offset of each)."""
+    from swarmcap import save_calibration
+    from swarmcap.world.take import TakeError, load_take, read_offsets
+
+    rig = CameraGroup(Camera(c.name, (16, 16), c.matrix, c.dist, c.rvec, c.tvec) for c in _rig())
+    save_calibration(rig, tmp_path / "calibration.toml")
+    for cam in rig.names:
+        (tmp_path / "views" / cam).mkdir(parents=True)
+        for i in range(12):
+            cv2.imwrite(str(tmp_path / "views" / cam / f"{i:06d}.png"), np.full((16, 16, 3), 10 * i, np.uint8))
+    (tmp_path / "offsets.json").write_text('{"cam01": 0, "cam02": 2, "cam03": -1.4, "cam04": 0.2}')
+    take = load_take(tmp_path).with_offsets(read_offsets("offsets.json", tmp_path))
+    assert take.frame_count == 12 - 3
+    assert "fractions rounded to whole frames (cam03, cam04)" in take.notes[-1]
+    for k in (0, 4, take.frame_count - 1):
+        # camera c's frame j shows common time j + offset; the take's frame k is common time k + 2
+        shown = [int(im[0, 0, 0]) // 10 + round(o) for im, o in zip(take.images(k), (0, 2, -1.4, 0.2))]
+        assert shown == [k + 2] * 4
+    with pytest.raises(TakeError, match="cameras the take lacks: cam09"):
+        load_take(tmp_path).with_offsets({"cam09": 1.0})
+    with pytest.raises(TakeError, match="must map camera names to numbers"):
+        read_offsets({"cam01": "soon"})

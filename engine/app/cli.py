@@ -87,6 +87,12 @@ def _track(args: argparse.Namespace) -> int:
 
     config = tracker_config_from_args(args)
     take = load_take(args.take, calibration=args.calibration)
+    offsets = args.offsets or take.meta.get("offsets")
+    if offsets is not None:
+        from ..world.take import read_offsets
+
+        take = take.with_offsets(read_offsets(offsets, take.path))
+        print(take.notes[-1])
     if args.workers or args.local_workers:
         config = _without_landmarks(config, take)
     extra = {}
@@ -273,6 +279,8 @@ def _track_arguments(t: argparse.ArgumentParser) -> None:
                                   "(frame,person,joint,x,y,z or frame,joint,x,y,z, mm) or a TRC of keypoints "
                                   "(OpenPose/Pose2Sim names: LHip, RKnee, ...); its first frame is used")
     t.add_argument("--calibration", help="calibration file to use instead of the one the recording folder holds")
+    t.add_argument("--offsets", help="time offsets of the cameras (JSON from `swarmcap sync`), instead of the "
+                                     "recording's meta.toml offsets")
     t.add_argument("--body", help="body.toml of the subject instead of the take's (or one fitted to the start joints)")
     t.add_argument("--device", help="OpenCL device: cpu, gpu or a name substring (default: PoCL CPU)")
     t.add_argument("--restart", action="store_true", help="start over: ignore an existing checkpoint and learned start in --out")

@@ -137,7 +137,8 @@ def triangulate_normalised(R: np.ndarray, t: np.ndarray, xy: np.ndarray, w: np.n
     A = np.concatenate([rows_x * w[..., None], rows_y * w[..., None]], axis=0).transpose(1, 0, 2)  # (P, 2C, 4)
     _, _, vt = np.linalg.svd(A)
     X = vt[:, -1]
-    out = X[:, :3] / X[:, 3:4]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = X[:, :3] / X[:, 3:4]
     out[(w > 0).sum(axis=0) < 2] = np.nan
     return out
 
@@ -145,7 +146,8 @@ def triangulate_normalised(R: np.ndarray, t: np.ndarray, xy: np.ndarray, w: np.n
 def _reproject_normalised(R, t, X):
     """``(C, P, 2)`` normalised coordinates and ``(C, P)`` depths of points ``(P, 3)``."""
     Xc = np.einsum("cij,pj->cpi", R, X) + t[:, None]
-    return Xc[..., :2] / Xc[..., 2:3], Xc[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return Xc[..., :2] / Xc[..., 2:3], Xc[..., 2]
 
 
 # ------------------------------------------------------------------ the steps

@@ -295,6 +295,40 @@ class Take:
     #: ground truth of each person in a take with several (lab ``people/person<k>/``),
     #: person 0 first (``ground_truth``); empty when the take has no per-person files
     people_truth: list[JointTrack] = field(default_factory=list)
+    #: per camera, how many frames later its source is read than the take's frame index
+    #: (time offsets, ``with_offsets``); None: in step
+    _shift: list[int] | None = field(repr=False, default=None)
+
+    def with_offsets(self, offsets: dict[str, float]) -> "Take":
+        """The take with its cameras brought into step: ``offsets`` maps a camera name to its
+        time offset in frames (its frame ``i`` shows the common time ``i + offset``, as
+        ``swarmcap sync`` writes it; cameras not named: 0). Offsets are rounded to whole
+        frames (frames dropped, none interpolated); the take's frame ``k`` is the common time
+        ``k + max(offset)``, and it ends where the first camera does. The notes say so."""
+        unknown = set(offsets) - set(self.cameras.names)
+        if unknown:
+            raise TakeError(f"{self.path}: time offsets for cameras the take lacks: {', '.join(sorted(unknown))} "
+                            f"(cameras: {', '.join(self.cameras.names)})")
+        whole = [int(round(float(offsets.get(n, 0.0)))) for n in self.cameras.names]
+        first = max(whole)
+        shift = [first - w for w in whole]
+        count = self.frame_count - (max(whole) - min(whole))
+        if count < 1:
+            raise TakeError(f"{self.path}: time offsets {offsets} leave no frame that every camera shows")
+        frac = [n for n in self.cameras.names if abs(float(offsets.get(n, 0.0)) - round(float(offsets.get(n, 0.0)))) > 1e-6]
+        note = (f"time offsets applied: " + ", ".join(f"{n} {w:+d}" for n, w in zip(self.cameras.names, whole))
+                + f" frames; frame 0 is common time {first}; {count} of {self.frame_count} frames kept"
+                + (f"; fractions rounded to whole frames ({', '.join(frac)})" if frac else ""))
+        log.info("%s: %s", self.path, note)
+        truth = [_track_from(t, first, count) for t in self.people_truth]
+        gt, init = _track_from(self.ground_truth, first, count), _track_from(self.init, first, count)
+        return Take(path=self.path, cameras=self.cameras, frame_count=count, fps=self.fps, meta=self.meta, init=init,
+                    ground_truth=gt, body=self.body, _views=self._views, _masks=self._masks,
+                    _backgrounds=self._backgrounds, notes=self.notes + [note], warnings=list(self.warnings),
+                    people_truth=truth, _shift=shift)
+
+    def _source_index(self, camera: int, i: int) -> int:
+        return i + (self._shift[camera] if self._shift else 0)
 
     def _check_index(self, i: int) -> None:
         if not 0 <= i < self.frame_count:
@@ -323,10 +357,11 @@ class Take:
         views may be read from one thread at a time, different cameras in parallel."""
         self._check_index(i)
         src = self._views[camera]
+        j = self._source_index(camera, i)
         reduces = getattr(src, "reduces", None)        # wrapped sources (padding, ...) read whole frames
         if scale is not None and reduces is not None and reduces(scale):
-            return self._checked(src.read(i, scale), camera, "image", i, scale)
-        return self._checked(src.read(i), camera, "image", i)
+            return self._checked(src.read(j, scale), camera, "image", i, scale)
+        return self._checked(src.read(j), camera, "image", i)
 
     def close(self) -> None:
         """Close open video decoders (reopened when read again)."""
@@ -341,7 +376,7 @@ class Take:
         self._check_index(i)
         out = []
         for k, src in enumerate(self._masks):
-            m = src.read(i)
+            m = src.read(self._source_index(k, i))
             if m.ndim == 3:
                 m = m[..., 0]
             out.append(self._checked(np.where(m > 127, 255, 0).astype(np.uint8), k, "mask", i))
@@ -349,6 +384,36 @@ class Take:
 
     def backgrounds(self) -> list[np.ndarray] | None:
         return self._backgrounds
+
+
+def read_offsets(source, root: Path | None = None) -> dict[str, float]:
+    """Time offsets ``{camera: frames}``: a table (``offsets = {cam02 = 1.5}`` in meta.toml) or
+    a JSON file as ``swarmcap sync`` writes it (a path relative to ``root`` when not absolute)."""
+    import json
+
+    if isinstance(source, dict):
+        data, where = source, "meta.toml offsets"
+    else:
+        path = Path(source)
+        if root is not None and not path.is_absolute() and not path.exists():
+            path = Path(root) / path
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            raise TakeError(f"{path}: unreadable time offsets ({exc})") from None
+        where = str(path)
+    if not isinstance(data, dict) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                             and np.isfinite(v) for v in data.values()):
+        raise TakeError(f"{where}: time offsets must map camera names to numbers of frames, got {data!r}")
+    return {str(k): float(v) for k, v in data.items()}
+
+
+def _track_from(track: JointTrack | None, first: int, count: int) -> JointTrack | None:
+    """``track`` with its frames renumbered from ``first`` (those before it or past ``count`` dropped)."""
+    if track is None or first == 0:
+        return track
+    keep = (track.frames >= first) & (track.frames < first + count)
+    return JointTrack(frames=track.frames[keep] - first, names=track.names, joints=track.joints[keep])
 
 
 def _read_meta(path: Path) -> dict:
