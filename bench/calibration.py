@@ -12,6 +12,14 @@ against the Qualisys calibration of the bundled Pose2Sim balancing trial.
   under Qualisys's; the error of each offset against the shift (frames), and the offsets of
   the unshifted recording (in sync: 0).
 
+- **Lab rig** (the synthetic lab's four true cameras, ``swarmcap.lab.layout``): the synthetic
+  person of ``swarmcap.calibrate.synthetic`` walking a 1.5 m circle for 100 frames, its
+  landmarks projected with 4 px of noise (BlazePose's spread on the balancing trial, scaled
+  to the person's 490 px height here) and 3 % of view-frames with left and right swapped;
+  3 seeds, with the true intrinsics given and without (every focal length guessed 10 %
+  long, refined); and the sync of views shifted by 3 and -2.5 frames (the motion taken at
+  those times, not resampled). Landmarks here are not BlazePose's on rendered images.
+
 The landmarks are found once and kept in ``--cache`` (an ``.npz``).
 
 ``python -m swarmcap.bench.calibration --json bench/results/calib_person.json``
@@ -28,6 +36,8 @@ from swarmcap.calibrate.extrinsics import ExtrinsicsConfig, calibrate_extrinsics
 from swarmcap.calibrate.intrinsics import Board, calibrate_intrinsics
 from swarmcap.calibrate.landmarks import cached_landmarks
 from swarmcap.calibrate.sync import SyncError, find_offsets, shifted
+from swarmcap.calibrate import synthetic
+from swarmcap.lab.layout import Room, lab_cameras
 from swarmcap.world.calibration import load_calibration
 from swarmcap.world.cameras import Camera, CameraGroup
 from swarmcap.world.recordings import bundled_recording
@@ -55,7 +65,12 @@ def main(argv=None) -> int:
     p.add_argument("--cache", default=str(Path.home() / ".cache" / "swarmcap" / "balancing_landmarks.npz"),
                    help="landmarks cache (.npz)")
     p.add_argument("--skip-sync", action="store_true")
+    p.add_argument("--only-lab", action="store_true", help="only the lab rig's synthetic landmarks")
     args = p.parse_args(argv)
+    rows = _lab(args)
+    if args.only_lab:
+        _write(args, rows, None)
+        return 0
     root = bundled_recording("pose2sim_balancing")
     take = load_take(root)
     qualisys = take.cameras
@@ -63,7 +78,6 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     track = cached_landmarks(take, range(take.frame_count), args.cache, progress=False)
     landmark_s = time.perf_counter() - t0
-    rows = []
     intrinsics = {"checkerboard": _checkerboard(root, qualisys.names),
                   "qualisys": CameraGroup(Camera(c.name, c.size, c.matrix, c.dist) for c in qualisys)}
     for what, cams in intrinsics.items():
@@ -110,14 +124,61 @@ def main(argv=None) -> int:
                 print(f"  {geometry}: |error| median {np.median(errs):.2f}, max {errs.max():.2f} frames; "
                       f"{np.mean(errs <= 0.25):.0%} within 0.25 frame")
         rows += sync_rows
+    _write(args, rows, landmark_s)
+    return 0
+
+
+def _write(args, rows, landmark_s) -> None:
     if args.json:
         meta = metadata()
         meta["landmark_seconds"] = landmark_s
-        meta["note"] = ("the Qualisys calibration is the reference; BlazePose (cv2.dnn) landmarks of all 100 frames; "
-                        f"scale from the person's height {HEIGHT_M} m; sync shifts resample the landmark series")
+        meta["note"] = ("balancing: the Qualisys calibration is the reference; BlazePose (cv2.dnn) landmarks of all 100 "
+                        f"frames; scale from the person's height {HEIGHT_M} m; sync shifts resample the landmark series. "
+                        "lab: synthetic landmarks through the lab's true cameras (see the module)")
         write_json(args.json, rows, meta, "calib_person")
         print(f"wrote {args.json}")
-    return 0
+
+
+def _lab(args) -> list[dict]:
+    rig = lab_cameras()
+    aim = Room().aim
+    rows = []
+    for seed in (0, 1, 2):
+        track = synthetic.track(rig, 100, noise_px=4.0, seed=seed, swap_share=0.03, radius=1500.0,
+                                centre=aim[:2])
+        for given in (True, False):
+            cams = CameraGroup(Camera(c.name, c.size, c.matrix if given else np.diag([1.1, 1.1, 1.0]) @ c.matrix,
+                                      c.dist) for c in rig)
+            t0 = time.perf_counter()
+            res = calibrate_extrinsics(track, cams, ExtrinsicsConfig(height_mm=synthetic.STATURE,
+                                                                     refine_focal=not given))
+            secs = time.perf_counter() - t0
+            cmp = compare_rigs(res.cameras, rig)
+            rigid = compare_rigs(res.cameras, rig, with_scale=False)
+            for c in rig:
+                rows.append({"what": "lab extrinsics", "seed": seed,
+                             "intrinsics": "given" if given else "focal guessed +10 %, refined", "camera": c.name,
+                             "rotation_deg": cmp[c.name]["rotation_deg"], "centre_mm": cmp[c.name]["centre_mm"],
+                             "centre_mm_scale_from_height": rigid[c.name]["centre_mm"],
+                             "focal_error_pct": 100 * (res.cameras[c.name].matrix[0, 0] / c.matrix[0, 0] - 1),
+                             "swapped_found": res.swapped, "seconds": secs})
+        shifts = {"cam2": 3.0, "cam4": -2.5}
+        res = find_offsets(synthetic.track(rig, 100, noise_px=4.0, seed=seed, shifts=shifts, radius=1500.0,
+                                           centre=aim[:2]), rig, max_offset=8)
+        for c in rig.names[1:]:
+            rows.append({"what": "lab sync", "seed": seed, "camera": c, "true": shifts.get(c, 0.0),
+                         "found": res.offsets[c], "error_frames": res.offsets[c] - shifts.get(c, 0.0),
+                         "confidence": res.confidence[c]})
+    print("\nlab rig, synthetic landmarks (4 px noise, 3 % swapped view-frames)")
+    print_table([r for r in rows if r["what"] == "lab extrinsics"],
+                [("seed", "seed", "d"), ("intrinsics", "intrinsics", "s"), ("camera", "camera", "s"),
+                 ("rotation_deg", "rotation deg", ".3f"), ("centre_mm", "centre mm", ".1f"),
+                 ("centre_mm_scale_from_height", "centre mm (height scale)", ".1f"),
+                 ("focal_error_pct", "focal err %", "+.2f")])
+    print_table([r for r in rows if r["what"] == "lab sync"],
+                [("seed", "seed", "d"), ("camera", "camera", "s"), ("true", "true", ".2f"), ("found", "found", ".3f"),
+                 ("error_frames", "error", "+.3f"), ("confidence", "conf.", ".2f")])
+    return rows
 
 
 if __name__ == "__main__":

@@ -12,7 +12,7 @@ import pytest
 
 from swarmcap.app.cli import main
 from swarmcap.calibrate.bundle import project
-from swarmcap.calibrate.extrinsics import (EYE_HEIGHT, ExtrinsicsConfig, ExtrinsicsError, calibrate_extrinsics,
+from swarmcap.calibrate.extrinsics import (ExtrinsicsConfig, ExtrinsicsError, calibrate_extrinsics,
                                            compare_rigs)
 from swarmcap.calibrate.landmarks import PersonTrack
 from swarmcap.calibrate.sync import SyncError, find_offsets, shifted
@@ -21,40 +21,11 @@ from swarmcap.world.calibration import load_calibration
 from swarmcap.world.cameras import Camera, CameraGroup
 from swarmcap.world.recordings import bundled_recording
 
-# a standing person facing +y, their left at -x, mm
-_HALF = {1: (15, 85, 1640), 2: (30, 85, 1640), 3: (45, 80, 1640), 7: (75, 0, 1620), 9: (25, 85, 1560),
-         11: (190, 0, 1420), 13: (230, 20, 1130), 15: (250, 60, 870), 17: (255, 70, 790), 19: (245, 80, 780),
-         21: (230, 90, 810), 23: (100, 0, 950), 25: (100, 20, 520), 27: (100, 0, 90), 29: (100, -50, 40),
-         31: (100, 150, 20)}
-
-
-def _template() -> np.ndarray:
-    T = np.zeros((33, 3))
-    T[0] = (0, 100, 1600)
-    for j, (x, y, z) in _HALF.items():
-        T[j] = (-x, y, z)                       # left
-        T[MIRROR_INDEX[j]] = (x, y, z)          # right
-    return T
-
-
-TEMPLATE = _template()
-STATURE = TEMPLATE[2, 2] / EYE_HEIGHT
+from swarmcap.calibrate.synthetic import STATURE, person as _person_at
 
 
 def _person(frames: int, seed: int = 0, start: float = 0.0) -> np.ndarray:
-    """``(F, 33, 3)`` mm: the template walking a 900 mm circle, turning, limbs swinging, at
-    the times ``start``, ``start + 1``, ... (frames)."""
-    rng = np.random.default_rng(seed)
-    amp, w, ph = rng.uniform(20, 90, (33, 3)), rng.uniform(0.15, 0.35, (33, 3)), rng.uniform(0, 6.3, (33, 3))
-    amp[:, 2] *= 0.3
-    out = []
-    for f in start + np.arange(frames):
-        a = 0.08 * f
-        R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
-        body = TEMPLATE + amp * np.sin(w * f + ph)
-        body[:, 2] = np.maximum(body[:, 2], 0.0)
-        out.append(body @ R.T + [900 * np.cos(0.05 * f), 900 * np.sin(0.05 * f), 0])
-    return np.stack(out)
+    return _person_at(frames, seed=seed, start=start)
 
 
 def _rig(focal=1100.0) -> CameraGroup:
