@@ -194,3 +194,25 @@ def test_track_reads_each_camera_at_its_offset(tmp_path, capsys):
         load_take(tmp_path).with_offsets({"cam09": 1.0})
     with pytest.raises(TakeError, match="must map camera names to numbers"):
         read_offsets({"cam01": "soon"})
+
+
+def test_sync_command_writes_the_offsets(tmp_path, capsys):
+    """``swarmcap sync`` on the bundled trial's folder, its landmarks replaced by the synthetic
+    person's with cam03 shifted by 2 frames (so that no network runs)."""
+    import json
+
+    from swarmcap.calibrate.synthetic import track as synthetic_track
+
+    root = bundled_recording("pose2sim_balancing")
+    qualisys = load_calibration(root / "calibration" / "Calib.qca.txt")
+    rig = CameraGroup(Camera(c.name, c.size, c.matrix, c.dist, r.rvec, r.tvec) for c, r in zip(qualisys, _rig()))
+    cache = tmp_path / "lm.npz"
+    synthetic_track(rig, 100, noise_px=0.5, shifts={"cam03": 2.0}).save(cache)
+    out = tmp_path / "offsets.json"
+    assert main(["sync", str(root), "--landmarks", str(cache), "--max-offset", "4", "--out", str(out), "--quiet"]) == 0
+    got = json.loads(out.read_text())
+    assert list(got) == ["cam01", "cam02", "cam03", "cam04"] and got["cam01"] == 0.0
+    assert got["cam03"] == pytest.approx(2.0, abs=0.25) and abs(got["cam02"]) < 0.25
+    assert "cam03: +2." in capsys.readouterr().out
+    assert main(["sync", str(root), "--landmarks", str(cache), "--max-offset", "1", "--out", str(out), "--quiet"]) == 2
+    assert "search range" in capsys.readouterr().err

@@ -1,4 +1,4 @@
-"""The ``swarmcap`` command line: synth, track, live, worker, keys, inspect, demo, export, opensim,
+"""The ``swarmcap`` command line: synth, track, live, worker, keys, inspect, demo, export, opensim, sync,
 calibrate, render, report, bench.
 
 Settings follow one rule in every command: the command line over ``--config`` over the
