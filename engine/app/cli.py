@@ -1,4 +1,4 @@
-"""The ``swarmcap`` command line: synth, track, live, worker, keys, inspect, demo, export, opensim,
+"""The ``swarmcap`` command line: synth, track, live, worker, keys, inspect, demo, export, opensim, sync,
 calibrate, render, report, bench.
 
 Settings follow one rule in every command: the command line over ``--config`` over the
@@ -27,7 +27,9 @@ BENCHMARKS = ("kernels", "preprocess", "iou", "accuracy", "frame", "cluster", "p
 OUTPUT_COMMANDS = {
     "export": ("swarmcap.app.export_cmd", "write a run as TRC, C3D, BVH, JSON or a CSV of joint angles"),
     "opensim": ("swarmcap.app.opensim_cmd", "scale an OpenSim model to a run and solve inverse kinematics"),
-    "calibrate": ("swarmcap.app.calibrate_cmd", "camera calibration: intrinsics from board images, convert, check"),
+    "calibrate": ("swarmcap.app.calibrate_cmd", "camera calibration: intrinsics from board images, extrinsics "
+                                                "from the person, convert, check"),
+    "sync": ("swarmcap.app.sync_cmd", "each camera's time offset, from the person's motion"),
     "render": ("swarmcap.app.render", "a video of the model over all views, every frame"),
     "report": ("swarmcap.app.report", "one offline HTML page of a run: settings, plots, overlays, summary"),
     "batch": ("swarmcap.app.batch", "every trial of a session folder, as dask tasks: session.csv and a session page"),
@@ -82,11 +84,17 @@ def _without_landmarks(config, take):
 
 
 def _take_from_args(args: argparse.Namespace):
-    """The take of ``swarmcap track`` with ``--init`` and ``--body`` given to it, and the
-    settings they add to ``summary.json``."""
+    """The take of ``swarmcap track`` with ``--offsets`` (or its meta.toml's), ``--init`` and
+    ``--body`` given to it, and the settings they add to ``summary.json``."""
     from ..world.take import load_take
 
     take = load_take(args.take, calibration=args.calibration)
+    offsets = args.offsets or take.meta.get("offsets")
+    if offsets is not None:
+        from ..world.take import read_offsets
+
+        take = take.with_offsets(read_offsets(offsets, take.path))
+        print(take.notes[-1])
     extra = {}
     if args.calibration:
         extra["calibration"] = str(Path(args.calibration).resolve())
@@ -294,6 +302,8 @@ def _track_arguments(t: argparse.ArgumentParser) -> None:
                                   "(frame,person,joint,x,y,z or frame,joint,x,y,z, mm) or a TRC of keypoints "
                                   "(OpenPose/Pose2Sim names: LHip, RKnee, ...); its first frame is used")
     t.add_argument("--calibration", help="calibration file to use instead of the one the recording folder holds")
+    t.add_argument("--offsets", help="time offsets of the cameras (JSON from `swarmcap sync`), instead of the "
+                                     "recording's meta.toml offsets")
     t.add_argument("--body", help="body.toml of the subject instead of the take's (or one fitted to the start joints)")
     t.add_argument("--device", help="OpenCL device: cpu, gpu or a name substring (default: PoCL CPU)")
     t.add_argument("--restart", action="store_true", help="start over: ignore an existing checkpoint and learned start in --out")
