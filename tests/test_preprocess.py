@@ -78,8 +78,8 @@ def test_edges_and_distance_transform(lab):
 
     cams, plates, frames = lab
     images, masks = frames[2]
-    cfg = PreprocessConfig()
-    obs = Preprocessor(cams, 0.5, plates).observe(images)
+    cfg = PreprocessConfig(edge_band_px=0.0)                  # the whole image's edges
+    obs = Preprocessor(cams, 0.5, plates, cfg).observe(images)
     assert obs.edge_distance.dtype == np.float32
     for k, img in enumerate(images):
         dist = obs.edge_distance[k]
@@ -103,7 +103,7 @@ def test_edge_band_keeps_only_edges_near_the_silhouette(lab):
 
     cams, plates, frames = lab
     images, _ = frames[1]
-    whole = Preprocessor(cams, 0.5, plates).observe(images)
+    whole = Preprocessor(cams, 0.5, plates, PreprocessConfig(edge_band_px=0.0)).observe(images)
     banded = Preprocessor(cams, 0.5, plates, PreprocessConfig(edge_band_px=40.0)).observe(images)  # 10 px here
     np.testing.assert_array_equal(whole.silhouette, banded.silhouette)
     disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (21, 21))
