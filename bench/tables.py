@@ -719,7 +719,9 @@ def t_angles(r: Results, prefix: str) -> str:
                                           "--json bench/results/angles.json"),
                           ("angles_lab_seeds3.json", "python -m swarmcap.bench.angles --lab cmu_straight,cmu_diagonal,"
                                                      "opensim_straight,opensim_diagonal --seeds 3 "
-                                                     "--json bench/results/angles_lab_seeds3.json")):
+                                                     "--json bench/results/angles_lab_seeds3.json"),
+                          ("angles_real_seeds3.json", "python -m swarmcap.bench.angles --lab '' --real --seeds 3 "
+                                                      "--json bench/results/angles_real_seeds3.json")):
         if not (r.root / name).exists():
             continue
         out.append(table(["take", "joints", "frames", "seeds"] + [f"{a} RMSE, bias" for a in ANGLE_COLUMNS],
