@@ -577,6 +577,51 @@ def _live_headline(r: Results, prefix: str) -> list:
             short(r("live_quiet.json")["metadata"]["commit"])]
 
 
+def _angle_spans(rows: list[dict], joints: tuple[str, ...]) -> tuple[float, float]:
+    """Min and max over takes and sides of the seed-mean RMSE (degrees) of ``joints``."""
+    by: dict[tuple[str, str], list[float]] = {}
+    for x in rows:
+        if x["joints"] != "raw":
+            continue
+        take = x["run"].rsplit("-seed", 1)[0]
+        for j in joints:
+            by.setdefault((take, j), []).append(x[j])
+    means = [statistics.fmean(v) for v in by.values()]
+    return min(means), max(means)
+
+
+def _angles_headline(r: Results, prefix: str) -> list:
+    lab, real = r("angles_lab_seeds3.json")["rows"], r("angles_real_seeds3.json")["rows"]
+    knee, hip, elbow = (_angle_spans(lab, (f"{j}_r", f"{j}_l")) for j in ("knee_angle", "hip_flexion", "elbow_flex"))
+    raw = [x for x in real if x["joints"] == "raw"]
+    rk, lk, re_, le = (statistics.fmean(x[j] for x in raw) for j in ("knee_angle_r", "knee_angle_l", "elbow_flex_r",
+                                                                      "elbow_flex_l"))
+    return ["joint angles, RMSE: lab walks against ground truth (RAPSO 300x20, 3 seeds); the real trial's frames "
+            "0-49 against its reference (tuned on, 3 seeds)",
+            f"lab knees {knee[0]:.1f}-{knee[1]:.1f}, hip flexion {hip[0]:.1f}-{hip[1]:.1f}, elbows {elbow[0]:.1f}-"
+            f"{elbow[1]:.1f} degrees; real trial knees {rk:.1f} / {lk:.1f}, elbows {re_:.1f} / {le:.1f} degrees (r / l)",
+            f"[angles_lab_seeds3.json]({prefix}bench/results/angles_lab_seeds3.json), "
+            f"[angles_real_seeds3.json]({prefix}bench/results/angles_real_seeds3.json), "
+            f"[Joint angles]({prefix}docs/formats-and-exports.md#joint-angles)",
+            short(r("angles_lab_seeds3.json")["metadata"]["commit"])]
+
+
+def _calibration_headline(r: Results, prefix: str) -> list:
+    rows = r("calib_person.json")["rows"]
+    ext = [x for x in rows if x["what"] == "extrinsics" and x["intrinsics"] == "checkerboard"
+           and x["alignment"] == "similarity"]
+    sync = [abs(x["error_frames"]) for x in rows if x["what"] == "sync" and x["geometry"] == "fitted"]
+    lab = [x for x in rows if x["what"] == "lab extrinsics" and x["intrinsics"] == "given"]
+    return ["cameras placed and synchronised from the person (the real trial's videos, its checkerboard "
+            "intrinsics), against Qualisys after a similarity",
+            f"rotation {min(x['rotation_deg'] for x in ext):.1f}-{max(x['rotation_deg'] for x in ext):.1f} degrees, "
+            f"centre {min(x['centre_mm'] for x in ext):.0f}-{max(x['centre_mm'] for x in ext):.0f} mm; time offsets "
+            f"within {statistics.median(sync):.2f} frame (median); lab rig from synthetic landmarks "
+            f"{max(x['rotation_deg'] for x in lab):.2f} degrees, {max(x['centre_mm'] for x in lab):.1f} mm at most",
+            f"[calib_person.json]({prefix}bench/results/calib_person.json), "
+            f"[Calibration]({prefix}docs/calibration.md)", short(r("calib_person.json")["metadata"]["commit"])]
+
+
 def t_headline(r: Results, prefix: str) -> str:
     acc = r("accuracy_rapso.json")
     cells = by_take(acc, algorithm="rapso", particles=300, iterations=20)
@@ -623,6 +668,8 @@ def t_headline(r: Results, prefix: str) -> str:
         ["a best's trip between processes (loopback)", f"{ping:.2f} ms median", link("cluster.json", "Cluster"),
          short(cluster_commit)],
         _live_headline(r, prefix),
+        _angles_headline(r, prefix),
+        _calibration_headline(r, prefix),
     ]
     people = people_summary(r("people.json"))
     gaps = [v["gap"] for v in people["accuracy"].values()]
