@@ -30,7 +30,8 @@ crops of every 5th reference frame (landmarks in crop px, probabilities).
 from its ``summary.json``;
 ``--e2e-compare workers``: LiteRT with the views on two worker threads and on one,
 alternating (the person models of a frame run while the OpenCL kernels optimise the frame
-before; ``person_evidence.person_workers`` chose from it).
+before; ``person_evidence.person_workers`` chose from it); ``--e2e-compare base``: OpenCV's
+DNN on two workers, as the person models ran before LiteRT, against the defaults.
 
 ``python -m swarmcap.bench.person --json bench/results/person.json``
 ``python -m swarmcap.bench.person --parts runtime --json bench/results/person_runtime.json``
@@ -221,7 +222,8 @@ def e2e_rows(repeats: int, compare: str = "runtime") -> list[dict]:
     out = []
     with tempfile.TemporaryDirectory() as tmp:
         # (runtime, worker threads; None: the default, person_workers())
-        cases = (("opencv", None), ("litert", None)) if compare == "runtime" else (("litert", 2), ("litert", 1))
+        cases = {"runtime": (("opencv", None), ("litert", None)), "workers": (("litert", 2), ("litert", 1)),
+                 "base": (("opencv", 2), ("litert", None))}[compare]
         for r in range(repeats):
             for runtime, workers in (cases if r % 2 == 0 else cases[::-1]):      # A B B A ...
                 config = Path(tmp) / f"{runtime}.toml"
@@ -257,8 +259,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--parts", default="timing,accuracy,scale",
                    help="which parts to run: timing,accuracy,scale (the default), runtime, e2e")
     p.add_argument("--e2e-repeats", type=int, default=2, help="e2e: runs of each runtime, alternating (default 2)")
-    p.add_argument("--e2e-compare", choices=("runtime", "workers"), default="runtime",
-                   help="e2e: OpenCV against LiteRT (default), or LiteRT's views on 2 worker threads against 1")
+    p.add_argument("--e2e-compare", choices=("runtime", "workers", "base"), default="runtime",
+                   help="e2e: OpenCV against LiteRT (default), LiteRT's views on 2 worker threads against 1, "
+                        "or OpenCV on 2 workers (as before LiteRT) against the defaults")
     args = p.parse_args(argv)
 
     import cv2
