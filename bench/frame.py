@@ -32,6 +32,13 @@ commits named.
 
     python -m swarmcap.bench.frame --end-to-end --against 0d63b43 --take cmu49_straight --repeats 5
 
+``--swap-check`` times the optimisation of one frame in this process with the limb-swap check
+three ways, frame by frame in turns on the same observations: off (``swaps = []``), the
+refining check (each swapped estimate refined by its own 100 x 10 swarm after the frame's
+search, as with sub-swarms) and the small swarms in the main swarm's launches (the default).
+
+    python -m swarmcap.bench.frame --swap-check --take cmu_diagonal --frames 30 --json swap_check.json
+
 ``--end-to-end --recording DIR --evidence background,keypoints,all`` tracks a real recording
 (from its reference start) with each evidence setting in the same run, and reports each
 run's median end-to-end wall time per frame (the start excluded).
@@ -227,6 +234,51 @@ def against(args) -> int:
     return 0
 
 
+def swap_check(args) -> int:
+    """``--swap-check``: optimisation ms per frame with the swap check off, refining, in the launches."""
+    from swarmcap.lab.standard_takes import standard_take
+    from swarmcap.track.config import TrackerConfig, scale_argument
+    from swarmcap.track.recovery import RecoveryConfig
+    from swarmcap.track.whole_take import make_tracker, start_joints
+    from swarmcap.world.take import load_take
+
+    take = load_take(standard_take(args.take, args.cache, frames=args.frames))
+    rows, device = [], None
+    for scale in [scale_argument(s) for s in args.scales.split(",")]:
+        config = TrackerConfig().with_(algorithm=args.algorithm, particles=args.particles,
+                                       iterations=args.iterations, scale=scale, seed=0)
+        modes = {"off": make_tracker(take, config.with_(recovery=RecoveryConfig(swaps=()))),
+                 "refining": make_tracker(take, config.with_(recovery=RecoveryConfig(swap_swarm=0))),
+                 "in the launches": make_tracker(take, config)}
+        device = modes["off"].fitness.device
+        observations = [modes["off"].observe(take.images(i)) for i in range(take.frame_count)]
+        start = start_joints(take)
+        times = {m: [] for m in modes}
+        evaluations = {m: [] for m in modes}
+        for _ in range(args.repeats):
+            for tracker in modes.values():
+                tracker.start(joints=start)
+            for i, obs in enumerate(observations):
+                order = list(modes.items())
+                for mode, tracker in (order if i % 2 else order[::-1]):
+                    t0 = time.perf_counter()
+                    est = tracker.step_observation(obs)
+                    times[mode].append((time.perf_counter() - t0) * 1e3)
+                    evaluations[mode].append(est.evaluations)
+        for mode, ms in times.items():
+            rows.append({"mode": mode, "take": args.take, "scale": scale, "algorithm": args.algorithm,
+                         "particles": args.particles, "iterations": args.iterations, "frames": len(ms),
+                         "optimisation_ms": float(np.median(ms)), "q1_ms": float(np.percentile(ms, 25)),
+                         "q3_ms": float(np.percentile(ms, 75)), "evaluations": float(np.mean(evaluations[mode]))})
+        for tracker in modes.values():
+            tracker.preprocessor.close()
+    print_table(rows, [("mode", "swap check", "s"), ("optimisation_ms", "ms/frame", ".1f"), ("q1_ms", "q1", ".1f"),
+                       ("q3_ms", "q3", ".1f"), ("evaluations", "evaluations", ",.0f")])
+    if args.json:
+        write_json(args.json, rows, metadata(device), "frame_swap_check")
+    return 0
+
+
 def end_to_end(args) -> int:
     """Whole processes on stored takes (see the module docstring)."""
     import tempfile
@@ -357,6 +409,8 @@ def main(argv: list[str] | None = None) -> int:
                                       "swarmcap script), as a baseline in the same run")
     p.add_argument("--against", metavar="REV", help="end to end: time commit REV (checked out and installed under "
                                                     "--cache) and the working tree in turns, in the same run")
+    p.add_argument("--swap-check", action="store_true", help="time the optimisation with the limb-swap check off, "
+                                                            "refining and in the launches, in turns")
     p.add_argument("--recording", help="end to end: a recording folder (e.g. the bundled Pose2Sim trial) "
                                         "instead of a lab take")
     p.add_argument("--config", help="end to end: a TOML of tracker settings for every run")
@@ -379,6 +433,9 @@ def main(argv: list[str] | None = None) -> int:
         args.repeats = max(1, args.repeats)
         return against(args) if args.against else end_to_end(args)
     args.take = args.take or "cmu_straight"
+    if args.swap_check:
+        args.scales = args.scales or "4"
+        return swap_check(args)
     args.scales = args.scales or "2,4"
     args.frames = args.frames or 12
 
