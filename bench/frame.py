@@ -239,7 +239,7 @@ def swap_check(args) -> int:
     from swarmcap.lab.standard_takes import standard_take
     from swarmcap.track.config import TrackerConfig, scale_argument
     from swarmcap.track.recovery import RecoveryConfig
-    from swarmcap.track.whole_take import make_tracker, start_joints
+    from swarmcap.runs.whole_take import make_tracker, start_joints
     from swarmcap.world.take import load_take
 
     take = load_take(standard_take(args.take, args.cache, frames=args.frames))
