@@ -38,7 +38,6 @@ from swarmcap.calibrate.landmarks import cached_landmarks
 from swarmcap.calibrate.sync import SyncError, find_offsets, shifted
 from swarmcap.calibrate import synthetic
 from swarmcap.lab.layout import Room, lab_cameras
-from swarmcap.world.calibration import load_calibration
 from swarmcap.world.cameras import Camera, CameraGroup
 from swarmcap.world.recordings import bundled_recording
 from swarmcap.world.take import load_take

@@ -41,3 +41,20 @@ def take(take_dir):
     from swarmcap import load_take
 
     return load_take(take_dir)
+
+
+#: modules whose tests track takes, render them, run live sessions, worker processes or dask
+#: clusters: marked slow, so ``python3 dev.py test --fast`` (``-m "not slow"``) leaves them out
+SLOW_MODULES = {
+    "test_live", "test_calibrate_person", "test_bootstrap", "test_tracker", "test_cluster", "test_people",
+    "test_batch", "test_cluster_faults", "test_cluster_self_connect", "test_warnings_runs", "test_netns",
+    "test_angles", "test_parsec", "test_stream", "test_people_outputs", "test_lab_people", "test_pictures",
+    "test_smoothing", "test_opensim", "test_person", "test_evidence", "test_fitness_lab", "test_live_access",
+    "test_inference_runtime", "test_scaled_decode",
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.module is not None and item.module.__name__.rsplit(".", 1)[-1] in SLOW_MODULES:
+            item.add_marker(pytest.mark.slow)

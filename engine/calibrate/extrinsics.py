@@ -28,7 +28,7 @@ frames and views used, and what the data leave undetermined.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from itertools import combinations
 
 import cv2

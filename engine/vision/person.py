@@ -15,7 +15,6 @@ while they run), each with its own reused input buffers.
 """
 from __future__ import annotations
 
-import math
 import queue
 import time
 from concurrent.futures import ThreadPoolExecutor
