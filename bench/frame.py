@@ -168,14 +168,19 @@ def against(args) -> int:
     new_launcher = [str(script)] if script.exists() else [sys.executable, "-m", "swarmcap.app.cli"]
     sides = {"base": ([str(base_script)], sha), "new": (new_launcher, _working_commit())}
     fmt = args.formats.split(",")[0].strip()
-    folder = standard_take(args.take, args.cache, render_scale=1.0, image_format="mp4" if fmt == "mpeg4" else fmt,
-                           codec="mpeg4" if fmt == "mpeg4" else "h264")
+    if args.recording:            # a real recording as it is stored (the Pose2Sim trial: four H.264 videos)
+        folder, fmt = Path(args.recording), "recording"
+    else:
+        folder = standard_take(args.take, args.cache, render_scale=1.0, image_format="mp4" if fmt == "mpeg4" else fmt,
+                               codec="mpeg4" if fmt == "mpeg4" else "h264")
     take = load_take(folder)
     frames = take.frame_count if args.frames is None else min(args.frames, take.frame_count)
+    full_size = take.cameras[0].size
     take.close()
     if not 0 < args.short < frames:
         raise SystemExit(f"--short must lie in 1..{frames - 1}")
     evidence = args.evidence.split(",")[0].strip()
+    evidence = None if evidence == "default" else evidence      # "default": the settings' own (auto)
     work = tempfile.mkdtemp(prefix="swarmcap-against-")
     rows = []
     for scale in [scale_argument(x) for x in args.scales.split(",")]:
@@ -204,9 +209,12 @@ def against(args) -> int:
                 vals = [s_[key] for s_ in runs[side]["summary"] if s_.get(key) is not None]
                 return float(np.median(vals)) if vals else None
 
-            rows.append({"side": side, "commit": commit, "command": " ".join(launcher), "take": args.take,
-                         "format": fmt, "scale": scale, "resolution": f"{round(1920 * scale)}x{round(1080 * scale)}",
-                         "evidence": evidence, "pipeline": "streamed", "frames": frames, "short": args.short,
+            rows.append({"side": side, "commit": commit, "command": " ".join(launcher),
+                         "take": str(args.recording) if args.recording else args.take,
+                         "format": fmt, "scale": scale,
+                         "resolution": f"{round(full_size[0] * scale)}x{round(full_size[1] * scale)}",
+                         "evidence": evidence or "default", "pipeline": "streamed", "frames": frames,
+                         "short": args.short,
                          "repeats": args.repeats, "algorithm": args.algorithm, "particles": args.particles,
                          "iterations": args.iterations, "seed": 0,
                          "process_ms_per_frame": float(np.median(ms)),
