@@ -622,6 +622,18 @@ def _calibration_headline(r: Results, prefix: str) -> list:
             f"[Calibration]({prefix}docs/calibration.md)", short(r("calib_person.json")["metadata"]["commit"])]
 
 
+def _against_headline(r: Results, prefix: str, name: str, what: str) -> list:
+    rows = {x["side"]: x for x in r(name)["rows"]}
+    new, base = rows["new"], rows["base"]
+    meta = r(name)["metadata"]
+    return [what, f"{new['summary_wall_ms']:.0f} ms a frame tracking (median of the runs' summaries), "
+                  f"{new['process_ms_per_frame']:.0f} ms whole process; {short(base['commit'])}: "
+                  f"{base['summary_wall_ms']:.0f} and {base['process_ms_per_frame']:.0f} ms, in the same run "
+                  f"({meta.get('cpu', '?')})",
+            f"[{name}]({prefix}bench/results/{name}), [End to end]({prefix}docs/benchmarks.md#end-to-end)",
+            short(new["commit"])]
+
+
 def t_headline(r: Results, prefix: str) -> str:
     acc = r("accuracy_rapso.json")
     cells = by_take(acc, algorithm="rapso", particles=300, iterations=20)
@@ -668,6 +680,12 @@ def t_headline(r: Results, prefix: str) -> str:
         ["a best's trip between processes (loopback)", f"{ping:.2f} ms median", link("cluster.json", "Cluster"),
          short(cluster_commit)],
         _live_headline(r, prefix),
+        _against_headline(r, prefix, "frame_against_0d63b43_final.json",
+                          "silhouette path, `swarmcap track` on a four-camera mp4 walk at 1/4, RAPSO 300x20, against "
+                          "the code before the limb-swap check moved into the swarm"),
+        _against_headline(r, prefix, "frame_against_0d63b43_real.json",
+                          "the real trial with the default learned evidence (LiteRT), `swarmcap track` at 1/4 from "
+                          "nothing, 100 frames less 1 over 99, against the code before (OpenCV DNN)"),
         _angles_headline(r, prefix),
         _calibration_headline(r, prefix),
     ]
