@@ -171,10 +171,32 @@ def metadata(device=None) -> dict:
         "platform": platform.platform(),
         "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
+    meta.update(_cpu_facts())
+    try:            # the OpenCL implementation that runs the kernels (the pip PoCL, or a system one)
+        from swarmcap.fitness.opencl import select_device
+
+        used = device if device is not None else select_device()
+        meta["opencl_platform"] = used.platform.version.strip()
+    except Exception as exc:                 # noqa: BLE001 (metadata must never stop a benchmark)
+        meta["opencl_platform"] = f"unknown ({type(exc).__name__})"
     if device is not None:
         meta["device"] = f"{device.platform.name.strip()} / {device.name.strip()}"
         meta["device_driver"] = device.driver_version.strip()
     return meta
+
+
+def _cpu_facts(path: str = "/proc/cpuinfo") -> dict:
+    """The CPU's family and model numbers and whether it has AVX-512 (AMD EPYCs of one name
+    differ: Zen 3 has AVX2 only, Zen 4 and 5 AVX-512)."""
+    try:
+        text = Path(path).read_text()
+    except OSError:
+        return {}
+    first = text.split("\n\n", 1)[0]
+    fields = dict(line.split(":", 1) for line in first.splitlines() if ":" in line)
+    fields = {k.strip(): v.strip() for k, v in fields.items()}
+    return {"cpu_family": fields.get("cpu family"), "cpu_model": fields.get("model"),
+            "avx512": "avx512f" in fields.get("flags", "").split()}
 
 
 def print_table(rows: Sequence[dict], columns: Sequence[tuple[str, str, str]], file=None) -> None:
