@@ -203,6 +203,18 @@ def _angle_grid(curves: Mapping[str, np.ndarray]):
     return fig, axes
 
 
+
+def _finish_angle_axes(fig, axes: dict, xlabel: str, title: str) -> None:
+    """The angle plots' labels, ticks, one legend (on the first panel) and the title."""
+    for ax in axes.values():
+        ax.set_xlabel(xlabel, fontsize=8)
+        ax.set_ylabel("[deg]", fontsize=8)
+        ax.tick_params(labelsize=8)
+    first = next(iter(axes.values()), None)
+    if first is not None:
+        first.legend(fontsize=7, loc="best")
+    fig.suptitle(title, fontsize=10)
+
 def angle_curves(frames: np.ndarray, angles: Mapping[str, np.ndarray], strikes: Mapping[str, np.ndarray] | None = None,
                  reference: Mapping[str, np.ndarray] | None = None, opensim: Mapping[str, np.ndarray] | None = None,
                  reference_label: str = "reference") -> bytes:
@@ -225,15 +237,9 @@ def angle_curves(frames: np.ndarray, angles: Mapping[str, np.ndarray], strikes: 
                         linestyle=SIDE_STYLE[side]["linestyle"], label=f"{reference_label} {side}")
             for s in (strikes or {}).get(side, []):
                 ax.axvline(frames[int(s)], color=SIDE_STYLE[side]["color"], linewidth=0.6, alpha=0.5)
-        ax.set_xlabel("frame", fontsize=8)
-        ax.set_ylabel("[deg]", fontsize=8)
-        ax.tick_params(labelsize=8)
-    first = next(iter(axes.values()), None)
-    if first is not None:
-        first.legend(fontsize=7, loc="best")
     what = "thin black: " + reference_label if reference else ""
-    fig.suptitle("Joint angles (ISB / OpenSim conventions; left solid, right dashed; vertical lines: heel strikes"
-                 + (f"; {what}" if what else "") + ")", fontsize=10)
+    _finish_angle_axes(fig, axes, "frame", "Joint angles (ISB / OpenSim conventions; left solid, right dashed; "
+                       "vertical lines: heel strikes" + (f"; {what}" if what else "") + ")")
     return _png(fig)
 
 
@@ -273,12 +279,6 @@ def gait_cycle_curves(angles: Mapping[str, np.ndarray], cycles: Mapping[str, lis
                 ax.plot(pct, mean_sd(reference[name], side)[0], linewidth=1.0, color="black",
                         linestyle=style["linestyle"], label=f"{reference_label} {side}")
         ax.set_xlim(0, 100)
-        ax.set_xlabel("% gait cycle", fontsize=8)
-        ax.set_ylabel("[deg]", fontsize=8)
-        ax.tick_params(labelsize=8)
-    first = next(iter(axes.values()), None)
-    if first is not None:
-        first.legend(fontsize=7, loc="best")
-    fig.suptitle("Joint angles over the gait cycle (heel strike to heel strike of the same side; mean +- sd)",
-                 fontsize=10)
+    _finish_angle_axes(fig, axes, "% gait cycle", "Joint angles over the gait cycle (heel strike to heel strike of "
+                       "the same side; mean +- sd)")
     return _png(fig)
