@@ -20,9 +20,17 @@ against the Qualisys calibration of the bundled Pose2Sim balancing trial.
   long, refined); and the sync of views shifted by 3 and -2.5 frames (the motion taken at
   those times, not resampled). Landmarks here are not BlazePose's on rendered images.
 
+- **Tracking on it** (``--track``): the trial tracked by ``swarmcap track`` (whole processes,
+  from nothing, the default evidence, frames 0-49 at 1/4, seed 0) once on the Qualisys
+  calibration and once on the one ``swarmcap calibrate extrinsics`` makes from the videos with
+  Qualisys's intrinsics and ``--height 1.72``; the second run's joints are brought into
+  Qualisys's world by the rigs' similarity (``compare_rigs``' rotation, scale and shift), and
+  both are scored against the reference over the 12 limb joints.
+
 The landmarks are found once and kept in ``--cache`` (an ``.npz``).
 
 ``python -m swarmcap.bench.calibration --json bench/results/calib_person.json``
+``python -m swarmcap.bench.calibration --track --json bench/results/calib_person_track.json``
 """
 from __future__ import annotations
 
@@ -65,7 +73,11 @@ def main(argv=None) -> int:
                    help="landmarks cache (.npz)")
     p.add_argument("--skip-sync", action="store_true")
     p.add_argument("--only-lab", action="store_true", help="only the lab rig's synthetic landmarks")
+    p.add_argument("--track", action="store_true", help="only: the trial tracked on the calibration made from the "
+                   "person against the same run on Qualisys's")
     args = p.parse_args(argv)
+    if args.track:
+        return track_on_it(args)
     rows = _lab(args)
     if args.only_lab:
         _write(args, rows, None)
@@ -124,6 +136,68 @@ def main(argv=None) -> int:
                       f"{np.mean(errs <= 0.25):.0%} within 0.25 frame")
         rows += sync_rows
     _write(args, rows, landmark_s)
+    return 0
+
+
+def _similarity_into(estimate: CameraGroup, reference: CameraGroup):
+    """``(s, R, t)`` with ``world_ref = s R world_est + t``, as ``compare_rigs`` aligns the rigs."""
+    M = sum(b.rotation.T @ a.rotation for a, b in zip(estimate, reference))
+    U, _, Vt = np.linalg.svd(M)
+    R = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+    ce, cr = estimate.centers() @ R.T, reference.centers()
+    a, b = ce - ce.mean(axis=0), cr - cr.mean(axis=0)
+    s = float((a * b).sum() / (a * a).sum())
+    return s, R, cr.mean(axis=0) - s * ce.mean(axis=0)
+
+
+def track_on_it(args) -> int:
+    import subprocess
+    import sys
+    import tempfile
+
+    from swarmcap.evaluate.metrics import limb_errors
+    from swarmcap.mocap.keypoints import read_keypoints
+    from swarmcap.world.calibration import load_calibration
+    from swarmcap.world.joints_csv import read_joints_csv
+
+    root = bundled_recording("pose2sim_balancing")
+    qualisys = load_take(root).cameras
+    reference = read_keypoints(root / "reference_frames_0-49.trc", qualisys).as_model_joints()
+    work = Path(tempfile.mkdtemp(prefix="swarmcap-calib-track-"))
+    cli = [sys.executable, "-m", "swarmcap.app.cli"]
+    made = work / "calib_person.toml"
+    t0 = time.perf_counter()
+    subprocess.run(cli + ["calibrate", "extrinsics", str(root), "--intrinsics", str(root / "calibration" / "Calib.qca.txt"),
+                          "--height", str(HEIGHT_M), "--out", str(made), "--quiet"], check=True, capture_output=True)
+    calib_s = time.perf_counter() - t0
+    rows = []
+    for name, calibration in (("qualisys", None), ("from the person", made)):
+        out = work / name.replace(" ", "_")
+        cmd = cli + ["track", str(root), "--scale", "4", "--frames", str(len(reference)), "--out", str(out),
+                     "--restart", "--quiet", "--seed", "0"] + (["--calibration", str(calibration)] if calibration else [])
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True)
+        joints = read_joints_csv(out / "poses.csv").as_model_joints()
+        scale = None
+        if calibration is not None:
+            estimate = load_calibration(calibration)
+            estimate = CameraGroup(next(c for c in estimate if c.name == r.name) for r in qualisys)
+            scale, R, t = _similarity_into(estimate, qualisys)
+            joints = scale * (joints @ R.T) + t
+        per_frame = limb_errors(joints[:len(reference)], reference).mean(axis=1)
+        rows.append({"what": "tracked", "calibration": name, "frames": len(reference), "mean_mm": float(per_frame.mean()),
+                     "worst_frame_mm": float(per_frame.max()), "similarity_scale": scale,
+                     "seconds": time.perf_counter() - t0})
+        print(f"{name}: {per_frame.mean():.1f} mm mean, worst frame {per_frame.max():.1f} mm", flush=True)
+    print(f"calibration from the person: {calib_s:.0f} s; tracked {rows[1]['mean_mm'] - rows[0]['mean_mm']:+.1f} mm "
+          "against the Qualisys calibration")
+    if args.json:
+        meta = metadata()
+        meta["calibration_seconds"] = calib_s
+        meta["note"] = "frames 0-49 from nothing, default evidence, 1/4 scale, seed 0; the person's calibration with " \
+                       f"Qualisys's intrinsics and --height {HEIGHT_M}, aligned by the rigs' similarity"
+        write_json(args.json, rows, meta, "calib_person_track")
+        print(f"wrote {args.json}")
     return 0
 
 
