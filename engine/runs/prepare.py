@@ -297,14 +297,18 @@ def _start_pose(tracker, take: Take, config: TrackerConfig, body: Body | None, b
     return found.pose, found.body, found.report["body"] if body_source == "" else body_source, found.report
 
 
-def _model_steps(bg: RecordingBackground, take: Take, frames: int | None, model_frames) -> tuple[list[int], set[int]]:
-    """The frames a model pass tracks, in order, and those of them that are plate samples."""
+def _model_steps(bg: RecordingBackground, take: Take, frames: int | None, model_frames,
+                 model_fps: float) -> tuple[list[int], set[int]]:
+    """The frames a model pass tracks, in order, and those of them that are plate samples:
+    the samples, and between them frames ``model_fps`` a second of the take (every frame of a
+    25 fps take, every second one of a 60 fps take at the default 30)."""
     if model_frames is not None:
         steps = [int(f) for f in model_frames]
         return steps, set(steps)
     last = take.frame_count if frames is None else min(int(frames), take.frame_count)
     sampled = set(int(f) for f in bg.frames if f < last) or {0}
-    return list(range(int(max(sampled)) + 1)), sampled
+    stride = max(1, int(round(float(take.fps) / float(model_fps))))
+    return sorted(set(range(0, int(max(sampled)) + 1, stride)) | sampled), sampled
 
 
 def _model_passes(tracker, take: Take, config: TrackerConfig, bg: RecordingBackground, hull_covered,
@@ -375,7 +379,7 @@ def prepare(take: Take, config: TrackerConfig, device: str | None = None, progre
         report["body"] = {"source": body_source, "height_mm": float(body.height)}
         if bg is None or not config.background.model_passes:
             return Start(pose=np.asarray(pose, float), body=body, plates=plates, report=report, always=always)
-        steps, sampled = _model_steps(bg, take, frames, model_frames)
+        steps, sampled = _model_steps(bg, take, frames, model_frames, config.background.model_fps)
         tracker, plates, always, poses = _model_passes(tracker, take, config, bg, hull_covered, pose, body, steps,
                                                        sampled, report, device, progress)
         if take.init is None:
