@@ -29,6 +29,9 @@ def test_a_25_fps_take_is_tracked_every_frame_and_only_up_to_the_frames_asked():
     assert _model_steps(bg, take, None, [4, 9], 30.0) == ([4, 9], {4, 9})
 
 
-def test_model_fps_must_be_positive():
+def test_model_fps_0_tracks_every_frame_and_a_negative_one_is_refused():
+    bg, take = _case(60.0, 100, [0, 50, 99])
+    assert _model_steps(bg, take, None, None, 0.0)[0] == list(range(100))
+    assert BackgroundConfig().model_fps == 0.0
     with pytest.raises(ValueError, match="model_fps"):
-        BackgroundConfig(model_fps=0.0)
+        BackgroundConfig(model_fps=-1.0)

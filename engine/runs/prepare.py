@@ -300,14 +300,14 @@ def _start_pose(tracker, take: Take, config: TrackerConfig, body: Body | None, b
 def _model_steps(bg: RecordingBackground, take: Take, frames: int | None, model_frames,
                  model_fps: float) -> tuple[list[int], set[int]]:
     """The frames a model pass tracks, in order, and those of them that are plate samples:
-    the samples, and between them frames ``model_fps`` a second of the take (every frame of a
-    25 fps take, every second one of a 60 fps take at the default 30)."""
+    the samples, and between them ``model_fps`` frames a second of the take (0, the default:
+    every frame; 30: every second frame of a 60 fps take)."""
     if model_frames is not None:
         steps = [int(f) for f in model_frames]
         return steps, set(steps)
     last = take.frame_count if frames is None else min(int(frames), take.frame_count)
     sampled = set(int(f) for f in bg.frames if f < last) or {0}
-    stride = max(1, int(round(float(take.fps) / float(model_fps))))
+    stride = max(1, int(round(float(take.fps) / float(model_fps)))) if model_fps else 1
     return sorted(set(range(0, int(max(sampled)) + 1, stride)) | sampled), sampled
 
 

@@ -36,7 +36,7 @@ class BackgroundConfig:
     (each costs a pass over the take). min_samples: fewer free samples than this leave a
     pixel to the plain median. margin_px: masks grown by this many pixels of a 1920-px long
     side. hull_voxel: voxel edge of the hull (mm). model_fps: the frames a model pass tracks,
-    per second of the take (besides the samples; a take of at most this rate: every frame).
+    per second of the take, besides the samples (0: every frame).
     """
 
     samples: int = 48
@@ -45,11 +45,11 @@ class BackgroundConfig:
     min_samples: int = 3
     margin_px: float = 40.0
     hull_voxel: float = 50.0
-    model_fps: float = 30.0
+    model_fps: float = 0.0
 
     def __post_init__(self) -> None:
-        if not self.model_fps > 0:
-            raise ValueError(f"background: model_fps must be > 0, got {self.model_fps!r}")
+        if not self.model_fps >= 0:
+            raise ValueError(f"background: model_fps must be >= 0 (0: every frame), got {self.model_fps!r}")
         if self.samples < 1 or self.min_samples < 1:
             raise ValueError("background: samples and min_samples must be >= 1")
         if self.hull_passes < 0 or self.model_passes < 0 or self.margin_px < 0 or self.hull_voxel <= 0:
