@@ -30,6 +30,7 @@ from ..world.cameras import CameraGroup
 from .config import TrackerConfig
 from ..world.kinematics import forward_kinematics
 from ..world.random_streams import stream
+from ..swarm.basins import MirroredSwarms
 from ..world.pose import LAYOUT
 
 if TYPE_CHECKING:
@@ -107,7 +108,6 @@ class Tracker:
         self._exchange, self._swarm_ids = exchange, swarm_ids
         self.sigma = self.config.sigma_array
         self.remote = None
-        self._mirrored = False          # the limb-swap check runs in the optimiser's launches
         if remote is not None:
             cfg = self.config if fitness is None else self.config.with_(fitness=fitness)
             self.remote = remote(cameras, body, cfg, backgrounds, preprocess or self.config.preprocess,
@@ -146,12 +146,11 @@ class Tracker:
         return self.preprocessor.observe(images, masks, person=person)
 
     def _build_optimiser(self) -> None:
-        from ..swarm import MirroredSwarms, SubSwarms, make_optimiser
+        from ..swarm import SubSwarms, make_optimiser
 
         periodic = LAYOUT.periodic
         cfg = self.config.swarm_config()
         perms, per = self._mirrors()
-        self._mirrored = False
         if self._exchange is not None:
             # sub-swarms of this process that share bests with other processes or nodes
             self.optimiser = SubSwarms(cfg, cfg.swarms, self._exchange, dim=LAYOUT.size, lower=LAYOUT.lower,
@@ -162,13 +161,17 @@ class Tracker:
             main = make_optimiser(cfg, **bounds)
             mirrors = [make_optimiser(cfg.with_(particles=per), **bounds) for _ in perms]
             self.optimiser = MirroredSwarms(main, mirrors, perms)
-            self._mirrored = True
         else:
             self.optimiser = make_optimiser(cfg, dim=LAYOUT.size, lower=LAYOUT.lower, upper=LAYOUT.upper,
                                             periodic=periodic)
         from .subswarm_set import LocalSubSwarms
 
         self.swarms = LocalSubSwarms(self.optimiser, self.fitness, self.sigma, self.config.seed)
+
+    @property
+    def _mirrored(self) -> bool:
+        """Whether the limb-swap check runs in the optimiser's launches (``MirroredSwarms``)."""
+        return isinstance(self.optimiser, MirroredSwarms)
 
     def _mirrors(self) -> tuple[np.ndarray | None, int]:
         """``(perms (M, D), particles per perm)`` of the swarm's limb-swap check: one
@@ -248,6 +251,10 @@ class Tracker:
         periodic = np.array([n == "root_yaw" for n in LAYOUT.names])
         return make_optimiser(swarm, dim=LAYOUT.size, lower=LAYOUT.lower, upper=LAYOUT.upper, periodic=periodic)
 
+    def _refined(self, obs, pose: np.ndarray, rng: np.random.Generator):
+        """``pose`` refined on ``obs`` by a fresh swap optimiser (``StepResult``)."""
+        return self.swap_optimiser().step(lambda poses: self.fitness.evaluate(obs, poses), pose, self.sigma, rng)
+
     def check_swaps(self, obs, best: np.ndarray, best_fitness: float):
         """With sub-swarms (here or on workers), the estimate against itself with each
         ``[recovery] swaps`` pair of limbs swapped left for right (``swarmcap.track.recovery``;
@@ -261,15 +268,14 @@ class Tracker:
         rec = self.config.recovery
         spent, which = 0, ""
         rng = stream(self.config.seed, self.frame, "swap_check")
-        evaluate = lambda poses: self.fitness.evaluate(obs, poses)
         start, unswapped = best, None
         for pair in rec.swaps:
-            result = self.swap_optimiser().step(evaluate, swapped(start, pair), self.sigma, rng)
+            result = self._refined(obs, swapped(start, pair), rng)
             spent += int(result.evaluations)
             if float(result.best_fitness) >= best_fitness:
                 continue
             if unswapped is None:
-                unswapped = self.swap_optimiser().step(evaluate, start, self.sigma, rng)
+                unswapped = self._refined(obs, start, rng)
                 spent += int(unswapped.evaluations)
                 if float(unswapped.best_fitness) < best_fitness:
                     best, best_fitness = np.asarray(unswapped.best, dtype=np.float64), float(unswapped.best_fitness)
@@ -383,9 +389,7 @@ class Tracker:
             recovery = "swapped" if which else ""
         elif self.config.recovery.swaps and self.optimiser.last_basin > 0:
             # a small swarm's estimate: refined as the refining check refines a swapped pose
-            rng = stream(self.config.seed, self.frame, "swap_check")
-            refined = self.swap_optimiser().step(lambda poses: self.fitness.evaluate(obs, poses), best, self.sigma,
-                                                 rng)
+            refined = self._refined(obs, best, stream(self.config.seed, self.frame, "swap_check"))
             evaluations += int(refined.evaluations)
             if float(refined.best_fitness) < best_fitness:
                 best, best_fitness = np.asarray(refined.best, dtype=np.float64), float(refined.best_fitness)

@@ -127,16 +127,14 @@ class Take:
         self._check_index(i)
         src = self._views[camera]
         j = self._source_index(camera, i)
-        reduces = getattr(src, "reduces", None)        # wrapped sources (padding, ...) read whole frames
-        if scale is not None and reduces is not None and reduces(scale):
+        if scale is not None and src.reduces(scale):
             return self._checked(src.read(j, scale), camera, "image", i, scale)
         return self._checked(src.read(j), camera, "image", i)
 
     def close(self) -> None:
         """Close open video decoders (reopened when read again)."""
         for src in self._views:
-            if hasattr(src, "close"):
-                src.close()
+            src.close()
 
     def masks(self, i: int) -> list[np.ndarray] | None:
         """Foreground masks of frame ``i`` (uint8, 0/255), or None when the take has none."""
