@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmcap.calibrate.extrinsics import ExtrinsicsConfig, calibrate_extrinsics, compare_rigs
+from swarmcap.calibrate.extrinsics import ExtrinsicsConfig, calibrate_extrinsics, compare_rigs, rig_alignment
 from swarmcap.calibrate.intrinsics import Board, calibrate_intrinsics
 from swarmcap.calibrate.landmarks import cached_landmarks
 from swarmcap.calibrate.sync import SyncError, find_offsets, shifted
@@ -139,17 +139,6 @@ def main(argv=None) -> int:
     return 0
 
 
-def _similarity_into(estimate: CameraGroup, reference: CameraGroup):
-    """``(s, R, t)`` with ``world_ref = s R world_est + t``, as ``compare_rigs`` aligns the rigs."""
-    M = sum(b.rotation.T @ a.rotation for a, b in zip(estimate, reference))
-    U, _, Vt = np.linalg.svd(M)
-    R = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
-    ce, cr = estimate.centers() @ R.T, reference.centers()
-    a, b = ce - ce.mean(axis=0), cr - cr.mean(axis=0)
-    s = float((a * b).sum() / (a * a).sum())
-    return s, R, cr.mean(axis=0) - s * ce.mean(axis=0)
-
-
 def track_on_it(args) -> int:
     import subprocess
     import sys
@@ -182,7 +171,7 @@ def track_on_it(args) -> int:
         if calibration is not None:
             estimate = load_calibration(calibration)
             estimate = CameraGroup(next(c for c in estimate if c.name == r.name) for r in qualisys)
-            scale, R, t = _similarity_into(estimate, qualisys)
+            scale, R, t = rig_alignment(estimate, qualisys)
             joints = scale * (joints @ R.T) + t
         per_frame = limb_errors(joints[:len(reference)], reference).mean(axis=1)
         rows.append({"what": "tracked", "calibration": name, "frames": len(reference), "mean_mm": float(per_frame.mean()),

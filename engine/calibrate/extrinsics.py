@@ -561,22 +561,29 @@ def similarity(src: np.ndarray, dst: np.ndarray, with_scale: bool = True):
     return s, R, md - s * R @ ms
 
 
-def compare_rigs(estimate: CameraGroup, reference: CameraGroup, with_scale: bool = True) -> dict[str, dict[str, float]]:
-    """Each camera's rotation (deg) and centre (mm) error of ``estimate`` against ``reference``
-    after one similarity (or, ``with_scale=False``, one rigid motion): its rotation is the mean
-    of the cameras' ``R_ref^T R_est`` (projected onto the rotations: a rig's centres alone,
-    near a plane, leave a half turn about that plane open), scale and shift fitted to the centres.
-    ``_similarity`` holds the scale."""
+def rig_alignment(estimate: CameraGroup, reference: CameraGroup, with_scale: bool = True):
+    """``(s, R, t)`` with ``world_ref = s R world_est + t`` between two rigs of the same
+    cameras (in the same order): R the mean of the cameras' ``R_ref^T R_est`` projected onto
+    the rotations (a rig's centres alone, near a plane, leave a half turn about that plane
+    open), the scale (1 without ``with_scale``) and shift fitted to the centres."""
     M = sum(b.rotation.T @ a.rotation for a, b in zip(estimate, reference))
     U, _, Vt = np.linalg.svd(M)
-    Ra = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt       # world_ref = Ra @ world_est
-    ce, cr = estimate.centers() @ Ra.T, reference.centers()
+    R = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+    ce, cr = estimate.centers() @ R.T, reference.centers()
     if with_scale:
-        a_, b_ = ce - ce.mean(axis=0), cr - cr.mean(axis=0)
-        s = float((a_ * b_).sum() / (a_ * a_).sum())
+        a, b = ce - ce.mean(axis=0), cr - cr.mean(axis=0)
+        s = float((a * b).sum() / (a * a).sum())
     else:
         s = 1.0
-    shift = cr.mean(axis=0) - s * ce.mean(axis=0)
+    return s, R, cr.mean(axis=0) - s * ce.mean(axis=0)
+
+
+def compare_rigs(estimate: CameraGroup, reference: CameraGroup, with_scale: bool = True) -> dict[str, dict[str, float]]:
+    """Each camera's rotation (deg) and centre (mm) error of ``estimate`` against ``reference``
+    after one similarity (or, ``with_scale=False``, one rigid motion), ``rig_alignment``'s.
+    ``_similarity`` holds the scale."""
+    s, Ra, shift = rig_alignment(estimate, reference, with_scale)
+    ce = estimate.centers() @ Ra.T
     out = {}
     for a, b, c in zip(estimate, reference, ce):
         dR = (a.rotation @ Ra.T) @ b.rotation.T
