@@ -406,7 +406,7 @@ class _VideoWriter:
 
 
 @dataclass(frozen=True)
-class LabTake:
+class LabScene:
     """What a lab take shows (every field of ``make_take``'s but where it goes).
 
     frames: the first N frames at 25 fps (default all). path: "straight" or "diagonal".
@@ -448,13 +448,13 @@ class LabTake:
             raise ValueError(f"unknown video codec {self.codec!r}; choose one of {', '.join(CODECS)}")
 
 
-def make_take(motion, out_dir, spec: LabTake | None = None, *, progress: bool = True, overwrite: bool = False,
+def make_take(motion, out_dir, spec: LabScene | None = None, *, progress: bool = True, overwrite: bool = False,
               **fields) -> Path:
     """Render a lab take of ``motion`` into ``out_dir`` and return its path; ``spec`` (a
-    ``LabTake``) says what it shows, or its fields are given as keywords
+    ``LabScene``) says what it shows, or its fields are given as keywords
     (``make_take(motion, out, frames=25, scale=0.25)``). The folder appears whole or not at
     all (rendered into a temporary folder beside it); ``overwrite`` replaces one that exists."""
-    spec = replace(spec or LabTake(), **fields)
+    spec = replace(spec or LabScene(), **fields)
     out = Path(out_dir)
     if out.exists() and not overwrite:
         raise FileExistsError(f"{out} exists; pass overwrite=True (--overwrite) to replace it")
@@ -478,7 +478,7 @@ def make_take(motion, out_dir, spec: LabTake | None = None, *, progress: bool = 
     return out
 
 
-def _write_views(tmp: Path, renderer, spec: LabTake, progress: bool, name: str) -> None:
+def _write_views(tmp: Path, renderer, spec: LabScene, progress: bool, name: str) -> None:
     """The calibration, the plates, every camera's frames and every person's true masks."""
     cams = renderer.cameras
     save_calibration(cams, tmp / "calibration.toml")
@@ -508,7 +508,7 @@ def _write_truths(tmp: Path, renderer, placed: np.ndarray) -> None:
         write_joints_csv(tmp / PEOPLE_DIR / f"person{k}" / "init.csv", c["companion"].joints[:1])
 
 
-def _meta(renderer, spec: LabTake, placement, source) -> tuple[dict, dict]:
+def _meta(renderer, spec: LabScene, placement, source) -> tuple[dict, dict]:
     """``meta.toml``'s keys and tables."""
     cams = renderer.cameras
     path, seed, noise, image_format, codec, room = (spec.path, spec.seed, spec.noise, spec.image_format, spec.codec,
