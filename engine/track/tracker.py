@@ -108,6 +108,7 @@ class Tracker:
         self._exchange, self._swarm_ids = exchange, swarm_ids
         self.sigma = self.config.sigma_array
         self.remote = None
+        self.optimiser = None           # the optimiser of this process (None: sub-swarms on workers)
         if remote is not None:
             cfg = self.config if fitness is None else self.config.with_(fitness=fitness)
             self.remote = remote(cameras, body, cfg, backgrounds, preprocess or self.config.preprocess,
