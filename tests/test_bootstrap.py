@@ -127,12 +127,16 @@ def test_model_masking_removes_the_ghost_of_a_person_who_stays(walk):
     assert max(stats.unknown) < 0.05
 
 
-def test_learned_plates_from_a_take(walk, tmp_path):
+@pytest.mark.parametrize("person_masks,last", [("model", "model pass 1"), ("segmenter", "segmenter"),
+                                               ("auto", "segmenter")])
+def test_learned_plates_from_a_take(walk, tmp_path, person_masks, last):
     take = load_take(_bare(walk, tmp_path, keep_init=True))
     config = TrackerConfig(**SMALL).with_(background=BackgroundConfig(samples=10, hull_passes=1, model_passes=1,
-                                                                      hull_voxel=100))
-    start = prepare(take, config)
-    assert [p["source"] for p in start.report["background"]["passes"]] == ["median", "hull pass 1", "model pass 1"]
+                                                                      hull_voxel=100, person_masks=person_masks))
+    start = prepare(take, config)          # "auto" evidence on a take without plates: the learned evidence
+    assert [p["source"] for p in start.report["background"]["passes"]] == ["median", "hull pass 1", last]
+    assert start.report["background"]["person_masks"] == ("model" if person_masks == "model" else "segmenter")
+    assert start.always is not None and len(start.always) == 4      # both mask what stays covered
     assert start.report["start"]["method"] == "start joints"
     assert len(start.plates) == 4 and start.plates[0].shape == (135, 240, 3)
 
@@ -320,7 +324,7 @@ def test_real_trial_from_the_reference_start(tmp_path):
     assert rc == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["frames"] == 12 and summary["start"]["start"]["method"] == "start joints"
-    assert [p["source"] for p in summary["start"]["background"]["passes"]] == ["median", "hull pass 1"]
+    assert [p["source"] for p in summary["start"]["background"]["passes"]] == ["median", "hull pass 1", "segmenter"]
     assert (out / "start" / "plates" / "cam01.png").exists() and (out / "body.toml").exists()
     take = load_take(REC)
     ref = read_keypoints(REC / "reference_frames_0-49.trc", take.cameras).as_model_joints()

@@ -108,9 +108,9 @@ def learn_start(cameras: CameraGroup, window: Sequence[Sequence[np.ndarray]], co
     # "auto" evidence is resolved for a recording without plates: the learned evidence
     config = config.for_recording(False)
     learned = learn_plates(take, config, progress, cache=False)
-    bg, plates, covered, plate_report = learned
+    bg, plates, covered, plate_report, always = learned
     seen = person_seen(covered)
-    if seen >= PERSON_SEEN and config.background.model_passes:
+    if seen >= PERSON_SEEN and (config.background.model_passes or always is not None):
         picks = np.unique(np.linspace(0, len(bg.frames) - 1, min(MODEL_STEPS, len(bg.frames))).round().astype(int))
         try:
             start = prepare(take, config, device=device, progress=progress, learned=learned,
@@ -127,9 +127,10 @@ def learn_start(cameras: CameraGroup, window: Sequence[Sequence[np.ndarray]], co
             return LiveStart(start=start, config=config, tracker=tracker, report=report)
     # no start is searched for in the window: the person has moved on by the time it is
     # found, and find_now looks for them (and scales their body) in the newest frames
-    start = Start(pose=None, body=body, plates=plates, report={"background": plate_report,
-                                                               "start": {"method": "found in the live frames"}})
-    tracker = Tracker(cameras, start.body or default_body(), config, backgrounds=start.plates, device=device)
+    start = Start(pose=None, body=body, plates=plates, always=always,
+                  report={"background": plate_report, "start": {"method": "found in the live frames"}})
+    tracker = Tracker(cameras, start.body or default_body(), config, backgrounds=start.plates, device=device,
+                      always_foreground=always)
     report = {**start.report, "window_frames": len(window), "person_in_window": seen}
     return LiveStart(start=start, config=config, tracker=tracker, report=report)
 

@@ -137,6 +137,14 @@ def start_on_hull(tracker, images, observation, grid: VoxelGrid, scan: PeopleSca
 COUNT_FRAMES = (0, 5, 10, 15, 20)
 
 
+def _plates(take: Take, config: TrackerConfig, progress: bool):
+    """The plates and always-foreground masks (or None) of ``take``: its own, else learned."""
+    if not needs_plates(take):
+        return take.backgrounds(), None
+    learned = learn_plates(take, config, progress)
+    return learned.plates, learned.always
+
+
 def count_people(take: Take, config: TrackerConfig, progress: bool = False) -> tuple[int, dict]:
     """How many people to track in ``take`` when ``[people] count`` is 0: one per start
     in the take (the lab's ``people/person<k>/init.csv``), else the median count of the
@@ -151,10 +159,10 @@ def count_people(take: Take, config: TrackerConfig, progress: bool = False) -> t
     inits = people_inits(take)
     if inits:
         return min(len(inits), pcfg.max), {"source": "start joints", "people": len(inits)}
-    plates = learn_plates(take, config, progress)[1] if needs_plates(take) else take.backgrounds()
+    plates, always = _plates(take, config, progress)
     counts, unexplained = [], []
     with Preprocessor(take.cameras, scale=config.scale, backgrounds=plates, config=config.preprocess,
-                      evidence=config.evidence) as pre:
+                      evidence=config.evidence, always_foreground=always) as pre:
         grid = None
         for f in [f for f in COUNT_FRAMES if f < take.frame_count]:
             obs = pre.observe(take.images(f, scale=config.scale), take.masks(f))
@@ -225,8 +233,9 @@ class _PeopleRun:
 
     def __init__(self, take: Take, config: TrackerConfig, device: str | None, progress: bool):
         self.take, self.config, self.pcfg = take, config, config.people
-        self.plates = learn_plates(take, config, progress)[1] if needs_plates(take) else take.backgrounds()
-        self.people = PeopleTracker(take.cameras, config, backgrounds=self.plates, device=device)
+        self.plates, self.always = _plates(take, config, progress)
+        self.people = PeopleTracker(take.cameras, config, backgrounds=self.plates, device=device,
+                                    always_foreground=self.always)
         self.results: dict[int, PersonResult] = {}
         self.scans: list[dict] = []
         self.wall: list[float] = []
@@ -239,7 +248,8 @@ class _PeopleRun:
         if tracker is not None:
             return tracker.preprocessor.observe(images, self.take.masks(self.people.frame))
         with Preprocessor(self.take.cameras, scale=self.config.scale, backgrounds=self.plates,
-                          config=self.config.preprocess, evidence=self.config.evidence) as pre:
+                          config=self.config.preprocess, evidence=self.config.evidence,
+                          always_foreground=self.always) as pre:
             return pre.observe(images, self.take.masks(0))
 
     def new_person(self, images, obs, scan: PeopleScan, k: int, frame: int) -> int | None:

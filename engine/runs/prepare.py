@@ -6,8 +6,10 @@ frame 0, with a report of how each was obtained (it goes into ``summary.json``).
 
 - **Plates** (``swarmcap.vision.background``): frames sampled over the recording; their
   median; then ``hull_passes`` rounds of masking the person by the projected visual hull
-  of the last plates' silhouettes; then ``model_passes`` tracking passes whose projected
-  body model masks the person for the next plates.
+  of the last plates' silhouettes; then the people are masked out of the samples by the
+  selfie segmenter (``[background] person_masks``; the default where the evidence is
+  learned: a cost that does not grow with the take) or by ``model_passes`` tracking passes
+  whose projected body model masks the person for the next plates.
 - **Body**: the take's ``body.toml``; else fitted to the start joints (``init.csv`` or
   ``--init``); else the default body scaled to the height of the person's visual hull.
 - **Start**: inverse kinematics of the start joints; else the search of
@@ -20,6 +22,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -81,15 +84,32 @@ def _margin(config: TrackerConfig, size: tuple[int, int]) -> int:
 _LEARNED: dict = {}
 
 
-def learn_plates(take: Take, config: TrackerConfig, progress: bool = False, cache: bool = True):
-    """Plates from frames sampled over the whole recording: the median, then the hull
-    passes. Returns the samples, the plates, the last pass' person masks ``(K, V, H, W)``
-    (None without hull passes) and the report. ``cache``: the last recording's are kept
-    (by its path, frame count and settings); frames held in memory are learned afresh."""
+class LearnedPlates(NamedTuple):
+    """Plates learned from a recording (``learn_plates``).
+
+    background: the samples; plates: ``V x (H, W[, 3])`` uint8 at the working size;
+    covered: the hull passes' person masks ``(K, V, H, W)`` bool (None without hull
+    passes); report: how they were made; always: ``V x (H, W)`` bool, the pixels someone
+    covered in (nearly) every sample (they count as foreground), where the segmenter masked
+    the people out; None where the model passes are still to mask them (``prepare``)."""
+
+    background: RecordingBackground
+    plates: list
+    covered: np.ndarray | None
+    report: dict
+    always: list | None
+
+
+def learn_plates(take: Take, config: TrackerConfig, progress: bool = False, cache: bool = True) -> LearnedPlates:
+    """Plates from frames sampled over the whole recording: the median, the hull passes,
+    then, where ``[background] person_masks`` resolves to the segmenter, everyone it sees
+    masked out of the samples. ``cache``: the last recording's are kept (by its path,
+    frame count and settings); frames held in memory are learned afresh."""
+    config = config.for_recording(False)
     if not cache:
         return _learn_plates(take, config, progress)
     key = (str(Path(take.path).resolve()), take.frame_count, tuple(take.cameras.names), config.scale,
-           config.background, config.preprocess)
+           config.background, config.preprocess, config.evidence)
     if key not in _LEARNED:
         _LEARNED.clear()
         _LEARNED[key] = _learn_plates(take, config, progress)
@@ -112,7 +132,27 @@ def _learn_plates(take: Take, config: TrackerConfig, progress: bool = False):
                                          max_samples=bcfg.samples)
     cache.clear()
     plates, passes, covered = hull_plates(bg, config, with_masks=True, progress=progress)
-    return bg, plates, covered, {"samples": int(len(bg.frames)), "passes": passes}
+    report = {"samples": int(len(bg.frames)), "passes": passes, "person_masks": person_masks_method(config)}
+    always = None
+    if report["person_masks"] == "segmenter":
+        from ..vision.person import PersonModels
+
+        margin = _margin(config, bg.cameras[0].size)
+        with PersonModels(threads=1, runtime=config.evidence.runtime) as models:
+            masked = segmenter_covered(bg, models, config.evidence.threshold, margin, progress=progress)
+        plates, stats = bg.plates(masked, min_samples=bcfg.min_samples, source="segmenter")
+        # pixels someone covered in (nearly) every sample: they stay there (a person standing
+        # still) and count as foreground; the masks were grown by the margin, so shrink them back
+        always = _always_foreground(stats, margin)
+        passes.append({"source": stats.source, "unknown": list(stats.unknown),
+                       "always_foreground": [float(a.mean()) for a in always]})
+    return LearnedPlates(bg, plates, covered, report, always)
+
+
+def _always_foreground(stats, margin: int) -> list[np.ndarray]:
+    """The pixels fewer than ``min_samples`` samples showed free, shrunk by the masks' ``margin``."""
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * margin + 1, 2 * margin + 1))
+    return [cv2.erode(m.astype(np.uint8), kernel) > 0 for m in stats.unknown_masks]
 
 
 def hull_plates(bg: RecordingBackground, config: TrackerConfig, with_masks: bool = False, progress: bool = False):
@@ -150,6 +190,32 @@ def model_covered(bg: RecordingBackground, poses: dict[int, np.ndarray], body: B
             sil = model_silhouettes(bg.cameras, poses[int(f)], body).astype(np.uint8)
             covered[k] = np.stack([cv2.dilate(s, kernel) > 0 for s in sil])
     return covered
+
+
+def segmenter_covered(bg: RecordingBackground, models, threshold: float, margin: int,
+                      progress: bool = False) -> np.ndarray:
+    """Masks ``(K, V, H, W)`` bool of everyone the selfie segmenter of ``models``
+    (``PersonModels``) sees in each sample (probability over ``threshold``), grown by
+    ``margin`` px. They replace the hull passes' masks, as the model passes' do: the hull's
+    projections are far wider than the people, and where everyone is masked so widely a
+    person who stays put leaves a wide band that no sample shows free."""
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * margin + 1, 2 * margin + 1))
+    covered = np.zeros(bg.samples.shape[:4], bool)
+    for k in _progress(range(len(bg.frames)), progress, desc="people in the samples", unit="sample"):
+        for v in range(bg.samples.shape[1]):
+            img = bg.samples[k, v]
+            img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img
+            seen = (models.segment_all(img) > threshold).astype(np.uint8)
+            covered[k, v] = cv2.dilate(seen, kernel) > 0
+    return covered
+
+
+def person_masks_method(config: TrackerConfig) -> str:
+    """``[background] person_masks`` made concrete: "segmenter" or "model"."""
+    method = config.background.person_masks
+    if method == "auto":
+        return "segmenter" if config.evidence.learned else "model"
+    return method
 
 
 def start_body(take: Take) -> tuple[Body | None, str]:
@@ -318,7 +384,6 @@ def _model_passes(tracker, take: Take, config: TrackerConfig, bg: RecordingBackg
     body out of the samples, learn the plates again. Returns (the tracker on the last plates,
     plates, always-foreground masks, the poses of the sampled frames)."""
     margin = _margin(config, bg.cameras[0].size)
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * margin + 1, 2 * margin + 1))
     plates = always = None
     poses: dict[int, np.ndarray] = {}
     for p in range(config.background.model_passes):
@@ -330,14 +395,29 @@ def _model_passes(tracker, take: Take, config: TrackerConfig, bg: RecordingBackg
                 poses[i] = est.pose
         covered = model_covered(bg, poses, body, margin, otherwise=hull_covered)
         plates, stats = bg.plates(covered, min_samples=config.background.min_samples, source=f"model pass {p + 1}")
-        # the model covered these pixels in (nearly) every sample: the person stays there;
-        # the masks were grown by the margin, so shrink them back
-        always = [cv2.erode(m.astype(np.uint8), kernel) > 0 for m in stats.unknown_masks]
+        # the model covered these pixels in (nearly) every sample: the person stays there
+        always = _always_foreground(stats, margin)
         report["background"]["passes"].append({"source": stats.source, "unknown": list(stats.unknown),
                                                "always_foreground": [float(a.mean()) for a in always]})
         tracker.close()
         tracker = Tracker(take.cameras, body, config, backgrounds=plates, device=device, always_foreground=always)
     return tracker, plates, always, poses
+
+
+def _width_frames(tracker, take: Take, config: TrackerConfig, pose: np.ndarray, frames: int | None,
+                  model_frames, progress: bool) -> dict[int, np.ndarray]:
+    """Poses of the frames the widths are fitted to, where no model pass tracked the take:
+    ``model_frames`` when given (a live start), else the first ``[init] width_frames``."""
+    if model_frames is not None:
+        steps = [int(f) for f in model_frames]
+    else:
+        last = take.frame_count if frames is None else min(int(frames), take.frame_count)
+        steps = list(range(min(config.init.width_frames, last)))
+    tracker.start(pose=pose, frame=0)
+    poses = {}
+    for i in _progress(steps, progress, desc="frames for the widths", unit="frame"):
+        poses[i] = tracker.step(take.images(i, scale=config.scale), take.masks(i)).pose
+    return poses
 
 
 def _with_fitted_widths(tracker, take: Take, config: TrackerConfig, poses: dict, body: Body, body_source: str,
@@ -364,28 +444,36 @@ def prepare(take: Take, config: TrackerConfig, device: str | None = None, progre
     a live start tracks only some samples, for time)."""
     config = config.for_recording(not needs_plates(take))
     report: dict = {}
-    plates = bg = hull_covered = None
+    plates = bg = hull_covered = always = None
     if needs_plates(take):
-        bg, plates, hull_covered, report["background"] = learned or learn_plates(take, config, progress)
+        learned = learned or learn_plates(take, config, progress)
+        bg, plates, hull_covered, always = learned.background, learned.plates, learned.covered, learned.always
+        # a copy: the passes below are this start's, not the cached plates'
+        report["background"] = {**learned.report, "passes": list(learned.report["passes"])}
     else:
         report["background"] = {"source": "background/ plates" if take.backgrounds() is not None else "masks/"}
     body, body_source = start_body(take)
     body = body.rounded() if body is not None else None
     tracker = Tracker(take.cameras, body or default_body(), config,
-                      backgrounds=plates if plates is not None else take.backgrounds(), device=device)
-    always = None
+                      backgrounds=plates if plates is not None else take.backgrounds(), device=device,
+                      always_foreground=always)
     try:
         pose, body, body_source, report["start"] = _start_pose(tracker, take, config, body, body_source, progress)
         report["body"] = {"source": body_source, "height_mm": float(body.height)}
-        if bg is None or not config.background.model_passes:
+        masked = always is not None          # the segmenter masked the people out of the samples already
+        if bg is None or (not masked and not config.background.model_passes):
             return Start(pose=np.asarray(pose, float), body=body, plates=plates, report=report, always=always)
-        steps, sampled = _model_steps(bg, take, frames, model_frames, config.background.model_fps)
-        tracker, plates, always, poses = _model_passes(tracker, take, config, bg, hull_covered, pose, body, steps,
-                                                       sampled, report, device, progress)
+        poses = None
+        if not masked:
+            steps, sampled = _model_steps(bg, take, frames, model_frames, config.background.model_fps)
+            tracker, plates, always, poses = _model_passes(tracker, take, config, bg, hull_covered, pose, body,
+                                                           steps, sampled, report, device, progress)
         if take.init is None:
             landmarks = report["start"]["method"] == "landmarks"
             # a body the take gives keeps its widths; a landmark start's or a scaled default's are fitted
             if (landmarks and not start_body(take)[0]) or (not landmarks and body_source.startswith("default body scaled")):
+                if poses is None:
+                    poses = _width_frames(tracker, take, config, pose, frames, model_frames, progress)
                 body, body_source = _with_fitted_widths(tracker, take, config, poses, body, body_source, report)
             if not landmarks:
                 # the first search saw the person through the hull plates; look again through the

@@ -52,6 +52,8 @@ class InitConfig:
     rival_distance: at most
     ``rivals`` other hypotheses are kept, whose fitness is within ``rival_margin`` of the
     best and whose joints lie at least ``rival_distance`` mm (mean) from those kept.
+    width_frames: frames tracked from the start to fit the shoulder and hip widths to,
+    where no model pass over the take gives tracked frames.
     """
 
     voxel: float = 40.0
@@ -66,6 +68,7 @@ class InitConfig:
     rival_margin: float = 0.03
     rival_distance: float = 80.0
     resolve_frames: int = 12
+    width_frames: int = 24
     travel_s: float = 0.5
     min_speed: float = 250.0
 
@@ -78,6 +81,8 @@ class InitConfig:
             raise ValueError(f"init: wide_sigma must be three positive numbers, got {self.wide_sigma!r}")
         if self.resolve_frames < 0:
             raise ValueError("init: resolve_frames must be >= 0")
+        if self.width_frames < 1:
+            raise ValueError(f"init: width_frames must be >= 1, got {self.width_frames!r}")
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,9 @@ from ..world.cameras import CameraGroup
 
 log = logging.getLogger(__name__)
 
+#: what masks the people out of the plate samples after the hull passes
+PERSON_MASKS = ("auto", "segmenter", "model")
+
 
 @dataclass(frozen=True)
 class BackgroundConfig:
@@ -36,7 +39,11 @@ class BackgroundConfig:
     (each costs a pass over the take). min_samples: fewer free samples than this leave a
     pixel to the plain median. margin_px: masks grown by this many pixels of a 1920-px long
     side. hull_voxel: voxel edge of the hull (mm). model_fps: the frames a model pass tracks,
-    per second of the take, besides the samples (0: every frame).
+    per second of the take, besides the samples (0: every frame). person_masks: what masks
+    the people out of the samples after the hull passes: ``"segmenter"`` (the selfie
+    segmenter on each sample: everyone it sees, at a cost that does not grow with the
+    take), ``"model"`` (``model_passes`` tracking passes) or ``"auto"`` (the segmenter
+    where the evidence is learned and its models run anyway, else the model passes).
     """
 
     samples: int = 48
@@ -46,8 +53,11 @@ class BackgroundConfig:
     margin_px: float = 40.0
     hull_voxel: float = 50.0
     model_fps: float = 0.0
+    person_masks: str = "auto"
 
     def __post_init__(self) -> None:
+        if self.person_masks not in PERSON_MASKS:
+            raise ValueError(f"background: person_masks must be one of {PERSON_MASKS}, got {self.person_masks!r}")
         if not self.model_fps >= 0:
             raise ValueError(f"background: model_fps must be >= 0 (0: every frame), got {self.model_fps!r}")
         if self.samples < 1 or self.min_samples < 1:
