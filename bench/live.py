@@ -50,6 +50,13 @@ from .common import code_digest, metadata, print_table, write_json
 
 
 def _config(args, evidence: str):
+    """The bench's settings (``--particles`` x ``--iterations``, no swap check over
+    ``--config``), or with ``--live-defaults`` those of ``swarmcap live`` itself."""
+    if args.live_defaults:
+        from swarmcap.app.live_cmd import load_settings
+
+        config, _ = load_settings(args.config)
+        return config.with_(evidence=replace(config.evidence, kind=evidence))
     from swarmcap.track.config import TrackerConfig
 
     config = TrackerConfig.load(args.config)
@@ -201,6 +208,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="seconds of empty scene before the person (covers the plates' seconds)")
     p.add_argument("--protocol", choices=("mjpeg", "rtsp"), default="mjpeg",
                    help="the streams: HTTP MJPEG, or RTSP (H.264 over RTP, as IP cameras send)")
+    p.add_argument("--live-defaults", action="store_true", dest="live_defaults",
+                   help="the settings of `swarmcap live` (data/live.toml under --config) instead of the bench's")
+    p.add_argument("--render-scale", type=float, default=0.25, dest="render_scale",
+                   help="size of the lab take's views (0.25: 480x270; 1: 1920x1080, served as they are)")
     p.add_argument("--cache", default="runs/takes")
     p.add_argument("--json")
     args = p.parse_args(argv)
@@ -209,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
         take, reference = _recording(args.recording)
         name = Path(args.recording).name
     else:
-        take = load_take(standard_take(args.take, args.cache, render_scale=0.25, image_format="jpeg"))
+        take = load_take(standard_take(args.take, args.cache, render_scale=args.render_scale, image_format="jpeg"))
         name = args.take
     load_before = os.getloadavg()[0]
     rows = []
@@ -218,17 +229,17 @@ def main(argv: list[str] | None = None) -> int:
         if reference is not None:
             config = config.with_(scale=1.0 / args.scale)
         print(f"{evidence}: live for {args.seconds:g} s", flush=True)
-        rows.append({"take": name, "particles": args.particles, "iterations": args.iterations,
+        rows.append({"take": name, "particles": config.particles, "iterations": config.iterations,
                      **live(take, config, args, reference)})
         print(f"{evidence}: from files", flush=True)
         frames = None if reference is None else len(reference)
-        rows.append({"take": name, "particles": args.particles, "iterations": args.iterations,
+        rows.append({"take": name, "particles": config.particles, "iterations": config.iterations,
                      **from_files(take, config, frames, reference)})
         held = rows[-2]["fps_held"]
         if reference is not None and held:
             every = max(1, round(take.fps / held))
             print(f"{evidence}: from files, every {every}th frame as live", flush=True)
-            rows.append({"take": name, "particles": args.particles, "iterations": args.iterations,
+            rows.append({"take": name, "particles": config.particles, "iterations": config.iterations,
                          **from_files_every(take, config, reference, every, rows[-2]["frames"] * every)})
     print_table(rows, [("mode", "mode", "s"), ("evidence", "evidence", "s"), ("frames", "frames", "d"),
                        ("fps_held", "fps held", ".1f"), ("fps_possible", "fps (files)", ".1f"),
@@ -237,9 +248,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         meta = metadata()
         meta.update({"code": code_digest(__file__), "load_before": round(load_before, 2), "protocol": args.protocol,
+                     "live_defaults": args.live_defaults, "render_scale": args.render_scale,
                      "recording": args.recording, "scale": 1.0 / args.scale if args.recording else None,
                      "take_frames": take.frame_count, "take_size": list(take.cameras[0].size), "fps": take.fps,
-                     "settings": {"particles": args.particles, "iterations": args.iterations, "swaps": [],
+                     "settings": {"particles": rows[0]["particles"], "iterations": rows[0]["iterations"],
+                                  "swaps": "live defaults" if args.live_defaults else [],
                                   "plate_seconds": args.plate_seconds, "seconds": args.seconds,
                                   "lead_in_s": args.lead_in}})
         write_json(args.json, rows, meta, "live")

@@ -50,7 +50,12 @@ from .common import metadata, print_table, write_json
 #: What was chosen on this recording by scoring against the reference (frames 0-49).
 TUNED_ON = ("[init] headings, hypotheses and rounds (raised after scoring against the reference)",
             "the width-fit grid (swarmcap.start.shape.GRID)")
-TUNED_LINE = "tuned on this trial (frames 0-49 of the reference): " + "; ".join(TUNED_ON)
+#: Chosen on frames 0-24 only, frames 25-49 not looked at: those frames are held out from these.
+TUNED_ON_FIRST_HALF = ("[init] width_frames",)
+TUNED_LINE = ("tuned on this trial (frames 0-49 of the reference): " + "; ".join(TUNED_ON) +
+              "; on frames 0-24 only (25-49 held out from it): " + "; ".join(TUNED_ON_FIRST_HALF))
+#: the reference's frames split into the half later choices were made on and the half kept back
+HALVES = {"0-24": slice(0, 25), "25-49": slice(25, 50)}
 
 from swarmcap.evaluate.metrics import LIMB_JOINTS as LIMBS  # noqa: E402
 from swarmcap.evaluate.metrics import limb_errors  # noqa: E402
@@ -91,6 +96,7 @@ def score(run: Path, reference: np.ndarray, fps: float) -> dict:
         e = limb_errors(J, reference)      # (T, 12)
         per_frame = e.mean(axis=1)
         out[name] = {"mean_mm": float(e.mean()), "std_mm": float(per_frame.std()), "worst_frame_mm": float(per_frame.max()),
+                     **{f"frames_{h}_mm": float(per_frame[cut].mean()) for h, cut in HALVES.items()},
                      "worst_frame": int(per_frame.argmax()), "per_joint_mm": dict(zip(LIMBS, e.mean(axis=0).round(1).tolist())),
                      "per_frame_mm": per_frame.round(1).tolist()}
         n = min(len(J), len(reference))
@@ -109,6 +115,7 @@ def _mean_of(per_seed: list[dict], variant: str) -> dict:
     vs = [s[variant] for s in per_seed]
     means = [v["mean_mm"] for v in vs]
     return {"mean_mm": float(np.mean(means)), "seed_spread_mm": float(np.ptp(means)),
+            **{f"frames_{h}_mm": float(np.mean([v[f"frames_{h}_mm"] for v in vs])) for h in HALVES},
             "per_seed_mean_mm": means, "std_mm": float(np.mean([v["std_mm"] for v in vs])),
             "worst_frame_mm": float(max(v["worst_frame_mm"] for v in vs)),
             "per_joint_mm": {j: float(np.mean([v["per_joint_mm"][j] for v in vs])) for j in LIMBS},
@@ -227,6 +234,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         for variant in ("raw", "butterworth 6 Hz"):
             v = results[name][variant]
             rows.append({"run": name, "joints": variant, "mean": v["mean_mm"], "spread": v["seed_spread_mm"],
+                         **{f"frames {h}": v[f"frames_{h}_mm"] for h in HALVES},
                          "std": v["std_mm"], "worst": v["worst_frame_mm"],
                          "reinit": sum((s["recoveries"] or {}).get("reinitialisations", 0) for s in per_seed),
                          "frames": min(s["frames_tracked"] for s in per_seed),
@@ -241,7 +249,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     config = TrackerConfig.load(args.config).with_(scale=scale_argument(args.scale))
     config = config.with_(evidence=_replace(config.evidence, kind=evidences[0]))
     gap = fitness_gap(take, reference, out / f"{first}-seed0", config)
-    cols = [("run", "run", "s"), ("joints", "joints", "s"), ("mean", "mean mm", ".1f"),
+    cols = [("run", "run", "s"), ("joints", "joints", "s"), ("mean", "mean mm", ".1f")] + \
+           [(f"frames {h}", f"frames {h} mm", ".1f") for h in HALVES] + [
             ("spread", "seed spread", ".1f"), ("std", "std over frames", ".1f"), ("worst", "worst frame mm", ".1f"),
             ("reinit", "re-inits", "d"), ("frames", "frames", "d"), ("ms", "wall ms/frame", ".1f"),
             ("start_s", "of which start s", ".1f"), ("track_ms", "tracking ms/frame", ".1f"),

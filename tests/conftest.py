@@ -50,7 +50,7 @@ SLOW_MODULES = {
     "test_batch", "test_cluster_faults", "test_cluster_self_connect", "test_warnings_runs", "test_netns",
     "test_angles", "test_parsec", "test_stream", "test_people_outputs", "test_lab_people", "test_pictures",
     "test_smoothing", "test_opensim", "test_person", "test_evidence", "test_fitness_lab", "test_live_access",
-    "test_inference_runtime", "test_scaled_decode",
+    "test_inference_runtime", "test_scaled_decode", "test_still_person",
 }
 
 
