@@ -18,6 +18,7 @@ from swarmcap.runs.prepare import learn_plates
 from swarmcap.track.config import TrackerConfig
 from swarmcap.vision.evidence import EvidenceConfig
 from swarmcap.vision.preprocess import Preprocessor
+from swarmcap.world.pose import JOINT_NAMES
 from swarmcap.world.take import load_take
 
 FRAME = 10
@@ -78,3 +79,39 @@ def test_person_masks_is_checked():
 
     with pytest.raises(ValueError, match="person_masks"):
         BackgroundConfig(person_masks="hull")
+
+
+@pytest.fixture(scope="module")
+def still_alone(tmp_path_factory) -> Path:
+    """The still person of ``still_take`` alone: one person holding a pose in view from
+    the first frame to the last, as when a live stream opens on someone already there."""
+    return make_take(bundled("cmu_02_01/02_01.amc"), tmp_path_factory.mktemp("still") / "alone", frames=16,
+                     path="straight", scale=0.25, seed=3, progress=False, people=2, still=(1,), alone=1,
+                     plates=False)
+
+
+@pytest.mark.parametrize("method", ["segmenter", "model"])
+def test_a_live_start_finds_a_person_already_standing_there(still_alone, tmp_path, method):
+    from swarmcap.evaluate.metrics import limb_errors
+    from swarmcap.live.start import find_now, learn_start
+
+    take = load_take(still_alone)
+    config = _config(method).with_(evidence=EvidenceConfig(kind="all"))
+    window = [take.images(i, scale=1.0) for i in range(take.frame_count)]
+    ls = learn_start(take.cameras, window, config, take.fps, tmp_path / "live")
+    pose, body, how = find_now(ls.tracker, window[-1], None)
+    ls.tracker.close()
+    if method == "model":
+        # the hull plates hold the person: nobody is seen, and no pose comes, ever
+        assert pose is None, how
+        return
+    assert pose is not None, how
+    from swarmcap.world.kinematics import forward_kinematics
+
+    joints = forward_kinematics(pose[None], body).joints
+    truth = take.ground_truth.as_model_joints()[-1:]
+    # found where they stand (the pelvis), in a pose near theirs: a one-frame start, which
+    # the tracking then refines
+    pelvis = JOINT_NAMES.index("pelvis")
+    assert np.linalg.norm(joints[0, pelvis] - truth[0, pelvis]) < 100
+    assert float(limb_errors(joints, truth).mean()) < 150
