@@ -73,6 +73,17 @@ def carve(cameras: CameraGroup, masks: Sequence[np.ndarray], lower=(-3000, -3000
     return Hull(points=grid[occ.ravel()], voxel=voxel)
 
 
+def _cameras_key(cameras: CameraGroup) -> tuple:
+    """What a grid's projections depend on: every camera's name, size and parameters."""
+    return tuple((c.name, c.size, c.matrix.tobytes(), c.dist.tobytes(), c.rvec.tobytes(), c.tvec.tobytes())
+                 for c in cameras)
+
+
+#: the grids ``VoxelGrid.around_cameras`` made last, by ``(cameras, voxel, floor, top)``
+_GRIDS: dict = {}
+_GRIDS_KEPT = 4
+
+
 class VoxelGrid:
     """A fixed voxel grid over a capture volume, its centres projected once into every camera,
     so that carving a frame is a lookup per camera.
@@ -127,10 +138,21 @@ class VoxelGrid:
     @classmethod
     def around_cameras(cls, cameras: CameraGroup, voxel: float = 50.0, floor: float = -300.0,
                        top: float = 2400.0) -> "VoxelGrid":
-        """A grid over the floor area between the cameras (their centres' bounding box)."""
-        c = cameras.centers()
-        lo, hi = c[:, :2].min(axis=0), c[:, :2].max(axis=0)
-        return cls(cameras, (lo[0], lo[1], floor), (hi[0], hi[1], top), voxel)
+        """A grid over the floor area between the cameras (their centres' bounding box).
+
+        The last few grids are kept by their cameras and extent: a start builds the same
+        grid several times (the plates' hull passes, counting the people, the search), and
+        projecting a room's voxels into four views takes seconds. Grids are only read."""
+        key = (_cameras_key(cameras), float(voxel), float(floor), float(top))
+        grid = _GRIDS.get(key)
+        if grid is None:
+            c = cameras.centers()
+            lo, hi = c[:, :2].min(axis=0), c[:, :2].max(axis=0)
+            grid = cls(cameras, (lo[0], lo[1], floor), (hi[0], hi[1], top), voxel)
+            if len(_GRIDS) >= _GRIDS_KEPT:
+                _GRIDS.pop(next(iter(_GRIDS)))
+            _GRIDS[key] = grid
+        return grid
 
     def occupancy(self, silhouettes: np.ndarray, misses: int = 0, min_votes: int | None = None) -> np.ndarray:
         """Occupied voxels ``(X, Y, Z)`` bool from silhouettes ``(V, H, W)`` (non-zero = person):
