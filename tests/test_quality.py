@@ -125,3 +125,20 @@ def test_report_lists_the_warnings(tmp_path):
     (run / "summary.json").write_text(json.dumps(summary))
     assert main(["report", str(run), "--out", str(out), "--overlays", "0", "--quiet"]) == 0
     assert "None: the fit stayed good" in out.read_text()
+
+
+def test_untracked_person():
+    from swarmcap.evaluate.quality import untracked_people
+
+    start = {"background": {"people_seen": {"cam1": 1, "cam2": 2, "cam3": 2, "cam4": 1}}}
+    out = untracked_people(start, tracked=1)
+    assert len(out) == 1 and out[0]["kind"] == "untracked_person"
+    assert "cam2 (2), cam3 (2)" in out[0]["message"] and out[0]["figures"]["tracked"] == 1
+    assert untracked_people(start, tracked=2) == []
+    assert untracked_people({"background": {"source": "background/ plates"}}) == []    # no segmenter, no check
+    assert untracked_people(None) == []
+    # assess runs it with the others, first of the frame-0 warnings after the start's
+    frames = np.arange(40)
+    warned = assess(frames, np.full(40, 0.2), start=start, config=CFG, logger=None)
+    assert [w["kind"] for w in warned] == ["untracked_person"]
+    assert assess(frames, np.full(40, 0.2), start=start, config=CFG, logger=None, tracked=2) == []

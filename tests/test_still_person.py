@@ -61,6 +61,10 @@ def test_the_still_person_stays_in_the_silhouettes_only_when_the_segmenter_masks
         assert min(covered) > 0.85, covered
         assert min(float(s[m].mean()) for s, m in zip(sil, mover)) > 0.85
         assert max(float(s[~(a | b)].mean()) for s, a, b in zip(sil, still, mover)) < 0.08
+        # the segmenter sees someone in every view; at 2 % of a view each, these two are not
+        # told apart (so the count of people comes from the hull: test_the_still_person_is_counted)
+        assert set(learned.report["people_seen"]) == {c.name for c in take.cameras}
+        assert min(learned.report["people_seen"].values()) >= 1, learned.report["people_seen"]
     else:
         # the hull passes see only what moved: the still person is part of the plates
         assert max(covered) < 0.3, covered

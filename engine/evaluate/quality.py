@@ -10,6 +10,10 @@ Three kinds, each a pure function of per-frame arrays (``assess`` runs them all)
   ``foreground_coverage`` of it (coverage c_v), for at least ``foreground_frames`` frames
   in a row: a large part of the foreground is something the one tracked body does not
   explain, most likely another person or a moved object.
+- **untracked_person**: the selfie segmenter, run on the samples the plates were learned
+  from, told more people apart in a view (in most samples) than the run tracks: someone
+  the cameras see and nothing tracks (a bystander, a person seen by too few cameras, or
+  someone counted as one with another).
 - **uncertain_start**: the start search kept a hypothesis facing at least
   ``start_yaw_deg`` away from the chosen one whose mean fitness over the first frames is
   within ``start_margin`` of the chosen one's: the start (and what follows) may be turned
@@ -28,7 +32,7 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-KINDS = ("uncertain_start", "poor_fit", "unexplained_foreground")
+KINDS = ("uncertain_start", "untracked_person", "poor_fit", "unexplained_foreground")
 
 
 @dataclass(frozen=True)
@@ -204,14 +208,31 @@ def _uncertain_landmark_start(report: dict) -> list[dict]:
                      {"joints_found": joints, "views_found": views})]
 
 
+def untracked_people(start: dict | None, tracked: int = 1) -> list[dict]:
+    """A warning when a view showed more people than ``tracked`` in most of the plates'
+    samples (``start["background"]["people_seen"]``, by view name; absent where the
+    segmenter did not run)."""
+    seen = ((start or {}).get("background") or {}).get("people_seen") or {}
+    more = {name: int(n) for name, n in seen.items() if int(n) > tracked}
+    if not more:
+        return []
+    views = ", ".join(f"{name} ({n})" for name, n in more.items())
+    return [_warning("untracked_person", np.arange(1), 0, 0,
+                     f"untracked person: the segmenter sees more people than the {tracked} tracked in {views} in most "
+                     "of the sampled frames: someone nothing tracks (a bystander, or a person too few cameras see); "
+                     "--people N tracks N people",
+                     {"people_seen": {k: int(v) for k, v in seen.items()}, "tracked": int(tracked)})]
+
+
 def assess(frames: np.ndarray, fitness: np.ndarray, overlap: np.ndarray | None = None,
            coverage: np.ndarray | None = None, start: dict | None = None,
            config: WarningsConfig = WarningsConfig(), cameras: Sequence[str] | None = None,
-           logger: logging.Logger | None = log) -> list[dict]:
-    """All warnings of a run, ordered by first frame; each is also logged (logging.warning)."""
+           logger: logging.Logger | None = log, tracked: int = 1) -> list[dict]:
+    """All warnings of a run, ordered by first frame; each is also logged (logging.warning).
+    tracked: the people the run tracks (the untracked-person check)."""
     if not config.enabled:
         return []
-    out = uncertain_start(start, config) + poor_fit(frames, fitness, config)
+    out = uncertain_start(start, config) + untracked_people(start, tracked) + poor_fit(frames, fitness, config)
     if overlap is not None and coverage is not None:
         out += unexplained_foreground(frames, overlap, coverage, config, cameras)
     out.sort(key=lambda w: (w["first_frame"], KINDS.index(w["kind"])))

@@ -139,13 +139,16 @@ def _learn_plates(take: Take, config: TrackerConfig, progress: bool = False):
 
         margin = _margin(config, bg.cameras[0].size)
         with PersonModels(threads=1, runtime=config.evidence.runtime) as models:
-            masked = segmenter_covered(bg, models, config.evidence.threshold, margin, progress=progress)
+            masked, counts = segmenter_covered(bg, models, config.evidence.threshold, margin,
+                                               min_area=config.people.min_area, progress=progress)
         plates, stats = bg.plates(masked, min_samples=bcfg.min_samples, source="segmenter")
         # pixels someone covered in (nearly) every sample: they stay there (a person standing
         # still) and count as foreground; the masks were grown by the margin, so shrink them back
         always = _always_foreground(stats, margin)
         passes.append({"source": stats.source, "unknown": list(stats.unknown),
                        "always_foreground": [float(a.mean()) for a in always]})
+        # per view, the people the segmenter told apart in most samples (the median)
+        report["people_seen"] = {cam.name: int(np.median(counts[:, v])) for v, cam in enumerate(bg.cameras)}
     return LearnedPlates(bg, plates, covered, report, always)
 
 
@@ -192,22 +195,29 @@ def model_covered(bg: RecordingBackground, poses: dict[int, np.ndarray], body: B
     return covered
 
 
-def segmenter_covered(bg: RecordingBackground, models, threshold: float, margin: int,
-                      progress: bool = False) -> np.ndarray:
+def segmenter_covered(bg: RecordingBackground, models, threshold: float, margin: int, min_area: float = 0.01,
+                      progress: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Masks ``(K, V, H, W)`` bool of everyone the selfie segmenter of ``models``
     (``PersonModels``) sees in each sample (probability over ``threshold``), grown by
-    ``margin`` px. They replace the hull passes' masks, as the model passes' do: the hull's
+    ``margin`` px, and the number ``(K, V)`` of separate people it sees there (connected
+    regions covering at least ``min_area`` of the view).
+
+    The masks replace the hull passes' masks, as the model passes' do: the hull's
     projections are far wider than the people, and where everyone is masked so widely a
     person who stays put leaves a wide band that no sample shows free."""
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * margin + 1, 2 * margin + 1))
+    K, V = bg.samples.shape[:2]
     covered = np.zeros(bg.samples.shape[:4], bool)
-    for k in _progress(range(len(bg.frames)), progress, desc="people in the samples", unit="sample"):
-        for v in range(bg.samples.shape[1]):
+    counts = np.zeros((K, V), np.int64)
+    for k in _progress(range(K), progress, desc="people in the samples", unit="sample"):
+        for v in range(V):
             img = bg.samples[k, v]
             img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img
             seen = (models.segment_all(img) > threshold).astype(np.uint8)
             covered[k, v] = cv2.dilate(seen, kernel) > 0
-    return covered
+            n, _, stats, _ = cv2.connectedComponentsWithStats(seen, connectivity=8)
+            counts[k, v] = int(np.sum(stats[1:, cv2.CC_STAT_AREA] >= min_area * seen.size))
+    return covered, counts
 
 
 def person_masks_method(config: TrackerConfig) -> str:
