@@ -414,15 +414,16 @@ def _model_passes(tracker, take: Take, config: TrackerConfig, bg: RecordingBackg
     return tracker, plates, always, poses
 
 
-def _width_frames(tracker, take: Take, config: TrackerConfig, pose: np.ndarray, frames: int | None,
-                  model_frames, progress: bool) -> dict[int, np.ndarray]:
+def _width_frames(tracker, take: Take, config: TrackerConfig, pose: np.ndarray, model_frames,
+                  progress: bool) -> dict[int, np.ndarray]:
     """Poses of the frames the widths are fitted to, where no model pass tracked the take:
-    ``model_frames`` when given (a live start), else the first ``[init] width_frames``."""
+    ``model_frames`` when given (a live start), else the first ``[init] width_frames`` of
+    the take, however many frames are to be tracked: the body of a short run is the one a
+    long run gets."""
     if model_frames is not None:
         steps = [int(f) for f in model_frames]
     else:
-        last = take.frame_count if frames is None else min(int(frames), take.frame_count)
-        steps = list(range(min(config.init.width_frames, last)))
+        steps = list(range(min(config.init.width_frames, take.frame_count)))
     tracker.start(pose=pose, frame=0)
     poses = {}
     for i in _progress(steps, progress, desc="frames for the widths", unit="frame"):
@@ -483,7 +484,7 @@ def prepare(take: Take, config: TrackerConfig, device: str | None = None, progre
             # a body the take gives keeps its widths; a landmark start's or a scaled default's are fitted
             if (landmarks and not start_body(take)[0]) or (not landmarks and body_source.startswith("default body scaled")):
                 if poses is None:
-                    poses = _width_frames(tracker, take, config, pose, frames, model_frames, progress)
+                    poses = _width_frames(tracker, take, config, pose, model_frames, progress)
                 body, body_source = _with_fitted_widths(tracker, take, config, poses, body, body_source, report)
             if not landmarks:
                 # the first search saw the person through the hull plates; look again through the
