@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..net import on_workers
+from ..net import ClusterConfig, on_workers
 from .common import metadata, print_table
 
 PARTS = ("speed", "pair", "ping", "bytes", "accuracy", "kill", "model")
@@ -60,12 +60,16 @@ def _q(values) -> dict:
     return {"median": float(med), "q1": float(q1), "q3": float(q3), "n": int(v.size)}
 
 
-def _config(particles, iterations, swarms, seed=0, deadline_ms=30000.0, **cluster):
+#: the coordinator's settings here: a deadline that every answer meets, so that what is
+#: measured is the work, not the answers left out
+CLUSTER = ClusterConfig(deadline_ms=30000.0)
+
+
+def _config(particles, iterations, swarms, seed=0):
     from swarmcap.track.config import TrackerConfig
 
-    base = TrackerConfig(algorithm="rapso", particles=particles, iterations=iterations, swarms=swarms, scale=0.5,
+    return TrackerConfig(algorithm="rapso", particles=particles, iterations=iterations, swarms=swarms, scale=0.5,
                          seed=seed)
-    return base.with_(cluster=replace(base.cluster, deadline_ms=deadline_ms, **cluster))
 
 
 # ---------------------------------------------------------------- speed (Table 3)
@@ -87,7 +91,7 @@ def run_speed(take, endpoints, args) -> list[dict]:
     for rnd in range(args.rounds):
         for P, S, N in configs:
             config = _config(N, K, S)
-            tracker = make_tracker(take, config, remote=on_workers(endpoints[:P]) if P else None)
+            tracker = make_tracker(take, config, remote=on_workers(endpoints[:P], cluster=CLUSTER) if P else None)
             tracker.start(joints=start)
             for i, img in enumerate(images):
                 t0 = time.perf_counter()
@@ -155,8 +159,10 @@ def run_pair(take, pool, args) -> dict:
     pids = [w.pid for w in pool.workers[:3]]
 
     images = [take.images(i % take.frame_count) for i in range(args.pair_frames + args.warmup)]
-    one = make_tracker(take, _config(args.particles, args.iterations, 1), remote=on_workers(endpoints[:1]))
-    two = make_tracker(take, _config(args.particles, args.iterations, 2), remote=on_workers(endpoints[1:3]))
+    one = make_tracker(take, _config(args.particles, args.iterations, 1),
+                       remote=on_workers(endpoints[:1], cluster=CLUSTER))
+    two = make_tracker(take, _config(args.particles, args.iterations, 2),
+                       remote=on_workers(endpoints[1:3], cluster=CLUSTER))
     times = {"one": [], "two": []}
     cpu = {pid: 0.0 for pid in pids}          # CPU seconds over the timed frames, per worker
     try:
@@ -277,10 +283,10 @@ def run_bytes(take, frames: int = 5) -> dict:
 
 
 # ---------------------------------------------------------------- accuracy (Table 4) and kill
-def _track(take, config, endpoints, on_frame=None):
+def _track(take, config, endpoints, on_frame=None, cluster: ClusterConfig = CLUSTER):
     from swarmcap.runs.whole_take import make_tracker, track_take
 
-    tracker = make_tracker(take, config, remote=on_workers(endpoints))
+    tracker = make_tracker(take, config, remote=on_workers(endpoints, cluster=cluster))
     try:
         result = track_take(take, config, tracker=tracker, on_frame=on_frame)
     finally:
@@ -313,9 +319,10 @@ def run_kill(takes, pool, args) -> list[dict]:
     for name, take, seed, mode in [(n, t, s, m) for m in args.kill_modes for n, t in takes.items()
                                    for s in range(args.kill_seeds)]:
         T = take.frame_count
-        config = _config(args.particles, args.iterations, 6, seed, lockstep=(mode == "lockstep"))
+        config = _config(args.particles, args.iterations, 6, seed)
+        cluster = replace(CLUSTER, lockstep=(mode == "lockstep"))
         endpoints = [w.control for w in pool.workers[:3]]
-        ref, _, _ = _track(take, config, endpoints)
+        ref, _, _ = _track(take, config, endpoints, cluster=cluster)
         victim = pool.workers[2]
         port = victim.control.rsplit(":", 1)[1]
         state = {}
@@ -332,7 +339,7 @@ def run_kill(takes, pool, args) -> list[dict]:
                                             args=["--publish", "tcp://127.0.0.1:0"])
 
         try:
-            result, summary, reports = _track(take, config, endpoints, on_frame)
+            result, summary, reports = _track(take, config, endpoints, on_frame, cluster=cluster)
         finally:
             if "new" in state:
                 pool.workers[2] = state["new"]

@@ -23,6 +23,7 @@ from ..track.tracker import Tracker
 from ..runs.whole_take import TrackResult, TrackRun
 from ..runs.run_folder import update_summary
 from ..world.atomic import write_text_atomic
+from .cluster_config import ClusterConfig
 from .coordinator import ClusterError, on_workers, probe
 
 log = logging.getLogger(__name__)
@@ -48,14 +49,17 @@ def _earlier_rows(path, before: int) -> list[dict]:
 
 def track_on_workers(run: TrackRun, workers: Sequence[str] = (), local_workers: int = 0,
                      worker_threads: int | None = None, keys=None, insecure: bool = False,
-                     progress: bool = True, pipeline: bool = True) -> tuple[TrackResult, dict]:
+                     progress: bool = True, pipeline: bool = True,
+                     cluster: ClusterConfig | None = None) -> tuple[TrackResult, dict]:
     """Run (or resume) ``run`` on ``workers`` plus ``local_workers`` daemons started here
-    (each with ``worker_threads`` PoCL threads); returns the result and the cluster counters.
-    A whole take always sends observations (computed ahead on this machine, see
-    ``swarmcap.runs.stream``); ``send = "images"`` is for ``Tracker.step(images)``."""
+    (each with ``worker_threads`` PoCL threads), coordinated with the settings ``cluster``
+    (None: the defaults); returns the result and the cluster counters. A whole take always
+    sends observations (computed ahead on this machine, see ``swarmcap.runs.stream``);
+    ``send = "images"`` is for ``Tracker.step(images)``."""
     from .local import LocalWorkers
 
-    if run.config.cluster.send != "observation":
+    cluster = cluster if cluster is not None else ClusterConfig()
+    if cluster.send != "observation":
         raise ValueError("a whole take on workers sends observations, computed here ahead of the frames; "
                          "[cluster] send = \"images\" is for Tracker.step(images)")
 
@@ -70,7 +74,7 @@ def track_on_workers(run: TrackRun, workers: Sequence[str] = (), local_workers: 
             endpoints += local.endpoints
         if not endpoints:
             raise ValueError("give --workers or --local-workers")
-        found = probe(endpoints, keys, run.config.cluster.connect_timeout_s)
+        found = probe(endpoints, keys, cluster.connect_timeout_s)
         unusable = {e: why for e, why in found.items() if why is not None}
         endpoints = [e for e in endpoints if found[e] is None]
         if not endpoints:
@@ -80,10 +84,10 @@ def track_on_workers(run: TrackRun, workers: Sequence[str] = (), local_workers: 
                         len(endpoints) + len(unusable), "; ".join(f"{e}: {why}" for e, why in unusable.items()))
         done = len(run.load().frames) if run.checkpoint.exists() else 0
         made: list[Tracker] = []
+        remote = on_workers(endpoints, keys=keys, insecure=insecure, cluster=cluster)
 
         def tracker_for(start) -> Tracker:
-            take = run.take
-            made.append(start.tracker(take, run.config, remote=on_workers(endpoints, keys=keys, insecure=insecure)))
+            made.append(start.tracker(run.take, run.config, remote=remote))
             return made[-1]
 
         rows = _earlier_rows(run.out / "cluster.csv", done)

@@ -1,11 +1,11 @@
 """The coordinator: one estimate per frame from sub-swarms running on worker daemons.
 
-``Tracker(cameras, body, config, remote=on_workers(["tcp://h1:5601", ...]))`` hands its
+``Tracker(cameras, body, config, remote=on_workers(["tcp://h1:5601", ...], cluster=...))`` hands its
 frames to a ``Coordinator``, a ``swarmcap.track.subswarm_set.SubSwarmSet``. It opens a
 session on every worker (cameras, body, settings, seed), then per frame spreads the ``config.swarms`` sub-swarm ids over the workers that are up,
 sends each of them the observation (compact, see ``swarmcap.net.compact``) or the
 images with the re-diversification centre, and returns the best of the answers that
-arrived before the deadline (``config.cluster.deadline_ms`` after sending; the first
+arrived before the deadline (``ClusterConfig.deadline_ms`` after sending; the first
 answer is always awaited). Each answer is already the best of all bests its worker had
 received from the others, so that is the best of all bests. An answer whose pose is
 outside the joint limits is dropped; the pose chosen is scored again here on the
@@ -49,7 +49,7 @@ import queue
 import secrets
 import threading
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Sequence
 
 import numpy as np
@@ -58,6 +58,7 @@ import zmq
 from ..track.subswarm_set import SetStep
 from ..world.pose import LAYOUT
 from . import compact
+from .cluster_config import ClusterConfig
 from .coordinator_io import CoordinatorIO
 from .links import HANDSHAKE_REASONS, cut_self_connection, open_link
 from .probe import probe
@@ -137,9 +138,10 @@ def _answer(worker: str, fitness: float, h: dict) -> WorkerAnswer:
                         exchange_s=number(ex, "s", 0.0))
 
 
-def session_fields(cameras, body, config, preprocess=None) -> dict:
-    """The header fields of a ``session`` message: pose layout, settings, seed, rig."""
-    c = config.cluster
+def session_fields(cameras, body, config, cluster: ClusterConfig, preprocess=None) -> dict:
+    """The header fields of a ``session`` message: pose layout, settings (the tracker's
+    ``config`` and the ``cluster``'s), seed, rig."""
+    c = cluster
     fields = {"layout": pose_layout_id(), "dim": LAYOUT.size, "swarm": asdict(config.swarm_config()),
               "fitness": asdict(config.fitness), "scale": float(config.scale), "seed": int(config.seed),
               "sigma": [float(s) for s in config.sigma], "send": c.send, "window": int(c.window),
@@ -156,16 +158,18 @@ def session_fields(cameras, body, config, preprocess=None) -> dict:
 class Coordinator(CoordinatorIO):
     """Sessions on ``workers`` (endpoints such as ``tcp://10.0.0.2:5601``) for one tracking run.
 
-    cameras: full-size ``CameraGroup``; body: ``Body``; config: ``TrackerConfig`` (its
-    ``cluster`` table sets deadline, heartbeats, what is sent); backgrounds, preprocess:
+    cameras: full-size ``CameraGroup``; body: ``Body``; config: ``TrackerConfig``;
+    cluster: ``ClusterConfig`` (deadline, heartbeats, what is sent; None: the defaults of
+    ``data/tracker.toml``'s ``[cluster]``); backgrounds, preprocess:
     for ``send = "images"`` (the workers subtract the backgrounds); keys: a
     ``swarmcap.net.security.ClientKeys`` for CURVE (None: plain TCP, loopback only
     unless ``insecure``); score: ``score(observation, poses (N, D)) -> (N,)``, the
     fitness that checks the pose chosen per frame (None: answers are taken as claimed).
     """
 
-    def __init__(self, workers: Sequence[str], cameras, body, config, backgrounds=None, preprocess=None,
-                 keys=None, insecure: bool = False, context: zmq.Context | None = None, score=None):
+    def __init__(self, workers: Sequence[str], cameras, body, config, cluster: ClusterConfig | None = None,
+                 backgrounds=None, preprocess=None, keys=None, insecure: bool = False,
+                 context: zmq.Context | None = None, score=None):
         workers = [w.strip() for w in workers if w.strip()]
         if not workers:
             raise ValueError("workers: give at least one endpoint, e.g. tcp://127.0.0.1:5601")
@@ -177,7 +181,7 @@ class Coordinator(CoordinatorIO):
                 raise ValueError(f"workers {', '.join(remote)} are not on loopback: give keys (--key and "
                                  "--server-key, see `swarmcap keys`) or allow plain TCP with --insecure")
         self.config = config
-        self.cluster = config.cluster
+        self.cluster = cluster if cluster is not None else ClusterConfig()
         self.cameras = cameras
         self.session = secrets.token_hex(16)
         self.keys = keys
@@ -186,7 +190,7 @@ class Coordinator(CoordinatorIO):
         # what a worker sends: a JSON header and at most one pose; nothing larger is received
         self.max_frame_bytes = max(MAX_HEADER_BYTES, 8 * LAYOUT.size)
         self.max_bytes = min(int(self.cluster.max_message_mb * 1024 * 1024), MAX_HEADER_BYTES + 8 * LAYOUT.size)
-        self._session_fields = session_fields(cameras, body, config, preprocess)
+        self._session_fields = session_fields(cameras, body, config, self.cluster, preprocess)
         self._session_buffers: list[bytes] = []
         if self.cluster.send == "images" and backgrounds is not None:
             self._session_buffers = [compact._png(b) for b in backgrounds]
@@ -362,22 +366,25 @@ class WorkerSet:
     """Worker daemons for a ``Tracker``: ``Tracker(..., remote=on_workers(endpoints, keys=...))``.
 
     Called by the tracker with ``(cameras, body, config, backgrounds, preprocess, score)``,
-    it opens a ``Coordinator`` session on ``endpoints``.
+    it opens a ``Coordinator`` session on ``endpoints`` with the settings ``cluster``.
     """
 
     endpoints: tuple[str, ...]
     keys: object = None
     insecure: bool = False
+    cluster: ClusterConfig = field(default_factory=ClusterConfig)
 
     def __call__(self, cameras, body, config, backgrounds, preprocess, score) -> Coordinator:
-        return Coordinator(self.endpoints, cameras, body, config, backgrounds=backgrounds, preprocess=preprocess,
-                           keys=self.keys, insecure=self.insecure, score=score)
+        return Coordinator(self.endpoints, cameras, body, config, self.cluster, backgrounds=backgrounds,
+                           preprocess=preprocess, keys=self.keys, insecure=self.insecure, score=score)
 
 
-def on_workers(endpoints: Sequence[str], keys=None, insecure: bool = False) -> WorkerSet:
+def on_workers(endpoints: Sequence[str], keys=None, insecure: bool = False,
+               cluster: ClusterConfig | None = None) -> WorkerSet:
     """The sub-swarms of a ``Tracker`` on the worker daemons at ``endpoints`` (e.g.
     ``["tcp://10.0.0.2:5601"]``); keys: ``swarmcap.net.security.ClientKeys`` for CURVE;
-    insecure: allow plain TCP beyond loopback."""
+    insecure: allow plain TCP beyond loopback; cluster: the coordinator's ``ClusterConfig``
+    (None: the defaults; ``swarmcap.net.Settings.load(path).cluster`` for a settings file's)."""
     if isinstance(endpoints, str):
         endpoints = [endpoints]
-    return WorkerSet(tuple(endpoints), keys, insecure)
+    return WorkerSet(tuple(endpoints), keys, insecure, cluster if cluster is not None else ClusterConfig())

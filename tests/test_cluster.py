@@ -18,6 +18,7 @@ import pytest
 import zmq
 
 from swarmcap import TrackerConfig
+from swarmcap.net.cluster_config import ClusterConfig
 from swarmcap.net.local import start_worker, start_workers, stop_worker
 from swarmcap.net.protocol import TO_COORDINATOR, pack, unpack
 from swarmcap.net.coordinator import ClusterError, assign, on_workers
@@ -26,11 +27,17 @@ from swarmcap.runs.whole_take import make_tracker, track_take
 FAST = dict(algorithm="rapso", particles=120, iterations=8, scale=1.0, seed=2)
 
 
-def cluster_config(swarms: int, **cluster) -> TrackerConfig:
-    base = TrackerConfig(swarms=swarms, **FAST)
-    settings = dict(heartbeat_s=0.2, timeout_s=2.0, deadline_ms=3000.0)
-    settings.update(cluster)
-    return base.with_(cluster=replace(base.cluster, **settings))
+#: the coordinator's settings in these tests: quick to notice a lost worker
+CLUSTER = ClusterConfig(heartbeat_s=0.2, timeout_s=2.0, deadline_ms=3000.0)
+
+
+def tracker_config(swarms: int) -> TrackerConfig:
+    return TrackerConfig(swarms=swarms, **FAST)
+
+
+def workers_at(endpoints, keys=None, **cluster):
+    """``on_workers(endpoints)`` with ``CLUSTER``'s settings, ``cluster`` changed in them."""
+    return on_workers(endpoints, keys=keys, cluster=replace(CLUSTER, **cluster))
 
 
 @pytest.fixture(scope="module")
@@ -65,8 +72,8 @@ def test_assign_spreads_contiguous_blocks():
 
 
 def test_three_workers_give_one_estimate_per_frame(take, workers):
-    config = cluster_config(6)
-    with make_tracker(take, config, remote=on_workers([w.control for w in workers])) as tracker:
+    config = tracker_config(6)
+    with make_tracker(take, config, remote=workers_at([w.control for w in workers])) as tracker:
         result = track_take(take, config, tracker=tracker)
         reports = tracker.remote.frames
     summary = tracker.remote.summary()       # after close: with the workers' own counters
@@ -94,10 +101,10 @@ def test_three_workers_give_one_estimate_per_frame(take, workers):
 def test_two_worker_processes_draw_different_swarms(take, workers):
     """Sub-swarm streams come from (seed, frame, swarm id): two processes explore differently,
     and a swarm id draws the same particles whichever process runs it."""
-    config = cluster_config(2).with_(particles=60, iterations=0)
+    config = tracker_config(2).with_(particles=60, iterations=0)
 
     def first_frame(endpoints):
-        with make_tracker(take, config, remote=on_workers(endpoints)) as tracker:
+        with make_tracker(take, config, remote=workers_at(endpoints)) as tracker:
             track_take(take, config, frames=1, tracker=tracker)
             return {i: f for a in tracker.remote.frames[0].answers for i, f in zip(a.swarm_ids, a.init_fitness)}
 
@@ -109,10 +116,10 @@ def test_two_worker_processes_draw_different_swarms(take, workers):
 
 
 def test_lockstep_gives_the_same_poses_on_any_number_of_workers(take, workers):
-    config = cluster_config(4, lockstep=True)
+    config = tracker_config(4)
 
     def poses(endpoints):
-        with make_tracker(take, config, remote=on_workers(endpoints)) as tracker:
+        with make_tracker(take, config, remote=workers_at(endpoints, lockstep=True)) as tracker:
             return track_take(take, config, frames=3, tracker=tracker).poses
 
     three = poses([w.control for w in workers])
@@ -122,9 +129,10 @@ def test_lockstep_gives_the_same_poses_on_any_number_of_workers(take, workers):
 def test_killing_one_of_three_workers_loses_no_frame_and_it_rejoins(take, workers):
     # lockstep: the run does not depend on timing, so the two runs differ by what the
     # kill did, not by the timing of the asynchronous exchange
-    config = cluster_config(6, lockstep=True, lockstep_wait_ms=10000.0).with_(particles=240, iterations=12)
+    config = tracker_config(6).with_(particles=240, iterations=12)
     endpoints = [w.control for w in workers]
-    with make_tracker(take, config, remote=on_workers(endpoints)) as tracker:
+    remote = workers_at(endpoints, lockstep=True, lockstep_wait_ms=10000.0)
+    with make_tracker(take, config, remote=remote) as tracker:
         ref = track_take(take, config, tracker=tracker)
     reference = float(np.mean(ref.errors))
     victim = workers[2]
@@ -146,7 +154,7 @@ def test_killing_one_of_three_workers_loses_no_frame_and_it_rejoins(take, worker
                 time.sleep(0.05)
 
     try:
-        with make_tracker(take, config, remote=on_workers(endpoints)) as tracker:
+        with make_tracker(take, config, remote=remote) as tracker:
             result = track_take(take, config, tracker=tracker, on_frame=on_frame)
             reports = tracker.remote.frames
             summary = tracker.remote.summary()
@@ -172,9 +180,10 @@ def test_killing_one_of_three_workers_loses_no_frame_and_it_rejoins(take, worker
 
 def test_a_stopped_worker_never_stalls_a_frame_beyond_the_deadline(take, workers):
     # the deadline is far below the heartbeat timeout: only the deadline can end these frames
-    config = cluster_config(3, deadline_ms=300.0, timeout_s=30.0)
+    config = tracker_config(3)
     slow = workers[1]
-    with make_tracker(take, config, remote=on_workers([w.control for w in workers])) as tracker:
+    remote = workers_at([w.control for w in workers], deadline_ms=300.0, timeout_s=30.0)
+    with make_tracker(take, config, remote=remote) as tracker:
         def on_frame(est, snapshot):
             if est.frame == 1:
                 os.kill(slow.process.pid, signal.SIGSTOP)
@@ -198,13 +207,13 @@ def test_a_dead_coordinator_loses_its_session_and_the_worker_serves_the_next(tmp
     target = workers[0]
     script = textwrap.dedent(f"""
         import time
-        from dataclasses import replace
         from swarmcap import TrackerConfig, default_body
         from swarmcap.lab.model_scenes import corner_cameras
         from swarmcap.net.coordinator import Coordinator
-        base = TrackerConfig(particles=40, iterations=2, scale=1.0)
-        config = base.with_(cluster=replace(base.cluster, heartbeat_s=0.2, timeout_s=1.0))
-        c = Coordinator([{target.control!r}], corner_cameras(480, 270), default_body(), config)
+        from swarmcap.net.cluster_config import ClusterConfig
+        config = TrackerConfig(particles=40, iterations=2, scale=1.0)
+        c = Coordinator([{target.control!r}], corner_cameras(480, 270), default_body(), config,
+                        ClusterConfig(heartbeat_s=0.2, timeout_s=1.0))
         print("up", flush=True)
         time.sleep(120)
     """)
@@ -226,8 +235,8 @@ def test_a_dead_coordinator_loses_its_session_and_the_worker_serves_the_next(tmp
             proc.kill()
             proc.wait()
     # and it takes the next session
-    config = cluster_config(1)
-    with make_tracker(take, config, remote=on_workers([target.control])) as tracker:
+    config = tracker_config(1)
+    with make_tracker(take, config, remote=workers_at([target.control])) as tracker:
         assert len(track_take(take, config, frames=2, tracker=tracker).frames) == 2
 
 
@@ -263,8 +272,8 @@ def test_bad_control_messages_are_dropped_and_counted(workers):
 
 def test_sigterm_stops_a_worker_cleanly_mid_take(take, workers):
     extra = start_worker(threads=1)
-    config = cluster_config(4)
-    with make_tracker(take, config, remote=on_workers([workers[0].control, extra.control])) as tracker:
+    config = tracker_config(4)
+    with make_tracker(take, config, remote=workers_at([workers[0].control, extra.control])) as tracker:
         def on_frame(est, snapshot):
             if est.frame == 2:
                 extra.process.send_signal(signal.SIGTERM)
@@ -298,15 +307,15 @@ def test_curve_keys_admit_known_clients_and_refuse_the_others(tmp_path, take):
         assert status is not None and status["public_key"] == NodeKeys.load(keys / "worker.key_secret").public_text
         assert status["counters"].get("clients_refused", 0) >= 1
         # a coordinator with the right keys tracks; the workers' bests also travel encrypted
-        config = cluster_config(2)
-        with make_tracker(take, config, remote=on_workers([w.control for w in secured], keys=client)) as tracker:
+        config = tracker_config(2)
+        with make_tracker(take, config, remote=workers_at([w.control for w in secured], keys=client)) as tracker:
             assert len(track_take(take, config, frames=3, tracker=tracker).frames) == 3
         summary = tracker.remote.summary()
         assert all(v["worker"]["exchange"]["received"] > 0 for v in summary["per_worker"].values())
         # a key the workers do not allow is known at the handshake: the default timeouts are not waited out
         t0 = time.monotonic()
         with pytest.raises(ClusterError, match=f"no usable worker: {endpoint}: refused our key"):
-            make_tracker(take, config, remote=on_workers([endpoint], keys=stranger))
+            make_tracker(take, config, remote=workers_at([endpoint], keys=stranger))
         assert time.monotonic() - t0 < 10.0
     finally:
         assert [stop_worker(w) for w in secured] == [0, 0]
@@ -379,10 +388,10 @@ def test_workers_score_the_landmarks_as_this_process_does(take, workers):
     """With landmarks in the fitness (f3), the compact observation carries them: the worker's
     claimed fitness of its best pose is what the coordinator scores for that pose, frame after
     frame (fitness_mismatches stays 0), and the landmarks pull the estimate."""
-    base = cluster_config(2)
+    base = tracker_config(2)
     config = base.with_(evidence=replace(base.evidence, kind="keypoints"))
     assert config.fitness.w3 > 0
-    with make_tracker(take, config, remote=on_workers([workers[0].control])) as tracker:
+    with make_tracker(take, config, remote=workers_at([workers[0].control])) as tracker:
         tracker.start(joints=take.init.frame(int(take.init.frames[0])))
         for i in range(3):
             obs = _with_true_landmarks(tracker.preprocessor.observe(take.images(i)), take, i)

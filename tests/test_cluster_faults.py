@@ -21,6 +21,7 @@ import zmq
 from swarmcap import TrackerConfig, default_body
 from swarmcap.lab.model_scenes import corner_cameras
 from swarmcap.net import compact
+from swarmcap.net.cluster_config import ClusterConfig
 from swarmcap.net.coordinator import ClusterError, Coordinator, on_workers, session_fields
 from swarmcap.net.local import start_worker, stop_worker
 from swarmcap.net.protocol import TO_COORDINATOR, pack, unpack
@@ -31,11 +32,17 @@ from swarmcap.world.pose import LAYOUT
 FAST = dict(algorithm="rapso", particles=60, iterations=3, scale=1.0, seed=2)
 
 
-def cluster_config(swarms: int = 1, **cluster) -> TrackerConfig:
-    base = TrackerConfig(swarms=swarms, **FAST)
-    settings = dict(heartbeat_s=0.2, timeout_s=2.0, deadline_ms=3000.0)
-    settings.update(cluster)
-    return base.with_(cluster=replace(base.cluster, **settings))
+#: the coordinator's settings in these tests: quick to notice a lost worker
+CLUSTER = ClusterConfig(heartbeat_s=0.2, timeout_s=2.0, deadline_ms=3000.0)
+
+
+def tracker_config(swarms: int = 1) -> TrackerConfig:
+    return TrackerConfig(swarms=swarms, **FAST)
+
+
+def workers_at(endpoints, keys=None, **cluster):
+    """``on_workers(endpoints)`` with ``CLUSTER``'s settings, ``cluster`` changed in them."""
+    return on_workers(endpoints, keys=keys, cluster=replace(CLUSTER, **cluster))
 
 
 @pytest.fixture
@@ -56,10 +63,10 @@ def worker():
 
 # ---------------------------------------------------------------- reaching the workers
 def test_a_silent_worker_is_given_up_after_the_connect_timeout(take, nobody):
-    config = cluster_config(connect_timeout_s=1.5)       # setup_timeout_s stays 120 s
+    config = tracker_config()
     t0 = time.monotonic()
     with pytest.raises(ClusterError, match=rf"no usable worker: {nobody}: no answer within 1.5 s"):
-        make_tracker(take, config, remote=on_workers([nobody]))
+        make_tracker(take, config, remote=workers_at([nobody], connect_timeout_s=1.5))   # setup_timeout_s stays 120 s
     assert time.monotonic() - t0 < 6.0
 
 
@@ -70,14 +77,14 @@ def test_a_worker_speaking_another_protocol_is_known_at_the_handshake(take, tmp_
     keys = ClientKeys.load(tmp_path / "coordinator.key_secret", tmp_path / "worker.key")
     t0 = time.monotonic()
     with pytest.raises(ClusterError, match=rf"{worker.control}: wrong protocol"):
-        make_tracker(take, cluster_config(), remote=on_workers([worker.control], keys=keys))
+        make_tracker(take, tracker_config(), remote=workers_at([worker.control], keys=keys))
     assert time.monotonic() - t0 < 10.0
 
 
 def test_some_workers_unusable_the_run_goes_on_with_the_others_and_says_so(take, worker, caplog, nobody):
-    config = cluster_config(2, connect_timeout_s=1.0)
+    config = tracker_config(2)
     with caplog.at_level("WARNING"):
-        with make_tracker(take, config, remote=on_workers([worker.control, nobody])) as tracker:
+        with make_tracker(take, config, remote=workers_at([worker.control, nobody], connect_timeout_s=1.0)) as tracker:
             assert len(track_take(take, config, frames=2, tracker=tracker).frames) == 2
     summary = tracker.remote.summary()
     assert list(summary["unusable"]) == [nobody] and "no answer" in summary["unusable"][nobody]
@@ -143,7 +150,7 @@ def _answers(sock, kinds, timeout_s: float) -> list:
 
 
 def _session(cameras, config, **swarm) -> dict:
-    fields = session_fields(cameras, default_body(), config)
+    fields = session_fields(cameras, default_body(), config, CLUSTER)
     fields["swarm"] = {**fields["swarm"], **swarm}
     return fields
 
@@ -161,7 +168,7 @@ def _hello(endpoint) -> dict:
 
 def test_a_session_beyond_the_limits_is_refused_naming_the_field(worker):
     cams = corner_cameras(160, 90)
-    config = cluster_config()
+    config = tracker_config()
     cases = {"swarm.particles": _session(cams, config, particles=10 ** 6),
              "swarm.iterations": _session(cams, config, iterations=10 ** 5)}
     big = _session(corner_cameras(160, 90), config)
@@ -251,7 +258,7 @@ def test_fuzzed_sessions_and_frames_never_end_a_live_worker(take, worker):
     then a real session tracks."""
     rng = np.random.default_rng(16)
     cams = corner_cameras(160, 90)
-    config = cluster_config()
+    config = tracker_config()
     base = _session(cams, config)
     t_end = time.monotonic() + 90.0
     sent = 0
@@ -302,8 +309,8 @@ def test_fuzzed_sessions_and_frames_never_end_a_live_worker(take, worker):
     counters = _hello(worker.control)["counters"]
     assert counters.get("sessions_refused", 0) > 0 and counters.get("dropped_malformed", 0) > 0, counters
     # the worker still serves a real session
-    config = cluster_config(1)
-    with make_tracker(take, config, remote=on_workers([worker.control])) as tracker:
+    config = tracker_config(1)
+    with make_tracker(take, config, remote=workers_at([worker.control])) as tracker:
         assert len(track_take(take, config, frames=2, tracker=tracker).frames) == 2
 
 
@@ -329,14 +336,14 @@ def test_a_failure_inside_a_session_ends_the_session_not_the_daemon(make_exc, ta
     served = threading.Thread(target=daemon.serve, daemon=True)
     served.start()
     try:
-        config = cluster_config(1, timeout_s=2.0)
+        config = tracker_config(1)
         with pytest.raises(ClusterError):
-            with make_tracker(take, config, remote=on_workers([daemon.control_endpoint])) as tracker:
+            with make_tracker(take, config, remote=workers_at([daemon.control_endpoint])) as tracker:
                 track_take(take, config, frames=1, tracker=tracker)
         assert served.is_alive()
         assert daemon.counters["sessions_failed"] >= 1
         daemon.fitness_for = real
-        with make_tracker(take, config, remote=on_workers([daemon.control_endpoint])) as tracker:
+        with make_tracker(take, config, remote=workers_at([daemon.control_endpoint])) as tracker:
             assert len(track_take(take, config, frames=1, tracker=tracker).frames) == 1
     finally:
         daemon.stop()
@@ -451,8 +458,9 @@ def test_the_coordinator_rescores_the_chosen_answer_and_drops_poses_outside_the_
     outside[6] = LAYOUT.upper[6] + 0.5
 
     with FakeWorker([start, outside]) as liar:          # odd frames: outside the limits
-        config = cluster_config(2, deadline_ms=1500.0)
-        with make_tracker(take, config, remote=on_workers([worker.control, liar.endpoint])) as tracker:
+        config = tracker_config(2)
+        remote = workers_at([worker.control, liar.endpoint], deadline_ms=1500.0)
+        with make_tracker(take, config, remote=remote) as tracker:
             result = track_take(take, config, frames=4, tracker=tracker)
         summary = tracker.remote.summary()
     assert "session" in liar.received, (liar.received, tracker.remote.unusable())

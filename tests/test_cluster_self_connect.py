@@ -19,19 +19,18 @@ PORT = 40000
 
 SCENARIO = textwrap.dedent(f"""
     import json, sys, threading, time
-    from dataclasses import replace
 
     from swarmcap import TrackerConfig, default_body
     from swarmcap.lab.model_scenes import corner_cameras
+    from swarmcap.net.cluster_config import ClusterConfig
     from swarmcap.net.coordinator import Coordinator, probe
     from swarmcap.net.local import start_worker, stop_worker
 
     RANGE = "/proc/sys/net/ipv4/ip_local_port_range"
     P = {PORT}
     MODE = sys.argv[1]
-    base = TrackerConfig(swarms=1, algorithm="rapso", particles=20, iterations=2, scale=1.0, seed=2)
-    config = base.with_(cluster=replace(base.cluster, heartbeat_s=0.2, timeout_s=2.0, connect_timeout_s=60.0,
-                                        setup_timeout_s=60.0))
+    config = TrackerConfig(swarms=1, algorithm="rapso", particles=20, iterations=2, scale=1.0, seed=2)
+    cluster = ClusterConfig(heartbeat_s=0.2, timeout_s=2.0, connect_timeout_s=60.0, setup_timeout_s=60.0)
     open(RANGE, "w").write(f"{{P}} {{P}}")          # the only ephemeral port: the worker's
     made = {{}}
 
@@ -40,7 +39,8 @@ SCENARIO = textwrap.dedent(f"""
             if MODE == "probe":
                 made["probe"] = probe([f"tcp://127.0.0.1:{{P}}"], timeout_s=60)
             else:
-                made["c"] = Coordinator([f"tcp://127.0.0.1:{{P}}"], corner_cameras(160, 90), default_body(), config)
+                made["c"] = Coordinator([f"tcp://127.0.0.1:{{P}}"], corner_cameras(160, 90), default_body(), config,
+                                        cluster)
         except Exception as exc:
             made["error"] = repr(exc)
 

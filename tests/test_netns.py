@@ -16,13 +16,12 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from swarmcap import TrackerConfig, load_take
-from swarmcap.net import on_workers
+from swarmcap.net import ClusterConfig, on_workers
 from swarmcap.net.local import start_worker, stop_worker
 from swarmcap.net.security import ClientKeys, make_keys
 from swarmcap.runs.whole_take import make_tracker, track_take
@@ -173,10 +172,10 @@ def test_workers_on_three_hosts_with_keys_and_a_slow_link(hosts, lab_walk_dir, t
         proxy = DelayProxy(bridge_ip, (nodes[-1][1], 5601), DELAY_S)
         endpoints = [f"tcp://{a}:5601" for _, a in nodes[:-1]] + [f"tcp://{bridge_ip}:{proxy.port}"]
         take = load_take(lab_walk_dir)
-        base = TrackerConfig(algorithm="rapso", particles=90, iterations=6, scale=1.0, swarms=3, seed=1)
-        config = base.with_(cluster=replace(base.cluster, heartbeat_s=0.2, timeout_s=3.0, deadline_ms=4000.0))
+        config = TrackerConfig(algorithm="rapso", particles=90, iterations=6, scale=1.0, swarms=3, seed=1)
+        cluster = ClusterConfig(heartbeat_s=0.2, timeout_s=3.0, deadline_ms=4000.0)
         client = ClientKeys.load(keys / "coordinator.key_secret", keys / "worker.key")
-        with make_tracker(take, config, remote=on_workers(endpoints, keys=client)) as tracker:
+        with make_tracker(take, config, remote=on_workers(endpoints, keys=client, cluster=cluster)) as tracker:
             result = track_take(take, config, frames=4, tracker=tracker)
             reports = tracker.remote.frames
         summary = tracker.remote.summary()

@@ -1,12 +1,15 @@
 """One source for every default: each settings dataclass built with no arguments equals the
 same table built from ``data/tracker.toml``, field by field, so that the public API
-(``swarmcap.Preprocessor(cameras)``, ``InitConfig()``) sees what the tracker and the command
-line see."""
+(``swarmcap.Preprocessor(cameras)``, ``InitConfig()``, ``ClusterConfig()``) sees what the
+tracker and the command line see."""
 from dataclasses import fields
 
 import pytest
 
 from swarmcap.fitness.host import FitnessConfig
+from swarmcap.net import cluster_config as N
+from swarmcap.net.cluster_config import ClusterConfig
+from swarmcap.net.settings import Settings
 from swarmcap.swarm import SwarmConfig
 from swarmcap.track import config as C
 
@@ -14,13 +17,20 @@ from swarmcap.track import config as C
 def _classes():
     classes = dict(C._section_classes())
     classes["fitness"] = FitnessConfig
+    classes["cluster"] = ClusterConfig
     return classes
+
+
+def _from_toml(table: str):
+    """Table ``table`` as ``Settings.load()`` builds it from data/tracker.toml."""
+    settings = Settings.load()
+    return settings.cluster if table == "cluster" else getattr(settings.tracker, table)
 
 
 @pytest.mark.parametrize("table", sorted(_classes()))
 def test_a_settings_dataclass_default_equals_tracker_toml(table):
     cls = _classes()[table]
-    from_toml = getattr(C.TrackerConfig(), table)
+    from_toml = _from_toml(table)
     plain = cls()
     if table == "fitness":     # w3 is [evidence] w3 where landmarks are used (TrackerConfig.__post_init__)
         from dataclasses import replace
@@ -30,6 +40,10 @@ def test_a_settings_dataclass_default_equals_tracker_toml(table):
     assert not differ, f"[{table}] " + "; ".join(differ)
 
 
+def test_the_plain_tracker_config_is_the_one_from_tracker_toml():
+    assert C.TrackerConfig() == Settings.load().tracker and Settings() == Settings.load()
+
+
 def test_swarm_defaults_equal_tracker_toml():
     plain = SwarmConfig()
     from_toml = C.TrackerConfig().swarm_config()
@@ -37,15 +51,17 @@ def test_swarm_defaults_equal_tracker_toml():
     assert not differ, f"SwarmConfig defaults differ from tracker.toml in {differ}"
 
 
-def test_the_check_sees_a_disagreeing_default(monkeypatch):
-    """A default changed in tracker.toml alone is caught."""
-    real = C._defaults
+@pytest.mark.parametrize("table, key, value", [("init", "headings", 7), ("cluster", "window", 7)])
+def test_the_check_sees_a_disagreeing_default(monkeypatch, table, key, value):
+    """A default changed in tracker.toml alone is caught (the tracker's tables and the cluster's)."""
+    real = C.tracker_defaults
 
     def changed():
         d = real()
-        d["init"] = {**d.get("init", {}), "headings": 7}
+        d[table] = {**d.get(table, {}), key: value}
         return d
 
-    monkeypatch.setattr(C, "_defaults", changed)
-    with pytest.raises(AssertionError, match="headings"):
-        test_a_settings_dataclass_default_equals_tracker_toml("init")
+    monkeypatch.setattr(C, "tracker_defaults", changed)
+    monkeypatch.setattr(N, "tracker_defaults", changed)
+    with pytest.raises(AssertionError, match=key):
+        test_a_settings_dataclass_default_equals_tracker_toml(table)

@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 from ..track.config import scale_argument
@@ -37,11 +37,13 @@ OUTPUT_COMMANDS = {
 }
 
 
-def tracker_config_from_args(args: argparse.Namespace):
-    """``TrackerConfig``: ``swarmcap track``'s options over ``--config`` over ``tracker.toml``."""
-    from ..track.config import TrackerConfig
+def settings_from_args(args: argparse.Namespace):
+    """``swarmcap.net.Settings`` (the tracker's and the cluster's): ``swarmcap track``'s
+    options over ``--config`` over ``tracker.toml``."""
+    from ..net.settings import Settings
 
-    config = TrackerConfig.load(args.config)
+    settings = Settings.load(args.config)
+    config = settings.tracker
     changes = {k: v for k, v in {"algorithm": args.algorithm, "particles": args.particles,
                                  "iterations": args.iterations, "swarms": args.swarms,
                                  "seed": args.seed, "predict": args.predict}.items() if v is not None}
@@ -51,9 +53,7 @@ def tracker_config_from_args(args: argparse.Namespace):
         changes["evidence"] = replace(config.evidence, kind=args.evidence)
     cluster = {k: v for k, v in {"deadline_ms": args.deadline, "connect_timeout_s": args.connect_timeout}.items()
                if v is not None}
-    if cluster:
-        changes["cluster"] = replace(config.cluster, **cluster)
-    return config.with_(**changes)
+    return settings.with_(tracker=config.with_(**changes), cluster=replace(settings.cluster, **cluster))
 
 
 def _keys(args: argparse.Namespace) -> int:
@@ -67,7 +67,7 @@ def _keys(args: argparse.Namespace) -> int:
     return 0
 
 
-def _without_landmarks(config, take):
+def _without_landmarks(config, take, cluster):
     """Settings for sub-swarms on workers that are sent images (``[cluster] send =
     "images"``): they observe the frames themselves, without the person models, so f3 is
     left out (the compact observation of ``send = "observation"`` carries the landmarks)."""
@@ -75,7 +75,7 @@ def _without_landmarks(config, take):
 
     config = for_take(config, take)
     ev = config.evidence
-    if not ev.keypoints or config.cluster.send != "images":
+    if not ev.keypoints or cluster.send != "images":
         return config
     kind = "masks" if ev.masks else "background"
     logging.getLogger("swarmcap").warning("on workers sent images the landmarks are not used (evidence %s instead "
@@ -112,18 +112,19 @@ def _take_from_args(args: argparse.Namespace):
 
 
 def _track(args: argparse.Namespace) -> int:
-    config = tracker_config_from_args(args)
+    settings = settings_from_args(args)
+    config = settings.tracker
     take, extra = _take_from_args(args)
     on_workers = bool(args.workers or args.local_workers)
     if on_workers:
-        config = _without_landmarks(config, take)
+        config = _without_landmarks(config, take, settings.cluster)
         if args.people is not None and args.people > 1:
             raise ValueError(f"--people {args.people} with --workers: on worker daemons one person is tracked (the "
                              f"worker protocol carries one body); track several people without --workers")
     people = None if on_workers else _people(args, take, config)
     if people is not None and people != 1:
         return _track_people(args, take, config, Path(args.out), extra, found=people or None)
-    return _track_one(args, take, config, Path(args.out), extra)
+    return _track_one(args, take, config, Path(args.out), extra, settings.cluster if on_workers else None)
 
 
 def _client_keys(args: argparse.Namespace):
@@ -137,28 +138,30 @@ def _client_keys(args: argparse.Namespace):
     return ClientKeys.load(args.key, args.server_key)
 
 
-def _track_one(args: argparse.Namespace, take, config, out: Path, extra: dict) -> int:
-    """``swarmcap track`` of one person, in this process or on worker daemons."""
+def _track_one(args: argparse.Namespace, take, config, out: Path, extra: dict, cluster=None) -> int:
+    """``swarmcap track`` of one person, in this process or (given the ``cluster``'s
+    settings) on worker daemons."""
     from ..runs.whole_take import TrackRun
     from ..world.smoothing import Smoothing
 
+    # on workers the cluster's settings are the run's too: in summary.json's config and the checkpoint's key
     run = TrackRun(out, take, config, frames=args.frames, extra_settings=extra, smoothing=Smoothing.parse(args.smooth),
-                   max_gap=args.max_gap)
+                   max_gap=args.max_gap, tables=None if cluster is None else {"cluster": asdict(cluster)})
     if args.restart:
         # start over: the checkpoint and the learned start (plates, body, start pose) are redone
         run.checkpoint.unlink(missing_ok=True)
         (run.start_dir / "start.json").unlink(missing_ok=True)
-    cluster = None
-    if args.workers or args.local_workers:
+    counters = None
+    if cluster is not None:
         from ..net.cluster_run import track_on_workers
 
         workers = [w for w in (args.workers or "").split(",") if w.strip()]
-        result, cluster = track_on_workers(run, workers, args.local_workers or 0, args.worker_threads,
-                                           keys=_client_keys(args), insecure=args.insecure, progress=not args.quiet,
-                                           pipeline=not args.serial)
+        result, counters = track_on_workers(run, workers, args.local_workers or 0, args.worker_threads,
+                                            keys=_client_keys(args), insecure=args.insecure, progress=not args.quiet,
+                                            pipeline=not args.serial, cluster=cluster)
     else:
         result = run.run(progress=not args.quiet, device=args.device, pipeline=not args.serial)
-    _print_run(result.summary(), len(result.frames), run.smoothing.describe(take.fps), cluster, out)
+    _print_run(result.summary(), len(result.frames), run.smoothing.describe(take.fps), counters, out)
     return 0
 
 

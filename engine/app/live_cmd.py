@@ -81,7 +81,7 @@ def load_settings(path: str | None):
     """``(TrackerConfig, LiveConfig)``: a TOML file's tables (its ``[live]`` table for the
     latter) merged, table by table, over ``data/live.toml`` over ``data/tracker.toml``."""
     from ..live.config import LiveConfig
-    from ..track.config import TrackerConfig
+    from ..net.settings import Settings
 
     data: dict = {}
     if path is not None:
@@ -94,7 +94,8 @@ def load_settings(path: str | None):
     for name, table in data.items():
         tables[name] = {**tables.get(name, {}), **table} if isinstance(table, dict) else table
     source = "data/live.toml" + (f" < {path}" if path is not None else "")
-    return TrackerConfig.from_tables(tables, source), LiveConfig.from_table(live, str(path or "defaults"))
+    # every table checked ([cluster] too, which live tracking does not use), the tracker's kept
+    return Settings.from_tables(tables, source).tracker, LiveConfig.from_table(live, str(path or "defaults"))
 
 
 def settings_from_args(args: argparse.Namespace):

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping
 
-from ..track.config import TrackerConfig
+from ..net.settings import Settings
 from ..world.trials import find_trial_layout
 
 #: Folders searched below the session for trials (Anipose nests sessions).
@@ -141,7 +141,7 @@ def read_settings_file(path: Path, whole: bool = False) -> dict:
         data = data.get("swarmcap", {})
         if not isinstance(data, dict):
             raise ValueError(f"{path}: [swarmcap] must be a table of tracker settings")
-    TrackerConfig.from_tables(data, str(path))       # each file checked alone, so the error names it
+    Settings.from_tables(data, str(path))       # each file checked alone (every table), so the error names it
     return data
 
 

@@ -18,6 +18,7 @@ import time
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Mapping
 
 import numpy as np
 
@@ -286,21 +287,28 @@ def tracking_settings(config: TrackerConfig) -> dict:
     return {k: v for k, v in config.to_dict().items() if k != "warnings"}
 
 
-def run_settings(take: Take, config: TrackerConfig, frames: int, extra: dict | None = None) -> tuple[dict, str]:
+def run_settings(take: Take, config: TrackerConfig, frames: int, extra: dict | None = None,
+                 tables: Mapping[str, dict] | None = None) -> tuple[dict, str]:
     """The settings a run's checkpoint belongs to, and their key: the take, the tracking
-    settings, the frame count (a start learned from the recording depends on it) and
-    ``extra``."""
-    settings = {"take": str(Path(take.path).resolve()), "config": tracking_settings(config), "frames": frames,
-                **(extra or {})}
+    settings (with ``tables``, the settings tables of layers above the tracker that the run
+    uses, such as ``{"cluster": ...}`` on worker daemons), the frame count (a start learned
+    from the recording depends on it) and ``extra``."""
+    settings = {"take": str(Path(take.path).resolve()), "config": {**tracking_settings(config), **(tables or {})},
+                "frames": frames, **(extra or {})}
     return settings, hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
 
 
 class TrackRun:
-    """A run's output folder: ``poses.csv``, ``summary.json`` and a ``checkpoint.npz`` to resume from."""
+    """A run's output folder: ``poses.csv``, ``summary.json`` and a ``checkpoint.npz`` to resume from.
+
+    tables: settings tables of layers above the tracker that the run uses (``{"cluster":
+    ...}`` on worker daemons), written under ``config`` with the tracker's and part of the
+    checkpoint's key.
+    """
 
     def __init__(self, out: str | os.PathLike, take: Take, config: TrackerConfig, frames: int | None,
                  save_every_s: float = 2.0, extra_settings: dict | None = None, smoothing=None,
-                 max_gap: int | None = None):
+                 max_gap: int | None = None, tables: Mapping[str, dict] | None = None):
         from ..world.smoothing import output_smoothing
 
         self.out = Path(out)
@@ -313,7 +321,7 @@ class TrackRun:
         self.take = take
         self.config = config = for_take(config, take)
         self.frames = take.frame_count if frames is None else min(frames, take.frame_count)
-        self.settings, self.key = run_settings(take, config, self.frames, extra_settings)
+        self.settings, self.key = run_settings(take, config, self.frames, extra_settings, tables)
         self.body = start_body(take)[0]      # the body tracked; a searched start sets it in run()
 
     @property

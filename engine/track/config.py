@@ -1,4 +1,9 @@
-"""Tracker configuration: frozen dataclasses, TOML merged over ``data/tracker.toml``."""
+"""Tracker configuration: frozen dataclasses, TOML merged over ``data/tracker.toml``.
+
+``TrackerConfig`` holds the tables of the stages up to the tracker. ``data/tracker.toml``
+also holds ``[cluster]`` (``swarmcap.net.cluster_config.ClusterConfig``); a layer above the
+tracker owns it, and ``swarmcap.net.settings.Settings`` reads both from one settings file.
+"""
 from __future__ import annotations
 
 import fnmatch
@@ -35,12 +40,20 @@ def scale_argument(text: str) -> float:
 
 
 PREDICTORS = ("last", "velocity")
-SENDS = ("observation", "images")
-COMPRESSIONS = ("none", "zlib")
 
 
-def _defaults() -> dict:
+def tracker_defaults() -> dict:
+    """``data/tracker.toml``'s tables: the one file of defaults."""
     return tomllib.loads(resources.files("swarmcap").joinpath("data/tracker.toml").read_text())
+
+
+def read_settings_file(path: str | os.PathLike) -> dict:
+    """A settings file's TOML tables (``ValueError`` naming the file when it cannot be read)."""
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read tracker settings: {exc}") from None
 
 
 def sigma_vector(table: Mapping[str, float]) -> np.ndarray:
@@ -77,7 +90,7 @@ def _section_classes() -> dict[str, type]:
     from .recovery import RecoveryConfig
 
     return {"preprocess": PreprocessConfig, "background": BackgroundConfig, "init": InitConfig,
-            "recovery": RecoveryConfig, "cluster": ClusterConfig, "warnings": WarningsConfig,
+            "recovery": RecoveryConfig, "warnings": WarningsConfig,
             "evidence": EvidenceConfig, "people": PeopleConfig}
 
 
@@ -88,7 +101,10 @@ def _section(name: str, table: Mapping[str, Any]):
     return cls(**values)
 
 
-SECTIONS = ("preprocess", "background", "init", "recovery", "cluster", "warnings", "evidence", "people")
+SECTIONS = ("preprocess", "background", "init", "recovery", "warnings", "evidence", "people")
+#: Tables of ``data/tracker.toml`` that a layer above the tracker owns (``[cluster]``:
+#: ``swarmcap.net.settings``): a settings file may hold them; ``TrackerConfig`` leaves them be.
+ABOVE_TRACKER = ("cluster",)
 
 
 #: SwarmConfig fields that the [tracker] table owns.
@@ -103,63 +119,8 @@ def _swarm_items(table: Mapping[str, Any]) -> tuple[tuple[str, Any], ...]:
     return tuple(sorted(table.items()))
 
 
-_CLUSTER = _defaults()["cluster"]
-
-
-@dataclass(frozen=True)
-class ClusterConfig:
-    """How a coordinator runs frames on worker daemons (``[cluster]`` of ``data/tracker.toml``).
-
-    deadline_ms: a frame's estimate is the best of the answers that arrived within this
-    many ms of sending it (the first answer is always waited for); heartbeat_s: interval
-    of heartbeats both ways; timeout_s: silence after which a worker (or, on the
-    worker, the coordinator) counts as gone; connect_timeout_s: a worker that has not
-    answered (no handshake, no status) this many seconds after the start is reported as
-    unusable ("no answer"); one that refuses our key or speaks another protocol is known
-    at once; setup_timeout_s: longest wait for a reachable worker to set up a session;
-    send: "observation" (compact silhouettes and edge distances, computed once by the
-    coordinator) or "images" (PNG; every worker runs the observation
-    pipeline); compress: "zlib" deflates the observation; window: frames ahead of a
-    worker's current frame whose bests it keeps; max_message_mb: larger messages are
-    dropped; lockstep: every exchange waits (up to lockstep_wait_ms) for the bests of
-    all other sub-swarms of the same round, so that a run does not depend on timing
-    (same seed, same poses) at the price of waiting for the slowest worker; the paper's
-    asynchronous sharing is the default.
-    """
-
-    deadline_ms: float = _CLUSTER["deadline_ms"]
-    heartbeat_s: float = _CLUSTER["heartbeat_s"]
-    timeout_s: float = _CLUSTER["timeout_s"]
-    connect_timeout_s: float = _CLUSTER["connect_timeout_s"]
-    setup_timeout_s: float = _CLUSTER["setup_timeout_s"]
-    send: str = _CLUSTER["send"]
-    compress: str = _CLUSTER["compress"]
-    window: int = _CLUSTER["window"]
-    max_message_mb: float = _CLUSTER["max_message_mb"]
-    lockstep: bool = _CLUSTER["lockstep"]
-    lockstep_wait_ms: float = _CLUSTER["lockstep_wait_ms"]
-
-    def __post_init__(self) -> None:
-        if self.send not in SENDS:
-            raise ValueError(f"cluster.send must be one of {SENDS}, got {self.send!r}")
-        if self.compress not in COMPRESSIONS:
-            raise ValueError(f"cluster.compress must be one of {COMPRESSIONS}, got {self.compress!r}")
-        if not isinstance(self.lockstep, bool):
-            raise ValueError(f"cluster.lockstep must be true or false, got {self.lockstep!r}")
-        for name in ("deadline_ms", "heartbeat_s", "timeout_s", "connect_timeout_s", "setup_timeout_s",
-                     "max_message_mb", "lockstep_wait_ms"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0):
-                raise ValueError(f"cluster.{name} must be a positive number, got {v!r}")
-        if self.timeout_s < 2 * self.heartbeat_s:
-            raise ValueError(f"cluster.timeout_s ({self.timeout_s}) must be at least twice heartbeat_s "
-                             f"({self.heartbeat_s})")
-        if not (isinstance(self.window, int) and 0 <= self.window <= 100):
-            raise ValueError(f"cluster.window must be an integer in [0, 100], got {self.window!r}")
-
-
 #: ``data/tracker.toml``'s ``[tracker]`` table: the one source of the scalar defaults below.
-_TRACKER = _defaults()["tracker"]
+_TRACKER = tracker_defaults()["tracker"]
 
 
 @dataclass(frozen=True)
@@ -174,17 +135,16 @@ class TrackerConfig:
     seed: int = _TRACKER["seed"]
     predict: str = _TRACKER["predict"]
     damping: float = _TRACKER["damping"]
-    sigma: tuple[float, ...] = field(default_factory=lambda: tuple(sigma_vector(_defaults()["sigma"])))
-    fitness: "FitnessConfig" = field(default_factory=lambda: _fitness_config(_defaults()["fitness"]))
-    swarm: tuple[tuple[str, Any], ...] = field(default_factory=lambda: _swarm_items(_defaults()["swarm"]))
-    preprocess: Any = field(default_factory=lambda: _section("preprocess", _defaults().get("preprocess", {})))
-    background: Any = field(default_factory=lambda: _section("background", _defaults().get("background", {})))
-    init: Any = field(default_factory=lambda: _section("init", _defaults().get("init", {})))
-    recovery: Any = field(default_factory=lambda: _section("recovery", _defaults().get("recovery", {})))
-    cluster: Any = field(default_factory=lambda: _section("cluster", _defaults().get("cluster", {})))
-    warnings: Any = field(default_factory=lambda: _section("warnings", _defaults().get("warnings", {})))
-    evidence: Any = field(default_factory=lambda: _section("evidence", _defaults().get("evidence", {})))
-    people: Any = field(default_factory=lambda: _section("people", _defaults().get("people", {})))
+    sigma: tuple[float, ...] = field(default_factory=lambda: tuple(sigma_vector(tracker_defaults()["sigma"])))
+    fitness: "FitnessConfig" = field(default_factory=lambda: _fitness_config(tracker_defaults()["fitness"]))
+    swarm: tuple[tuple[str, Any], ...] = field(default_factory=lambda: _swarm_items(tracker_defaults()["swarm"]))
+    preprocess: Any = field(default_factory=lambda: _section("preprocess", tracker_defaults().get("preprocess", {})))
+    background: Any = field(default_factory=lambda: _section("background", tracker_defaults().get("background", {})))
+    init: Any = field(default_factory=lambda: _section("init", tracker_defaults().get("init", {})))
+    recovery: Any = field(default_factory=lambda: _section("recovery", tracker_defaults().get("recovery", {})))
+    warnings: Any = field(default_factory=lambda: _section("warnings", tracker_defaults().get("warnings", {})))
+    evidence: Any = field(default_factory=lambda: _section("evidence", tracker_defaults().get("evidence", {})))
+    people: Any = field(default_factory=lambda: _section("people", tracker_defaults().get("people", {})))
 
     def __post_init__(self) -> None:
         # f3's exponent is [evidence] w3 where landmarks are used and 0 (the kernels built
@@ -237,7 +197,7 @@ class TrackerConfig:
 
     @classmethod
     def from_tables(cls, data: Mapping, source: str = "config") -> "TrackerConfig":
-        defaults = _defaults()
+        defaults = tracker_defaults()
         tracker = {**defaults["tracker"], **data.get("tracker", {})}
         if "w3" in data.get("fitness", {}):
             raise ValueError(f"{source}: [fitness] w3 is set by [evidence] w3 (used where kind is \"keypoints\" "
@@ -247,7 +207,7 @@ class TrackerConfig:
                              f"together and the pixels of one hidden by another leave that one's fitness")
         try:
             check_keys(tracker, field_names(cls) - {"sigma", "fitness", "swarm", *SECTIONS}, "[tracker] keys")
-            check_keys(data, {"tracker", "sigma", "fitness", "swarm", *SECTIONS}, "tables")
+            check_keys(data, {"tracker", "sigma", "fitness", "swarm", *SECTIONS, *ABOVE_TRACKER}, "tables")
             sigma = sigma_vector({**defaults["sigma"], **data.get("sigma", {})})
             fitness = _fitness_config({**defaults["fitness"], **data.get("fitness", {})})
             swarm = _swarm_items({**defaults["swarm"], **data.get("swarm", {})})
@@ -260,12 +220,8 @@ class TrackerConfig:
 
     @classmethod
     def load(cls, path: str | os.PathLike | None = None) -> "TrackerConfig":
-        """Defaults, with a TOML file's ``[tracker]`` and ``[sigma]`` tables merged over them."""
+        """Defaults, with a TOML file's tables merged over them, table by table (its
+        ``[cluster]`` table is read by ``swarmcap.net.settings.Settings.load``)."""
         if path is None:
             return cls.from_tables({}, "defaults")
-        path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text())
-        except (OSError, tomllib.TOMLDecodeError) as exc:
-            raise ValueError(f"{path}: cannot read tracker settings: {exc}") from None
-        return cls.from_tables(data, str(path))
+        return cls.from_tables(read_settings_file(path), str(path))
