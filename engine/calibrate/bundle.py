@@ -109,6 +109,22 @@ def adjust(rvecs, tvecs, K, dist, points, cam_idx, point_idx, uv, weights, loss_
 
     x0 = np.concatenate([np.hstack([rvecs[free], tvecs[free]]).ravel(), np.zeros(n_f),
                          dist[:, :2].ravel() if n_d else np.zeros(0), points.ravel()])
+    A = _jacobian_sparsity(C, free, n_f, n_d, cam_idx, point_idx, len(x0))
+    res = least_squares(fun, x0, jac_sparsity=A, loss="soft_l1", f_scale=loss_px, x_scale="jac",
+                        method="trf", tr_solver="lsmr", max_nfev=max_nfev, xtol=1e-10, ftol=1e-8)
+    rv, tv, KK, dd, pts = unpack(res.x)
+    r = project(pts[point_idx], rv[cam_idx], tv[cam_idx], KK[cam_idx], dd[cam_idx]) - uv
+    return Adjusted(rvecs=rv, tvecs=tv, K=KK, dist=dd, points=pts, residuals=r, success=bool(res.success),
+                    message=str(res.message))
+
+
+def _jacobian_sparsity(C: int, free: list[int], n_f: int, n_d: int, cam_idx, point_idx, n_params: int):
+    """Which parameters each residual depends on, ``(2 M, n_params)`` sparse: the pose of
+    its camera (``free`` ones only), that camera's focal (``n_f``) and distortion (``n_d``)
+    terms where refined, and its point's three coordinates."""
+    cam_idx = np.asarray(cam_idx)
+    M = len(cam_idx)
+    n_pose = 6 * len(free)
     rows, cols = [], []
     slot = {c: i for i, c in enumerate(free)}
     obs = np.arange(M)
@@ -131,10 +147,4 @@ def adjust(rvecs, tvecs, K, dist, points, cam_idx, point_idx, uv, weights, loss_
             rows.append(2 * obs + axis)
             cols.append(base + 3 * np.asarray(point_idx) + k)
     rows, cols = np.concatenate(rows), np.concatenate(cols)
-    A = coo_matrix((np.ones(len(rows), np.int8), (rows, cols)), shape=(2 * M, len(x0))).tocsr()
-    res = least_squares(fun, x0, jac_sparsity=A, loss="soft_l1", f_scale=loss_px, x_scale="jac",
-                        method="trf", tr_solver="lsmr", max_nfev=max_nfev, xtol=1e-10, ftol=1e-8)
-    rv, tv, KK, dd, pts = unpack(res.x)
-    r = project(pts[point_idx], rv[cam_idx], tv[cam_idx], KK[cam_idx], dd[cam_idx]) - uv
-    return Adjusted(rvecs=rv, tvecs=tv, K=KK, dist=dd, points=pts, residuals=r, success=bool(res.success),
-                    message=str(res.message))
+    return coo_matrix((np.ones(len(rows), np.int8), (rows, cols)), shape=(2 * M, n_params)).tocsr()

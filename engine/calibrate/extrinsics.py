@@ -318,6 +318,32 @@ def _world_frame(points: np.ndarray, cfg: ExtrinsicsConfig, warnings: list[str],
         raise ExtrinsicsError("no frame shows both the shoulders and the ankles: no up direction")
     up = np.median(body / np.linalg.norm(body, axis=1, keepdims=True), axis=0)
     up /= np.linalg.norm(up)
+    up, h = _floor_normal(points, body, up, notes)
+    floor = np.nanpercentile(points[:, _FEET] @ up, 5) if np.isfinite(h).any() else np.nanmin(points @ up)
+    f0 = min(max(cfg.origin_frame, 0), len(points) - 1)
+    finite_hips = np.flatnonzero(np.isfinite(points[:, _HIPS + _SHOULDERS]).all(axis=(1, 2)))
+    if len(finite_hips) == 0:
+        raise ExtrinsicsError("the hips and shoulders are never triangulated together: no origin and no facing")
+    f0 = int(finite_hips[np.argmin(np.abs(finite_hips - f0))])
+    hip = mid(_HIPS)[f0]
+    origin = hip - (hip @ up - floor) * up
+    left = points[f0, [11, 23]].mean(axis=0) - points[f0, [12, 24]].mean(axis=0)
+    fwd = np.cross(left, up)
+    fwd -= (fwd @ up) * up
+    fwd /= np.linalg.norm(fwd)
+    Rw = np.stack([np.cross(fwd, up), fwd, up])                          # rows: world X, Y, Z
+    tw = -Rw @ origin
+    heights = (points[:, _EYES].mean(axis=1) @ up) - floor
+    s, how = _scale(points, heights, cfg, warnings)
+    stature = float(np.nanpercentile(heights, 95)) * s / EYE_HEIGHT
+    notes.append(f"the person's stature as placed: {stature:.0f} mm (from the eye height)")
+    return Rw, tw, float(s), how, f0
+
+
+def _floor_normal(points: np.ndarray, body: np.ndarray, up: np.ndarray, notes: list[str]):
+    """The up direction: the normal of the floor plane through the heel and toe points at
+    their lowest and slowest where they span one, else ``up`` (the standing body's axis);
+    and the feet's heights ``(F, 4)`` along the body's axis."""
     # the floor: heel and toe points at their lowest and slowest, plane fitted
     feet = points[:, _FEET]                                              # (F, 4, 3)
     h = feet @ up
@@ -342,21 +368,12 @@ def _world_frame(points: np.ndarray, cfg: ExtrinsicsConfig, warnings: list[str],
             notes.append(f"up: the standing body's axis (the {len(contact)} foot points at rest do not span a plane)")
     else:
         notes.append("up: the standing body's axis (too few foot points at rest for a floor plane)")
-    floor = np.nanpercentile(points[:, _FEET] @ up, 5) if np.isfinite(h).any() else np.nanmin(points @ up)
-    f0 = min(max(cfg.origin_frame, 0), len(points) - 1)
-    finite_hips = np.flatnonzero(np.isfinite(points[:, _HIPS + _SHOULDERS]).all(axis=(1, 2)))
-    if len(finite_hips) == 0:
-        raise ExtrinsicsError("the hips and shoulders are never triangulated together: no origin and no facing")
-    f0 = int(finite_hips[np.argmin(np.abs(finite_hips - f0))])
-    hip = mid(_HIPS)[f0]
-    origin = hip - (hip @ up - floor) * up
-    left = points[f0, [11, 23]].mean(axis=0) - points[f0, [12, 24]].mean(axis=0)
-    fwd = np.cross(left, up)
-    fwd -= (fwd @ up) * up
-    fwd /= np.linalg.norm(fwd)
-    Rw = np.stack([np.cross(fwd, up), fwd, up])                          # rows: world X, Y, Z
-    tw = -Rw @ origin
-    heights = (points[:, _EYES].mean(axis=1) @ up) - floor
+    return up, h
+
+
+def _scale(points: np.ndarray, heights: np.ndarray, cfg: ExtrinsicsConfig, warnings: list[str]):
+    """The scale to mm, from the segment or height given in ``cfg`` or else an adult's mean
+    limb lengths, and how it was set."""
     if cfg.segment is not None:
         name, mm = cfg.segment
         length = _segment_length(points, name)
@@ -375,9 +392,7 @@ def _world_frame(points: np.ndarray, cfg: ExtrinsicsConfig, warnings: list[str],
         warnings.append(f"scale from {how}; lengths may be off by 10 % or more")
     if not (np.isfinite(s) and s > 0):
         raise ExtrinsicsError(f"no scale: the landmarks {how} needs are never triangulated")
-    stature = float(np.nanpercentile(heights, 95)) * s / EYE_HEIGHT
-    notes.append(f"the person's stature as placed: {stature:.0f} mm (from the eye height)")
-    return Rw, tw, float(s), how, f0
+    return s, how
 
 
 def _planarity(points: np.ndarray) -> float:

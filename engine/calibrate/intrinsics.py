@@ -153,6 +153,34 @@ def _calibrate(obj, img, size, flags, K0=None):
 def calibrate_intrinsics(images: Sequence[str | Path], board: Board, name: str, k3: bool = False,
                          fix_principal_point: bool = False, progress: bool = False) -> IntrinsicsResult:
     """Calibrate one camera from ``images`` of ``board``; see the module's docstring."""
+    obj, img, used, rejected, size = _board_corners(images, board, name, progress)
+    flags = 0 if k3 else cv2.CALIB_FIX_K3
+    centre = np.array([[1.0, 0, (size[0] - 1) / 2], [0, 1.0, (size[1] - 1) / 2], [0, 0, 1]])
+    f0 = max(size)
+    centre[0, 0] = centre[1, 1] = f0
+    pp_flags = flags | cv2.CALIB_USE_INTRINSIC_GUESS | cv2.CALIB_FIX_PRINCIPAL_POINT
+    main_flags = pp_flags if fix_principal_point else flags
+    rms, K, dist, _, _, std_in, _, per_view = _calibrate(obj, img, size, main_flags,
+                                                         centre if fix_principal_point else None)
+    std = {n: float(v) for n, v in zip(PARAMS, std_in.ravel()[:len(PARAMS)])}
+    if not k3:
+        std.pop("k3")
+    jackknife = _jackknife(obj, img, size, main_flags, centre if fix_principal_point else None)
+    d = dist.ravel()
+    distortions = d[:5] if k3 else d[:4]
+    camera = Camera(name=name, size=size, matrix=K, dist=distortions)
+    gain = None
+    if not fix_principal_point:
+        gain = float(_calibrate(obj, img, size, pp_flags, centre)[0] - rms)
+    flags_text = _doubts(K, d, size, std, jackknife, gain, centre, len(used), fix_principal_point)
+    return IntrinsicsResult(camera=camera, rms=float(rms), per_image=dict(zip(used, map(float, per_view.ravel()))),
+                            rejected=rejected, std=std, jackknife=jackknife, pp_rms_gain=gain, flags=flags_text,
+                            fixed_principal_point=fix_principal_point)
+
+
+def _board_corners(images: Sequence[str | Path], board: Board, name: str, progress: bool):
+    """The board's corners in each image where it is found: object points, image points,
+    the images used, those rejected, and the image size (``BoardError`` with fewer than 3)."""
     from tqdm import tqdm
 
     paths = [Path(p) for p in images]
@@ -179,41 +207,36 @@ def calibrate_intrinsics(images: Sequence[str | Path], board: Board, name: str, 
     if len(used) < 3:
         raise BoardError(f"the board ({board.describe()}) was found in {len(used)} of {len(paths)} images; "
                          f"at least 3 are needed. Not found in: {', '.join(rejected) or '-'}")
-    flags = 0 if k3 else cv2.CALIB_FIX_K3
-    centre = np.array([[1.0, 0, (size[0] - 1) / 2], [0, 1.0, (size[1] - 1) / 2], [0, 0, 1]])
-    f0 = max(size)
-    centre[0, 0] = centre[1, 1] = f0
-    pp_flags = flags | cv2.CALIB_USE_INTRINSIC_GUESS | cv2.CALIB_FIX_PRINCIPAL_POINT
-    main_flags = pp_flags if fix_principal_point else flags
-    rms, K, dist, _, _, std_in, _, per_view = _calibrate(obj, img, size, main_flags,
-                                                         centre if fix_principal_point else None)
-    std = {n: float(v) for n, v in zip(PARAMS, std_in.ravel()[:len(PARAMS)])}
-    if not k3:
-        std.pop("k3")
+    return obj, img, used, rejected, size
+
+
+def _jackknife(obj, img, size, flags: int, guess) -> dict[str, float]:
+    """Leave-one-image-out standard deviation of fx, fy, cx, cy (px); ``guess``: the
+    camera matrix to start from (None: OpenCV's own)."""
     jk = []
     for i in range(len(obj)):
         keep = [k for k in range(len(obj)) if k != i]
         r = cv2.calibrateCamera([obj[k] for k in keep], [img[k] for k in keep], size,
-                                centre.copy() if fix_principal_point else None, None, flags=main_flags)
+                                guess.copy() if guess is not None else None, None, flags=flags)
         jk.append([r[1][0, 0], r[1][1, 1], r[1][0, 2], r[1][1, 2]])
     jk = np.array(jk)
     n = len(jk)
     jstd = np.sqrt((n - 1) / n * np.sum((jk - jk.mean(axis=0)) ** 2, axis=0))
-    jackknife = dict(zip(("fx", "fy", "cx", "cy"), map(float, jstd)))
-    d = dist.ravel()
-    distortions = d[:5] if k3 else d[:4]
-    camera = Camera(name=name, size=size, matrix=K, dist=distortions)
+    return dict(zip(("fx", "fy", "cx", "cy"), map(float, jstd)))
+
+
+def _doubts(K, d, size, std: dict, jackknife: dict, gain: float | None, centre, images: int,
+            fix_principal_point: bool) -> list[str]:
+    """What the calibration does not pin down: the principal point (``gain``: the RMS it
+    costs to hold it at the centre), focal lengths and principal point that change with the
+    image left out, distortion coefficients within their standard deviation."""
     flags_text: list[str] = []
-    gain = None
-    if not fix_principal_point:
-        rms_fixed = _calibrate(obj, img, size, pp_flags, centre)[0]
-        gain = float(rms_fixed - rms)
-        if gain < PP_RMS_GAIN_PX:
-            flags_text.append(f"principal point ({K[0, 2]:.1f}, {K[1, 2]:.1f}) px is not pinned down by these "
-                              f"{len(used)} images: holding it at the image centre ({centre[0, 2]:.1f}, "
-                              f"{centre[1, 2]:.1f}) costs only {gain:.3f} px of RMS reprojection error (standard "
-                              f"deviations {std['cx']:.1f}, {std['cy']:.1f} px understate this); add images with "
-                              f"the board tilted in several directions, or use --fix-principal-point")
+    if gain is not None and gain < PP_RMS_GAIN_PX:
+        flags_text.append(f"principal point ({K[0, 2]:.1f}, {K[1, 2]:.1f}) px is not pinned down by these "
+                          f"{images} images: holding it at the image centre ({centre[0, 2]:.1f}, "
+                          f"{centre[1, 2]:.1f}) costs only {gain:.3f} px of RMS reprojection error (standard "
+                          f"deviations {std['cx']:.1f}, {std['cy']:.1f} px understate this); add images with "
+                          f"the board tilted in several directions, or use --fix-principal-point")
     for key, value, scale in (("fx", K[0, 0], K[0, 0]), ("fy", K[1, 1], K[1, 1]),
                               ("cx", K[0, 2], size[0]), ("cy", K[1, 2], size[1])):
         if fix_principal_point and key in ("cx", "cy"):
@@ -224,9 +247,7 @@ def calibrate_intrinsics(images: Sequence[str | Path], board: Board, name: str, 
     for key, value in zip(("k1", "k2", "p1", "p2", "k3"), d[:5]):
         if key in std and std[key] > abs(value) / 2:
             flags_text.append(f"{key} = {value:.5f} is not significant (standard deviation {std[key]:.5f})")
-    return IntrinsicsResult(camera=camera, rms=float(rms), per_image=dict(zip(used, map(float, per_view.ravel()))),
-                            rejected=rejected, std=std, jackknife=jackknife, pp_rms_gain=gain, flags=flags_text,
-                            fixed_principal_point=fix_principal_point)
+    return flags_text
 
 
 def camera_name_from(paths: Sequence[str | Path]) -> str:

@@ -229,10 +229,32 @@ def find_offsets(track: PersonTrack, cameras: CameraGroup, max_offset: int = 10,
         raise SyncError(f"{F} frames: too few to search offsets of up to {max_offset} frames "
                         f"(at least {4 * max_offset + 10}; lower --max-offset)")
     series = _normalised_series(track, cameras, min_visibility)
-    focal = np.array([np.sqrt(c.matrix[0, 0] * c.matrix[1, 1]) for c in cameras])
-    found, costs, pairs, warnings = {}, {}, {}, []
+    warnings: list[str] = []
     # every pair, the offsets then solved jointly (o_b - o_a = the pair's, weighted)
-    for a, b in combinations(range(V), 2):
+    found, costs, pairs = _pair_offsets(series, cameras, names, reference, max_offset, use_poses, warnings)
+    o = _joint_offsets(found, names, reference, max_offset)
+    offsets, confidence = {}, {}
+    for v in range(V):
+        mine = [found[k][1] for k in found if v in k]
+        offsets[names[v]] = round(float(o[v]), 3)
+        confidence[names[v]] = 1.0 if v == reference else round(float(np.mean(mine)) if mine else 0.0, 3)
+        if v != reference and confidence[names[v]] < 0.05:
+            warnings.append(f"{names[v]}: the cost hardly changes with its offset (confidence "
+                            f"{confidence[names[v]]:.2f}): the offset is not pinned down")
+    residual = {f"{names[a]}-{names[b]}": round(float(o[b] - o[a] - e), 3) for (a, b), (e, _, _) in found.items()}
+    return SyncResult(offsets=offsets, confidence=confidence, cost=costs, pairs=pairs, warnings=warnings,
+                      pair_offsets={f"{names[a]}-{names[b]}": round(e, 3) for (a, b), (e, _, _) in found.items()},
+                      loop_residual=residual)
+
+
+def _pair_offsets(series, cameras: CameraGroup, names: list[str], reference: int, max_offset: int,
+                  use_poses: bool, warnings: list[str]) -> tuple[dict, dict, dict]:
+    """The offset of every pair of cameras that see the person together: ``(a, b) ->
+    (offset, confidence, frames)``, each pair's cost curve and frame count by name; a pair
+    that never does is a warning."""
+    focal = np.array([np.sqrt(c.matrix[0, 0] * c.matrix[1, 1]) for c in cameras])
+    found, costs, pairs = {}, {}, {}
+    for a, b in combinations(range(len(names)), 2):
         f = float(np.sqrt(focal[a] * focal[b]))
         E_known = _essential(cameras[a], cameras[b]) if use_poses else None
         # two cameras other than the first may be up to twice the range apart
@@ -248,7 +270,13 @@ def find_offsets(track: PersonTrack, cameras: CameraGroup, max_offset: int = 10,
             raise SyncError(f"{names[b]} against {names[a]}: the best offset is {est:+.1f} frames, the edge of the "
                             f"search range (±{reach}): the true one may lie beyond; raise --max-offset")
         found[(a, b)] = (est, conf, n)
-    # offsets of all cameras at once: o_b - o_a = est for every pair, weighted by its confidence
+    return found, costs, pairs
+
+
+def _joint_offsets(found: dict, names: list[str], reference: int, max_offset: int) -> np.ndarray:
+    """Offsets ``(V,)`` of all cameras at once, ``reference``'s 0: o_b - o_a = the pair's
+    offset for every pair in ``found``, weighted by its confidence."""
+    V = len(names)
     links = [(a, b, e, max(c, 1e-3) * np.sqrt(n)) for (a, b), (e, c, n) in found.items()]
     reached = {reference}
     grew = True
@@ -273,18 +301,7 @@ def find_offsets(track: PersonTrack, cameras: CameraGroup, max_offset: int = 10,
     if beyond:
         raise SyncError(f"offsets beyond the search range (±{max_offset} frames): {', '.join(beyond)}; "
                         "raise --max-offset")
-    offsets, confidence = {}, {}
-    for v in range(V):
-        mine = [found[k][1] for k in found if v in k]
-        offsets[names[v]] = round(float(o[v]), 3)
-        confidence[names[v]] = 1.0 if v == reference else round(float(np.mean(mine)) if mine else 0.0, 3)
-        if v != reference and confidence[names[v]] < 0.05:
-            warnings.append(f"{names[v]}: the cost hardly changes with its offset (confidence "
-                            f"{confidence[names[v]]:.2f}): the offset is not pinned down")
-    residual = {f"{names[a]}-{names[b]}": round(float(o[b] - o[a] - e), 3) for (a, b), (e, _, _) in found.items()}
-    return SyncResult(offsets=offsets, confidence=confidence, cost=costs, pairs=pairs, warnings=warnings,
-                      pair_offsets={f"{names[a]}-{names[b]}": round(e, 3) for (a, b), (e, _, _) in found.items()},
-                      loop_residual=residual)
+    return o
 
 
 def _pair_offset(s0, s1, f: float, max_offset: int, E_known):

@@ -184,9 +184,16 @@ def build_subject(joints: np.ndarray, shape: SubjectShape, forward: np.ndarray |
     right, facing = body_frame(joints)
     fwd = facing if forward is None else _unit(np.array([forward[0], forward[1], 0.0]), facing)
     b = _Builder()
-    flare = shape.cuff_flare
+    _legs(b, J, shape, right, fwd)
+    up, sh_right = _torso(b, J, shape)
+    _head(b, J, shape, up, sh_right)
+    _arms(b, J, shape, fwd)
+    return b.build()
 
-    # legs: thigh, shin, knee, ankle blob, flared trouser hem, foot
+
+def _legs(b: "_Builder", J, shape: SubjectShape, right: np.ndarray, fwd: np.ndarray) -> None:
+    """Thigh, shin, knee, ankle blob, flared trouser hem and foot of each leg."""
+    flare = shape.cuff_flare
     for s in ("l", "r"):
         hip, knee, ankle = J(f"hip_{s}"), J(f"knee_{s}"), J(f"ankle_{s}")
         b.limb(hip, knee, shape.thigh, right, TROUSERS)
@@ -203,7 +210,10 @@ def build_subject(joints: np.ndarray, shape: SubjectShape, forward: np.ndarray |
         toe_down = np.array([fwd[0], fwd[1], 0.0])
         b.add(centre, b.frame(toe_down, right), (fw, fh, fl), SHOES)
 
-    # torso: hips, belly, chest, shoulders, bulge, collar
+
+def _torso(b: "_Builder", J, shape: SubjectShape) -> tuple[np.ndarray, np.ndarray]:
+    """Hips, belly, chest, shoulders, bulge and collar; returns the torso's up and the
+    shoulders' right directions."""
     pelvis, neck = J("pelvis"), J("neck")
     up = _unit(neck - pelvis)
     hip_right = _unit(J("hip_r") - J("hip_l"))
@@ -225,9 +235,12 @@ def build_subject(joints: np.ndarray, shape: SubjectShape, forward: np.ndarray |
         b.add(J(f"shoulder_{s}"), b.frame(up, sh_right), (52.0, 56.0, 56.0), SHIRT)
     axes = b.frame(up, sh_right)
     b.add(neck - axes[1] * 30.0 + up * 5.0, axes, (75.0, 45.0, 40.0), SHIRT)   # collar
+    return up, sh_right
 
-    # neck and head (head top just inside the ellipsoid)
-    head_top = J("head_top")
+
+def _head(b: "_Builder", J, shape: SubjectShape, up: np.ndarray, sh_right: np.ndarray) -> None:
+    """Neck, head and hair (the head top just inside the ellipsoid)."""
+    neck, head_top = J("neck"), J("head_top")
     hd = _unit(head_top - neck, up)
     hsx, hsy, hsz = shape.head
     head_c = head_top + 10.0 * hd - hsz * hd
@@ -236,7 +249,10 @@ def build_subject(joints: np.ndarray, shape: SubjectShape, forward: np.ndarray |
     b.add(head_c + axes[1] * 8.0, axes, (hsx, hsy, hsz), SKIN)
     b.add(head_c + hd * (hsz * 0.30) - axes[1] * 12.0, axes, (hsx * 1.03, hsy * 0.98, hsz * 0.75), HAIR)
 
-    # arms: upper arm, elbow, forearm, flared sleeve cuff (short sleeves), hand
+
+def _arms(b: "_Builder", J, shape: SubjectShape, fwd: np.ndarray) -> None:
+    """Upper arm, elbow, forearm, flared sleeve cuff (short sleeves) and hand of each arm."""
+    flare = shape.cuff_flare
     for s in ("l", "r"):
         sh, el, wr = J(f"shoulder_{s}"), J(f"elbow_{s}"), J(f"wrist_{s}")
         side_hint = np.cross(_unit(el - sh), fwd)
@@ -249,4 +265,3 @@ def build_subject(joints: np.ndarray, shape: SubjectShape, forward: np.ndarray |
         hw, ht, hl = shape.hand
         d = _unit(wr - el)
         b.add(wr + d * (hl * 0.8), b.frame(d, side_hint), (ht, hw, hl), SKIN)
-    return b.build()

@@ -87,6 +87,16 @@ def read_trc(path) -> Markers:
         raise ValueError(f"{path}:4: {len(names)} marker names but NumMarkers is {n_markers}")
     if len(set(names)) != len(names):
         raise ValueError(f"{path}:4: duplicate marker names")
+    rows = _data_rows(path, lines, n_markers)
+    if n_frames is not None and n_frames != len(rows):
+        log.warning("%s: header says %d frames, file has %d", path, n_frames, len(rows))
+    pos = np.array(rows).reshape(len(rows), n_markers, 3) * _UNITS_MM[unit]
+    return Markers(positions=pos, names=names, fps=fps, source=str(path))
+
+
+def _data_rows(path: Path, lines: list[str], n_markers: int) -> list[np.ndarray]:
+    """The marker coordinates of each data row (from line 6; blank cells NaN), in the
+    file's units; ``ValueError`` naming the line on a bad row, or with no rows."""
     width = 2 + 3 * n_markers
     rows = []
     for no, line in enumerate(lines[5:], start=6):
@@ -114,10 +124,7 @@ def read_trc(path) -> Markers:
         rows.append(row)
     if not rows:
         raise ValueError(f"{path}: no data rows")
-    if n_frames is not None and n_frames != len(rows):
-        log.warning("%s: header says %d frames, file has %d", path, n_frames, len(rows))
-    pos = np.array(rows).reshape(len(rows), n_markers, 3) * _UNITS_MM[unit]
-    return Markers(positions=pos, names=names, fps=fps, source=str(path))
+    return rows
 
 
 # ---------------------------------------------------------------- marker maps

@@ -252,38 +252,10 @@ def load_take(path: str | os.PathLike, calibration: str | os.PathLike | None = N
                         "trials (videos/ + calibration/), Anipose sessions (videos-raw/ + calibration/), "
                         "EasyMocap folders (intri.yml, extri.yml, videos/), PARSEC sequences)")
     cameras = load_calibration(calib)
-    views = []
-    for cam in cameras:
-        folder = root / "views" / cam.name
-        videos = [root / "views" / f"{cam.name}{s}" for s in VIDEO_SUFFIXES]
-        if folder.is_dir():
-            views.append(ImageSource(folder))
-        elif (video := next((v for v in videos if v.exists()), None)) is not None:
-            views.append(video_source(video))
-        else:
-            raise TakeError(f"{folder}: missing view of camera {cam.name!r} (no folder or video)")
-    masks = None
-    if (root / "masks").is_dir():
-        masks = []
-        for cam in cameras:
-            folder = root / "masks" / cam.name
-            if not folder.is_dir():
-                raise TakeError(f"{folder}: masks/ exists but has no folder for camera {cam.name!r}")
-            masks.append(ImageSource(folder))
+    views = _views(root, cameras)
+    masks = _masks(root, cameras)
     count = _consistent_count(root, views + (masks or []))
-    backgrounds = None
-    if (root / "background").is_dir():
-        backgrounds = []
-        for cam in cameras:
-            bg = next((root / "background" / f"{cam.name}{s}" for s in IMAGE_SUFFIXES
-                       if (root / "background" / f"{cam.name}{s}").exists()), None)
-            if bg is None:
-                raise TakeError(f"{root / 'background'}: no background image for camera {cam.name!r}")
-            img = _read_image(bg)
-            if (img.shape[1], img.shape[0]) != cam.size:
-                raise TakeError(f"{bg}: background is {img.shape[1]}x{img.shape[0]}, calibration says "
-                                f"{cam.size[0]}x{cam.size[1]}")
-            backgrounds.append(img)
+    backgrounds = _backgrounds(root, cameras)
     meta = read_meta(root / "meta.toml")
     fps = meta.get("fps", 25.0)
     if not isinstance(fps, (int, float)) or fps <= 0:
@@ -300,6 +272,52 @@ def load_take(path: str | os.PathLike, calibration: str | os.PathLike | None = N
     return Take(path=root, cameras=cameras, frame_count=count, fps=float(fps), meta=meta,
                 init=optional_joints(root / "init.csv"), ground_truth=truth,
                 body=body, _views=views, _masks=masks, _backgrounds=backgrounds, notes=notes, people_truth=people)
+
+
+def _views(root: Path, cameras) -> list:
+    """The image source of each camera's view: ``views/<camera>/`` or a video beside it."""
+    views = []
+    for cam in cameras:
+        folder = root / "views" / cam.name
+        videos = [root / "views" / f"{cam.name}{s}" for s in VIDEO_SUFFIXES]
+        if folder.is_dir():
+            views.append(ImageSource(folder))
+        elif (video := next((v for v in videos if v.exists()), None)) is not None:
+            views.append(video_source(video))
+        else:
+            raise TakeError(f"{folder}: missing view of camera {cam.name!r} (no folder or video)")
+    return views
+
+
+def _masks(root: Path, cameras) -> list | None:
+    """Each camera's masks, ``masks/<camera>/``, or None without ``masks/``."""
+    if not (root / "masks").is_dir():
+        return None
+    masks = []
+    for cam in cameras:
+        folder = root / "masks" / cam.name
+        if not folder.is_dir():
+            raise TakeError(f"{folder}: masks/ exists but has no folder for camera {cam.name!r}")
+        masks.append(ImageSource(folder))
+    return masks
+
+
+def _backgrounds(root: Path, cameras) -> list | None:
+    """Each camera's empty-scene plate, ``background/<camera>.<ext>``, or None without ``background/``."""
+    if not (root / "background").is_dir():
+        return None
+    backgrounds = []
+    for cam in cameras:
+        bg = next((root / "background" / f"{cam.name}{s}" for s in IMAGE_SUFFIXES
+                   if (root / "background" / f"{cam.name}{s}").exists()), None)
+        if bg is None:
+            raise TakeError(f"{root / 'background'}: no background image for camera {cam.name!r}")
+        img = _read_image(bg)
+        if (img.shape[1], img.shape[0]) != cam.size:
+            raise TakeError(f"{bg}: background is {img.shape[1]}x{img.shape[0]}, calibration says "
+                            f"{cam.size[0]}x{cam.size[1]}")
+        backgrounds.append(img)
+    return backgrounds
 
 
 def _people_truth(root: Path, person0: JointTrack | None) -> list[JointTrack]:
