@@ -20,14 +20,37 @@ def four_cameras() -> CameraGroup:
 
 
 @pytest.fixture(scope="session")
-def lab_walk_dir(tmp_path_factory) -> Path:
-    """Seven frames of the CMU walk on the straight path, 480x270 (rendered once per test run)."""
+def lab_take(tmp_path_factory):
+    """``lab_take(frames=..., path=..., scale=..., seed=..., ...)``: the folder of a lab take
+    of the CMU walk (``swarmcap.lab.make_take`` with these arguments), rendered once per test
+    run and shared by every module that asks for the same arguments. The folder is shared:
+    read it, or copy it (``shutil.copytree``) to change it."""
     from swarmcap.lab import make_take
     from swarmcap.mocap import bundled
 
-    out = tmp_path_factory.mktemp("lab") / "walk"
-    make_take(bundled("cmu_02_01/02_01.amc"), out, frames=7, path="straight", scale=0.25, seed=3, progress=False)
-    return out
+    made: dict[tuple, Path] = {}
+
+    def render(motion: str = "cmu_02_01/02_01.amc", **kwargs) -> Path:
+        key = (motion, tuple(sorted(kwargs.items())))
+        if key not in made:
+            out = tmp_path_factory.mktemp("lab") / "take"
+            made[key] = Path(make_take(bundled(motion), out, progress=False, **kwargs))
+        return made[key]
+
+    return render
+
+
+@pytest.fixture(scope="session")
+def lab_walk_dir(lab_take) -> Path:
+    """Seven frames of the CMU walk on the straight path, 480x270 (rendered once per test run)."""
+    return lab_take(frames=7, path="straight", scale=0.25, seed=3)
+
+
+@pytest.fixture(scope="session")
+def diagonal_walk_dir(lab_take) -> Path:
+    """Twelve frames of the CMU walk on the diagonal path, 480x270, with plates and ground
+    truth (rendered once per test run; shared: read only)."""
+    return lab_take(frames=12, path="diagonal", scale=0.25, seed=5)
 
 
 @pytest.fixture(scope="module")

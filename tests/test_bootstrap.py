@@ -14,8 +14,6 @@ import pytest
 import swarmcap
 from swarmcap import TrackerConfig, load_take
 from swarmcap.app.cli import main as cli_main
-from swarmcap.lab import make_take
-from swarmcap.mocap import bundled
 from swarmcap.mocap.keypoints import read_keypoints
 from swarmcap.start.auto_init import InitConfig, mirrored
 from swarmcap.runs.prepare import prepare
@@ -34,11 +32,9 @@ SMALL_BG = BackgroundConfig(samples=12, hull_passes=1, model_passes=0, hull_voxe
 
 
 @pytest.fixture(scope="module")
-def walk(tmp_path_factory) -> Path:
-    """Twelve frames of the CMU walk, 480x270, with plates and ground truth."""
-    out = tmp_path_factory.mktemp("boot") / "walk"
-    make_take(bundled("cmu_02_01/02_01.amc"), out, frames=12, path="diagonal", scale=0.25, seed=5, progress=False)
-    return out
+def walk(diagonal_walk_dir) -> Path:
+    """Twelve frames of the CMU walk, 480x270, with plates and ground truth (shared: read only)."""
+    return diagonal_walk_dir
 
 
 def _bare(walk: Path, tmp: Path, keep_init: bool = False) -> Path:

@@ -6,8 +6,6 @@ from swarmcap import load_take
 from swarmcap.fitness.host import Fitness
 from swarmcap.fitness.oracle import oracle_terms
 from swarmcap.world.ik import inverse_kinematics
-from swarmcap.lab import make_take
-from swarmcap.mocap import bundled
 from swarmcap.world.pose import LAYOUT
 from swarmcap.vision.preprocess import Preprocessor
 from swarmcap.runs.whole_take import take_body
@@ -16,12 +14,10 @@ SIGMA = np.r_[[60.0, 60.0, 30.0], np.full(LAYOUT.size - 3, 0.12)]
 
 
 @pytest.fixture(scope="module")
-def lab(tmp_path_factory):
+def lab(diagonal_walk_dir):
     """Frame 1 of a lab take (480x270, background subtraction at full take scale), the
     subject's body fitted to init.csv, and the cone pose fitted to the true joints."""
-    out = tmp_path_factory.mktemp("fitlab") / "walk"
-    make_take(bundled("cmu_02_01/02_01.amc"), out, frames=2, path="diagonal", scale=0.25, seed=5, progress=False)
-    take = load_take(out)
+    take = load_take(diagonal_walk_dir)
     body = take_body(take)
     obs = Preprocessor(take.cameras, scale=1.0, backgrounds=take.backgrounds()).observe(take.images(1))
     truth = inverse_kinematics(take.ground_truth.as_model_joints()[1], body)

@@ -231,3 +231,11 @@ def test_accuracy_cells_carry_the_seed_spread_and_the_takes_their_labels():
     labels = take_labels(["cmu49slim_straight", "cmu_straight"])
     assert labels["cmu49slim_straight"]["chosen"] == [] and labels["cmu49slim_straight"]["held_out"]
     assert not labels["cmu_straight"]["held_out"]
+
+
+def test_the_session_cache_renders_a_take_once_per_arguments(lab_take):
+    a = lab_take(frames=1, scale=TINY, seed=11)
+    assert lab_take(frames=1, scale=TINY, seed=11) == a                 # the same folder, not rendered again
+    b = lab_take(frames=1, scale=TINY, seed=12)
+    assert b != a and (a / "calibration.toml").exists() and (b / "calibration.toml").exists()
+    assert sorted(p.name for p in (a / "views").iterdir()) == sorted(p.name for p in (b / "views").iterdir())
