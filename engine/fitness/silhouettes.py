@@ -38,11 +38,13 @@ def _tangent_quads(c1: np.ndarray, r1: np.ndarray, c2: np.ndarray, r2: np.ndarra
     return quads, ok
 
 
-def model_silhouettes(cameras: CameraGroup, pose: np.ndarray, body: Body, near_mm: float = 100.0) -> np.ndarray:
+def model_silhouettes(cameras: CameraGroup, pose: np.ndarray, body: Body, near_mm: float = 100.0,
+                      kinematics=None) -> np.ndarray:
     """Silhouettes ``(V, H, W)`` bool of one pose ``(D,)`` (mm, radians) in ``cameras`` (all
     of one size, the working scale). Parts whose end spheres come nearer a camera than
-    ``near_mm`` are left out of that view, as in the kernels."""
-    kin = forward_kinematics(np.asarray(pose, float), body)
+    ``near_mm`` are left out of that view, as in the kernels. ``kinematics``: the pose's
+    ``forward_kinematics`` when the caller has it already."""
+    kin = kinematics if kinematics is not None else forward_kinematics(np.asarray(pose, float), body)
     ends = kin.cones[0].reshape(-1, 3)                  # (22, 3) mm: part k's ends are 2k, 2k+1
     r_mm = np.asarray(kin.radii, float).reshape(-1)     # (22,)
     W, H = cameras[0].size
@@ -59,10 +61,14 @@ def model_silhouettes(cameras: CameraGroup, pose: np.ndarray, body: Body, near_m
         c1, c2, r1, r2 = centres[0::2], centres[1::2], radii[0::2], radii[1::2]
         quads, has_quad = _tangent_quads(c1, r1, c2, r2)
         seen = front[0::2] & front[1::2]
-        for k in np.flatnonzero(seen):
-            for c, r in ((c1[k], r1[k]), (c2[k], r2[k])):
-                cv2.circle(out[v], tuple(int(round(x * _ONE)) for x in c), int(round(r * _ONE)), 1, -1,
-                           cv2.LINE_8, SHIFT)
+        # fixed point for OpenCV, rounded half to even as Python's round()
+        fc = np.round(centres * _ONE).astype(np.int64).tolist()
+        fr = np.round(radii * _ONE).astype(np.int64).tolist()
+        fq = np.round(quads * _ONE).astype(np.int32)
+        view = out[v]
+        for k in np.flatnonzero(seen).tolist():
+            for s in (2 * k, 2 * k + 1):
+                cv2.circle(view, fc[s], fr[s], 1, -1, cv2.LINE_8, SHIFT)
             if has_quad[k]:
-                cv2.fillConvexPoly(out[v], np.round(quads[k] * _ONE).astype(np.int32), 1, cv2.LINE_8, SHIFT)
+                cv2.fillConvexPoly(view, fq[k], 1, cv2.LINE_8, SHIFT)
     return out.astype(bool)

@@ -29,16 +29,13 @@ import time
 from dataclasses import replace
 from typing import Sequence
 
-import cv2
 import numpy as np
 
 from ..fitness.silhouettes import model_silhouettes
-from ..vision.observation import Observation
 from ..world.body import Body
 from ..world.cameras import CameraGroup
-from ..world.kinematics import forward_kinematics
-from ..world.pose import JOINT_INDEX
 from .config import TrackerConfig
+from .occluders import Occluders, body_views, explain  # noqa: F401  (explain: this module's API too)
 from .tracker import FrameEstimate, Tracker
 
 log = logging.getLogger(__name__)
@@ -51,34 +48,7 @@ def body_masks(cameras: CameraGroup, pose: np.ndarray, body: Body) -> np.ndarray
 
 def view_depths(cameras: CameraGroup, pose: np.ndarray, body: Body) -> np.ndarray:
     """Distance ``(V,)`` mm of the body's pelvis from each camera along its axis."""
-    pelvis = forward_kinematics(pose, body).joints[0, JOINT_INDEX["pelvis"]]
-    return np.array([float(c.to_camera(pelvis[None])[0, 2]) for c in cameras])
-
-
-def explain(observation, person: int, masks: dict[int, np.ndarray], depths: dict[int, np.ndarray],
-            grow_px: int = 2):
-    """``observation`` for ``person`` with the others' bodies ``masks`` (id -> ``(V, H, W)``
-    bool, the person's own prediction among them) in the depth order ``depths`` (id -> ``(V,)``
-    mm): pixels of nearer people hidden, pixels of farther people (outside this person's
-    grown prediction) taken out of the silhouette. The observation itself when alone."""
-    others = [j for j in masks if j != person]
-    if not others:
-        return observation
-    V, H, W = observation.silhouette.shape
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow_px + 1, 2 * grow_px + 1))
-    own = np.stack([cv2.dilate(m.astype(np.uint8), kernel) > 0 for m in masks[person]])
-    hidden = np.zeros((V, H, W), bool)
-    claimed = np.zeros((V, H, W), bool)
-    for j in others:
-        for v in range(V):
-            if depths[j][v] < depths[person][v]:
-                hidden[v] |= cv2.dilate(masks[j][v].astype(np.uint8), kernel) > 0
-            else:
-                claimed[v] |= masks[j][v] & ~own[v]
-    sil = observation.silhouette.astype(bool) & ~claimed
-    out = Observation.from_arrays(sil, observation.edge_distance, observation.cameras, observation.scale,
-                                  observation.keypoints, observation.keypoint_weight)
-    return out.with_hidden(hidden)
+    return body_views(cameras, pose, body)[1]
 
 
 class PeopleTracker:
@@ -155,21 +125,21 @@ class PeopleTracker:
         observed = self._observations(images, masks)
         obs_ms = (time.perf_counter() - t0) * 1e3 / len(observed)
         cams = next(iter(observed.values())).cameras
-        poses = {i: self.trackers[i].center() for i in self.ids}
-        drawn = {i: body_masks(cams, poses[i], self.trackers[i].body) for i in self.ids}
-        depths = {i: view_depths(cams, poses[i], self.trackers[i].body) for i in self.ids}
-        out: dict[int, FrameEstimate] = {}
+        ids = self.ids
         # the others' bodies are models: grown a little, they hide what the real people cover
         grow = max(1, int(round(self.config.people.grow_px * cams[0].size[0] / 480.0)))
-        ids = self.ids
+        bodies = Occluders(cams, grow)
+        if len(ids) > 1:              # alone, nobody hides anyone: nothing to draw
+            for i in ids:
+                bodies.put(i, self.trackers[i].center(), self.trackers[i].body)
+        out: dict[int, FrameEstimate] = {}
         for n, i in enumerate(ids):
             t1 = time.perf_counter()
-            obs = explain(observed[i], i, drawn, depths, grow_px=grow)
+            obs = bodies.explain(observed[i], i)
             tr = self.trackers[i]
             est = tr.step_observation(obs, observation_ms=obs_ms + (time.perf_counter() - t1) * 1e3)
             if n + 1 < len(ids):          # the people after this one see them where they are now
-                drawn[i] = body_masks(cams, est.pose, tr.body)
-                depths[i] = view_depths(cams, est.pose, tr.body)
+                bodies.put(i, est.pose, tr.body)
             out[i] = est
             self.last[i] = est
         self.frame += 1
