@@ -3,6 +3,10 @@
  * poses:  (N, SC_POSE_STRIDE) float: root x y z (mm), then (cos, sin) of the 24
  *         signed joint angles (dof 3 .. 26 of the pose vector), see common.h.
  * body:   SC_BODY_STRIDE floats (lengths mm, sphere radii mm).
+ *         With SC_GROUPS (poses of several people in one launch; the host defines it
+ *         only for such a fitness, so that the others compile to the same code as
+ *         before): (G, SC_BODY_STRIDE), one body per group, and one more argument,
+ *         group: (N,) int, the group of each pose.
  * points: (N, 22, 4) float: cone end points, world mm, w = sphere radius (mm);
  *         sphere 2k is the proximal end of part k, 2k + 1 the distal one.
  * Mirrors swarmcap.kinematics.forward_kinematics: a part's rotation is
@@ -39,11 +43,20 @@ SC_INLINE float3 sc_capped(float3 a, float3 b, float r) {
     return b - d * (inv * r);
 }
 
+#ifdef SC_GROUPS
+#define SC_KIN_GROUP_PARAMS , __global const int *group
+#else
+#define SC_KIN_GROUP_PARAMS
+#endif
+
 __kernel void kinematics(__global const float *poses, __constant float *body,
-                         __global float *points, const int n)
+                         __global float *points, const int n SC_KIN_GROUP_PARAMS)
 {
     const int i = get_global_id(0);
     if (i >= n) return;
+#ifdef SC_GROUPS
+    body += (size_t)group[i] * SC_BODY_STRIDE;
+#endif
     __global const float *p = poses + (size_t)i * SC_POSE_STRIDE;
     __global float *out = points + (size_t)i * SC_SPHERES * 4;
     __constant float *L = body + SC_BODY_LENGTHS;

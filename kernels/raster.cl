@@ -35,6 +35,12 @@
  *        and the edge term the mean over the visible samples only (a sample is hidden
  *        when the pixel nearest to it, round(x), round(y), is; samples off the image
  *        stay visible and count 0), 0 when no sample is visible.
+ * With SC_GROUPS (defined by the host only for a fitness that scores several people's
+ * poses in one launch, each against their own observation) two more arguments:
+ * group: (N,) int  the group (person) of each pose;
+ * slots: (G, 4) int  per group the offsets of its images in the buffers: sil and care
+ *        (uints), edt (floats), kp (floats), 0; the buffers hold the groups' images one
+ *        after another (groups that share an image may share its offset).
  */
 #include "common.h"
 #include "project.h"
@@ -60,6 +66,12 @@
 #else
 #define SC_OCC_PARAMS
 #define SC_OCC_ARGS
+#endif
+
+#ifdef SC_GROUPS
+#define SC_GRP_PARAMS , __global const int *group, __constant int *slots
+#else
+#define SC_GRP_PARAMS
 #endif
 
 #if defined(__clang__) && !defined(SC_PORTABLE)
@@ -580,10 +592,24 @@ __kernel void score(__global const float *points, __constant float *cams, __glob
                     __global float *terms, __local uint *band,
                     const int n, const int views, const int W, const int H,
                     const int words, const int rows16, const float inv_dmax, const float near SC_KP_PARAMS
-                    SC_OCC_PARAMS)
+                    SC_OCC_PARAMS SC_GRP_PARAMS)
 {
     const int gid = get_global_id(0);
     if (gid >= n * views) return;
+#ifdef SC_GROUPS
+    {
+        /* this pose's person: their silhouette, care bits, edge distances and keypoints */
+        __constant int *o = slots + 4 * group[gid - (gid / n) * n];
+        sil += o[0];
+        edt += o[1];
+#ifdef SC_OCCLUSION
+        care += o[0];
+#endif
+#ifdef SC_KEYPOINTS
+        kp += o[2];
+#endif
+    }
+#endif
     sc_score_one(points, cams, sil, edt, ring, terms, band, gid, n, views, W, H, words, rows16, inv_dmax, near
                  SC_KP_ARGS SC_OCC_ARGS);
 }

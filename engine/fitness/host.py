@@ -315,6 +315,26 @@ def _round_up(n: int, m: int) -> int:
     return (n + m - 1) // m * m
 
 
+@dataclass(frozen=True)
+class _Images:
+    """One observation as the kernels read it: scaled ``cameras``; ``sil`` and ``care``
+    ``(V, words, rows16)`` uint32 (rows padded to 16; care None without occlusion);
+    ``edt`` ``(V, H, W)`` float32; the image geometry; ``sil_area`` ``(V,)`` px; ``kp``
+    ``(V, 16, 4)`` float32 keypoint targets and ``kp_weight_sum`` ``(V,)`` (W_v)."""
+
+    cameras: CameraGroup
+    sil: np.ndarray
+    care: np.ndarray | None
+    edt: np.ndarray
+    width: int
+    height: int
+    words: int
+    rows16: int
+    sil_area: np.ndarray
+    kp: np.ndarray
+    kp_weight_sum: np.ndarray
+
+
 class Fitness:
     """Scores poses ``(N, 27)`` against an ``Observation`` on an OpenCL device.
 
@@ -414,8 +434,16 @@ class Fitness:
         else:
             self._terms_buf = cl.Buffer(self.context, mf.WRITE_ONLY, self._terms_host.nbytes)
         self._capacity = cap
-        self._k_kin.set_args(self._pose_buf, self._body_buf, self._points_buf, np.int32(0))
+        self._k_kin.set_args(self._pose_buf, self._body_buf, self._points_buf, np.int32(0), *self._kinematics_extra())
         self._bind_observation_args()
+
+    def _kinematics_extra(self) -> tuple:
+        """Arguments of the kinematics kernel after its four (none here; see ``JointFitness``)."""
+        return ()
+
+    def _score_extra(self) -> tuple:
+        """Arguments of the scoring kernel after the keypoint and care ones (none here)."""
+        return ()
 
     def _bind_observation_args(self) -> None:
         if self._obs is None or self._capacity == 0:
@@ -428,11 +456,37 @@ class Fitness:
                                np.int32(0), np.int32(V), np.int32(self._width), np.int32(self._height),
                                np.int32(self._words), np.int32(self._rows16), np.float32(1.0 / self.config.d_max),
                                np.float32(self.config.near_mm), *((self._kmap_buf, self._kp_buf) if self._keypoints else ()),
-                               *((self._care_buf,) if self._occlusion else ()))
+                               *((self._care_buf,) if self._occlusion else ()), *self._score_extra())
 
     def set_observation(self, observation: Observation) -> None:
         """Upload one frame's silhouettes, edge distances and scaled cameras (once per frame);
         with ``config.occlusion`` its care bits too (all ones when it has none)."""
+        up = self._images(observation)
+        mf = cl.mem_flags
+        self._sil_buf = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=up.sil)
+        if self._occlusion:
+            self._care_buf = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=up.care)
+        # padded by 16 floats: the rasteriser may read D[i], D[i + 1] as one 64-bit load
+        flat = np.zeros(up.edt.size + 16, dtype=np.float32)
+        flat[:up.edt.size] = up.edt.ravel()
+        self._edt_buf = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=flat)
+        self._set_images(up)
+        self._sil_area = up.sil_area
+        self._kp_weight_sum = up.kp_weight_sum
+        if self._keypoints:
+            self._kp_buf = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=up.kp)
+        self._obs = observation
+        self._bind_observation_args()
+
+    def _set_images(self, up: "_Images") -> None:
+        """The cameras and the image geometry of ``up`` for the kernels."""
+        self._cam_buf = cl.Buffer(self.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
+                                  hostbuf=camera_records(up.cameras))
+        self._width, self._height, self._words, self._rows16 = up.width, up.height, up.words, up.rows16
+        self.scaled = up.cameras
+
+    def _images(self, observation: Observation) -> "_Images":
+        """``observation`` checked and laid out as the kernels read it (see ``_Images``)."""
         if not isinstance(observation, Observation):
             raise TypeError(f"observation must be a swarmcap Observation, got {type(observation).__name__}")
         cams = scaled_cameras(self.cameras, observation)
@@ -451,28 +505,20 @@ class Fitness:
         rows16 = _round_up(h, 16)
         sil = np.zeros((V, words, rows16), dtype=np.uint32)
         sil[:, :, :h] = bits
-        mf = cl.mem_flags
-        self._sil_buf = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=sil)
+        care = None
         if self._occlusion:
             # care bits padded like the silhouette's; all ones (every pixel counts) without any
             care = np.full((V, words, rows16), 0xFFFFFFFF, dtype=np.uint32)
             if observation.care_bits is not None:
                 care[:, :, :h] = observation.care_bits
-            self._care_buf = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=care)
-        # padded by 16 floats: the rasteriser may read D[i], D[i + 1] as one 64-bit load
-        flat = np.zeros(V * h * w + 16, dtype=np.float32)
-        flat[:V * h * w] = np.asarray(edt, dtype=np.float32).ravel()
-        self._edt_buf = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=flat)
-        self._cam_buf = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=camera_records(cams))
-        self._width, self._height, self._words, self._rows16 = w, h, words, rows16
-        self._sil_area = np.asarray(observation.silhouette_area, dtype=np.float64).reshape(V)
-        self._set_keypoints(observation)
-        self._obs = observation
-        self.scaled = cams
-        self._bind_observation_args()
+        kp = self._keypoint_record(observation)
+        return _Images(cameras=cams, sil=sil, care=care, edt=np.asarray(edt, dtype=np.float32), width=w, height=h,
+                       words=words, rows16=rows16,
+                       sil_area=np.asarray(observation.silhouette_area, dtype=np.float64).reshape(V),
+                       kp=kp, kp_weight_sum=kp[:, :, 2].astype(np.float64).sum(axis=1))
 
-    def _set_keypoints(self, observation: Observation) -> None:
-        """Keypoint targets ``(V, 16, 4)`` (u, v px, weight, 0) for the kernel, and W_v."""
+    def _keypoint_record(self, observation: Observation) -> np.ndarray:
+        """Keypoint targets ``(V, 16, 4)`` float32 (u, v px, weight, 0) for the kernel."""
         V, J = observation.views, len(self.keypoint_map)
         kp, w = observation.keypoints, observation.keypoint_weight
         if kp is not None and kp.shape[1] != J:
@@ -482,10 +528,7 @@ class Fitness:
         if kp is not None:
             rec[:, :J, 0:2] = kp
             rec[:, :J, 2] = w
-        self._kp_weight_sum = rec[:, :, 2].astype(np.float64).sum(axis=1)
-        if self._keypoints:
-            mf = cl.mem_flags
-            self._kp_buf = cl.Buffer(self.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=rec)
+        return rec
 
     def _warm_up(self) -> None:
         """Compile every kernel for its fixed local size on a tiny dummy observation."""
