@@ -51,7 +51,10 @@ class PeopleConfig:
     band is nearer). join_gap: pieces of the hull under ``min_volume`` whose floor positions
     lie nearer than this (mm) to each other or to a blob are one person's.
     grow_px: the others' bodies are grown by this many pixels (of a 480-px-wide view) where
-    they hide or claim pixels of a person's view. rescan: frames between looks for people who enter (0: never); leave: frames in a row
+    they hide or claim pixels of a person's view. together: every person's swarm runs in the
+    same launches, each against the others at their predictions (one launch per iteration
+    for everyone); false: one person after another, each against those before at this
+    frame's estimates. rescan: frames between looks for people who enter (0: never); leave: frames in a row
     without a hull blob under a person before their track ends. min_area: share of a view
     that unexplained foreground must cover to be reported.
     """
@@ -66,6 +69,7 @@ class PeopleConfig:
     trunk_gap: float = 420.0
     join_gap: float = 500.0
     grow_px: float = 4.0
+    together: bool = True
     rescan: int = 10
     leave: int = 5
     min_area: float = 0.01
@@ -81,6 +85,8 @@ class PeopleConfig:
             lo, hi = getattr(self, name)
             if not 0 <= lo < hi <= 1:
                 raise ValueError(f"people: {name} must be two fractions 0 <= lo < hi <= 1, got {getattr(self, name)!r}")
+        if not isinstance(self.together, (bool, np.bool_)):
+            raise ValueError(f"people: together must be true or false, got {self.together!r}")
         if self.grow_px < 0 or self.rescan < 0 or self.leave < 1:
             raise ValueError("people: grow_px and rescan must be >= 0 and leave >= 1")
 

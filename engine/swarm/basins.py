@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .pso import Fitness, StepResult, SwarmOptimiser, evaluate
+from .pso import Fitness, StepResult, Steps, SwarmOptimiser, drive
 
 
 class MirroredSwarms:
@@ -46,10 +46,13 @@ class MirroredSwarms:
     def mirror_particles(self) -> int:
         return self.mirrors[0].n if self.mirrors else 0
 
-    def _evaluate_all(self, fitness: Fitness, parts: list[np.ndarray]) -> list[np.ndarray]:
+    def _gather(self, parts: list[np.ndarray]) -> np.ndarray:
+        """All swarms' positions in one ``(n, D)`` array (the internal ``x``)."""
         for a, b, part in zip(self.bounds[:-1], self.bounds[1:], parts):
             self.x[a:b] = part
-        f = evaluate(fitness, self.x)
+        return self.x
+
+    def _split(self, f: np.ndarray) -> list[np.ndarray]:
         return [f[a:b] for a, b in zip(self.bounds[:-1], self.bounds[1:])]
 
     def _best(self) -> tuple[int, float]:
@@ -60,6 +63,11 @@ class MirroredSwarms:
     def step(self, fitness: Fitness, center: np.ndarray, sigma: np.ndarray, rng: np.random.Generator) -> StepResult:
         """One frame: every swarm re-diversified around its centre, ``cfg.iterations_run``
         iterations, one fitness call of all ``n`` particles each."""
+        return drive(self.steps(center, sigma, rng), fitness)
+
+    def steps(self, center: np.ndarray, sigma: np.ndarray, rng: np.random.Generator) -> Steps:
+        """``step``'s frame loop as a generator (``swarmcap.swarm.pso.Steps``): yields all ``n``
+        particles at once."""
         K = self.cfg.iterations_run
         center = np.asarray(center, dtype=np.float64)
         history = np.empty(K + 1)
@@ -67,12 +75,12 @@ class MirroredSwarms:
         base = int(rng.integers(0, 2**63 - 1))
         rngs = [rng] + [np.random.default_rng([base, j]) for j in range(len(self.mirrors))]
         parts += [m.begin(center[p], sigma, r) for m, p, r in zip(self.mirrors, self.perms, rngs[1:])]
-        for swarm, f in zip(self.swarms, self._evaluate_all(fitness, parts)):
+        for swarm, f in zip(self.swarms, self._split((yield self._gather(parts)))):
             swarm.init(f)
         history[0] = self._best()[1]
         for k in range(1, K + 1):
             parts = [s.propose(k, r) for s, r in zip(self.swarms, rngs)]
-            for swarm, f in zip(self.swarms, self._evaluate_all(fitness, parts)):
+            for swarm, f in zip(self.swarms, self._split((yield self._gather(parts)))):
                 swarm.update(k, f)
             history[k] = self._best()[1]
         self.basin_fitness = np.array([s.best()[1] for s in self.swarms])

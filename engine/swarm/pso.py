@@ -7,13 +7,16 @@ can batch several swarms into one fitness call:
 then for each step j = 1..J of the frame loop (J = ``cfg.iterations_run``: K, or K + 1 with
 ``loop = "0..K"``): ``propose(j, rng) -> x``, ``update(j, f)``; ``best()`` gives ``(g, y)``
 and ``adopt(pose, fitness)`` takes a best found elsewhere. :meth:`SwarmOptimiser.step` runs
-that loop for one frame against a batched fitness ``(N, D) -> (N,)`` (minimised).
+that loop for one frame against a batched fitness ``(N, D) -> (N,)`` (minimised);
+:meth:`SwarmOptimiser.steps` is the same loop as a generator that yields the positions to
+evaluate and is sent their fitness, so that a caller can score several optimisers' positions
+in one launch (``swarmcap.track.people_tracker``); ``drive(steps, fitness)`` runs one.
 """
 from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Generator
 
 import numpy as np
 
@@ -49,12 +52,32 @@ def evaluate(fitness: Fitness, x: np.ndarray) -> np.ndarray:
     """
     view = x.view()
     view.flags.writeable = False
-    f = np.asarray(fitness(view), dtype=np.float64)
+    return checked(fitness(view), x)
+
+
+def checked(f, x: np.ndarray) -> np.ndarray:
+    """The fitness ``f`` of positions ``x (N, D)`` as ``(N,)`` float64, NaN as +inf."""
+    f = np.asarray(f, dtype=np.float64)
     if f.shape != (x.shape[0],):
         raise ValueError(f"fitness must return shape ({x.shape[0]},) for a batch {x.shape}, got {f.shape}")
     if np.isnan(f).any():
         f = np.where(np.isnan(f), np.inf, f)
     return f
+
+
+#: a frame loop as a generator: yields positions ``(N, D)`` to evaluate, is sent their
+#: fitness ``(N,)`` (as ``checked`` gives it), returns the frame's ``StepResult``
+Steps = Generator[np.ndarray, np.ndarray, StepResult]
+
+
+def drive(steps: Steps, fitness: Fitness) -> StepResult:
+    """Run the frame loop ``steps`` against the batched ``fitness``; its ``StepResult``."""
+    try:
+        x = next(steps)
+        while True:
+            x = steps.send(evaluate(fitness, x))
+    except StopIteration as done:
+        return done.value
 
 
 class SwarmOptimiser:
@@ -138,15 +161,19 @@ class SwarmOptimiser:
     def step(self, fitness: Fitness, center: np.ndarray, sigma: np.ndarray, rng: np.random.Generator) -> StepResult:
         """Optimise one frame: re-diversify around ``center (D,)`` with std ``sigma (D,)``,
         then ``cfg.iterations_run`` iterations; ``cfg.evaluations`` evaluations in batches of N."""
+        return drive(self.steps(center, sigma, rng), fitness)
+
+    def steps(self, center: np.ndarray, sigma: np.ndarray, rng: np.random.Generator) -> Steps:
+        """``step``'s frame loop as a generator (see ``Steps``); yields the internal ``x``."""
         J = self.cfg.iterations_run
         history = np.empty(J + 1)
         x = self.begin(center, sigma, rng)
-        self.init(evaluate(fitness, x))
+        self.init((yield x))
         evaluations = self.n
         history[0] = self.y
         for k in range(1, J + 1):
             x = self.propose(k, rng)
-            self.update(k, evaluate(fitness, x))
+            self.update(k, (yield x))
             evaluations += self.n
             history[k] = self.y
         log.debug("%s frame: best %.6g after %d evaluations", self.name, self.y, evaluations)

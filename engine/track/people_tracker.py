@@ -6,10 +6,14 @@
     estimates = people.step(images)           # {person id: FrameEstimate}
 
 Each person has their own ``Tracker`` (swarm, body, fitness kernels, learned evidence from
-crops around their own pose, recovery). Per frame the people are optimised one after
-another, each against an observation made for them from the frame's foreground and the
-others' bodies, rasterised at their latest estimates (this frame's for those already
-done, the prediction for the others) in depth order per view:
+crops around their own pose, recovery). Per frame every person's swarm searches against an
+observation made for them from the frame's foreground and the others' bodies, rasterised
+(``swarmcap.track.occluders``) in depth order per view. With ``[people] together`` (the
+default) the swarms search in the same launches: iteration by iteration one launch of
+``JointFitness`` scores everyone's particles, each against their own observation, in which
+the others stand at their predictions. Otherwise the people are optimised one after
+another, and the others stand at their latest estimates (this frame's for those already
+done, the prediction for the others):
 
 - where someone **nearer the camera** covers a pixel, the pixel is hidden: it counts
   neither for nor against this person's model (``Observation.with_hidden``), so a person
@@ -19,7 +23,7 @@ done, the prediction for the others) in depth order per view:
 - the landmarks in the fitness are this person's own (from their crops).
 
 The others' bodies are fixed while one person's swarm searches, so they are rasterised
-once per person rather than once per particle: the same scores as drawing every body in
+once per body and frame rather than once per particle: the same scores as drawing every body in
 the kernels for every particle, at a fraction of the cost.
 """
 from __future__ import annotations
@@ -31,7 +35,9 @@ from typing import Sequence
 
 import numpy as np
 
+from ..fitness.joint import JointFitness
 from ..fitness.silhouettes import model_silhouettes
+from ..swarm.pso import StepResult, Steps, checked
 from ..world.body import Body
 from ..world.cameras import CameraGroup
 from .config import TrackerConfig
@@ -49,6 +55,27 @@ def body_masks(cameras: CameraGroup, pose: np.ndarray, body: Body) -> np.ndarray
 def view_depths(cameras: CameraGroup, pose: np.ndarray, body: Body) -> np.ndarray:
     """Distance ``(V,)`` mm of the body's pelvis from each camera along its axis."""
     return body_views(cameras, pose, body)[1]
+
+
+def run_together(steps: list[Steps], fitness: JointFitness, observations, bodies) -> list[StepResult]:
+    """Run G frame loops (``swarmcap.swarm.pso.Steps``) in lockstep: per iteration, every
+    loop's positions are scored in one ``fitness.evaluate_groups`` launch, loop g's against
+    ``observations[g]`` with ``bodies[g]``; each loop's ``StepResult`` in order (a loop that
+    ends early scores no poses in the launches after)."""
+    fitness.set_observations(observations, bodies)
+    xs: list = [next(s) for s in steps]
+    results: list = [None] * len(steps)
+    empty = np.zeros((0, xs[0].shape[1]))
+    while any(r is None for r in results):
+        scores = fitness.evaluate_groups([x if r is None else empty for x, r in zip(xs, results)])
+        for g, (s, x, f) in enumerate(zip(steps, xs, scores)):
+            if results[g] is not None:
+                continue
+            try:
+                xs[g] = s.send(checked(f, x))
+            except StopIteration as done:
+                results[g] = done.value
+    return results
 
 
 class PeopleTracker:
@@ -69,6 +96,7 @@ class PeopleTracker:
         self.trackers: dict[int, Tracker] = {}
         self.last: dict[int, FrameEstimate] = {}
         self.frame = 0
+        self._joint: JointFitness | None = None
 
     @property
     def ids(self) -> list[int]:
@@ -132,18 +160,51 @@ class PeopleTracker:
         if len(ids) > 1:              # alone, nobody hides anyone: nothing to draw
             for i in ids:
                 bodies.put(i, self.trackers[i].center(), self.trackers[i].body)
+        if len(ids) > 1 and self.config.people.together:
+            out = self._step_together(observed, bodies, obs_ms)
+        else:
+            out = self._step_in_turn(observed, bodies, obs_ms)
+        self.last.update(out)
+        self.frame += 1
+        return out
+
+    def _step_in_turn(self, observed, bodies: Occluders, obs_ms: float) -> dict[int, FrameEstimate]:
+        """One person after another, each against those before at this frame's estimates."""
         out: dict[int, FrameEstimate] = {}
+        ids = self.ids
         for n, i in enumerate(ids):
             t1 = time.perf_counter()
             obs = bodies.explain(observed[i], i)
             tr = self.trackers[i]
-            est = tr.step_observation(obs, observation_ms=obs_ms + (time.perf_counter() - t1) * 1e3)
+            out[i] = tr.step_observation(obs, observation_ms=obs_ms + (time.perf_counter() - t1) * 1e3)
             if n + 1 < len(ids):          # the people after this one see them where they are now
-                bodies.put(i, est.pose, tr.body)
-            out[i] = est
-            self.last[i] = est
-        self.frame += 1
+                bodies.put(i, out[i].pose, tr.body)
         return out
+
+    def _step_together(self, observed, bodies: Occluders, obs_ms: float) -> dict[int, FrameEstimate]:
+        """Everyone's swarms in the same launches (``JointFitness``), each against the others
+        at their predictions; then each tracker's checks (``Tracker.finish_step``). In turn
+        when a swarm has no generator form (sub-swarms)."""
+        ids = self.ids
+        t1 = time.perf_counter()
+        obs = {i: bodies.explain(observed[i], i) for i in ids}
+        explain_ms = (time.perf_counter() - t1) * 1e3 / len(ids)
+        t2 = time.perf_counter()
+        steps = {i: self.trackers[i].swarm_steps() for i in ids}
+        if any(s is None for s in steps.values()):
+            return self._step_in_turn(observed, bodies, obs_ms)
+        results = run_together([steps[i] for i in ids], self._joint_fitness(),
+                               [obs[i] for i in ids], [self.trackers[i].body for i in ids])
+        search_ms = (time.perf_counter() - t2) * 1e3 / len(ids)
+        return {i: self.trackers[i].finish_step(obs[i], r, observation_ms=obs_ms + explain_ms,
+                                                optimisation_ms=search_ms) for i, r in zip(ids, results)}
+
+    def _joint_fitness(self) -> JointFitness:
+        """The fitness that scores everyone's swarms in one launch (built on first use)."""
+        if self._joint is None:
+            first = self.trackers[self.ids[0]].fitness
+            self._joint = JointFitness(self.cameras, device=first.device, config=self.config.fitness)
+        return self._joint
 
     def close(self) -> None:
         for t in self.trackers.values():

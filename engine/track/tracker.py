@@ -29,8 +29,9 @@ from ..world.body import Body
 from ..world.cameras import CameraGroup
 from .config import TrackerConfig
 from ..world.kinematics import forward_kinematics
-from ..world.random_streams import stream
+from ..world.random_streams import frame_stream, stream
 from ..swarm.basins import MirroredSwarms
+from .subswarm_set import SetStep
 from ..world.pose import LAYOUT
 
 if TYPE_CHECKING:
@@ -442,6 +443,33 @@ class Tracker:
             raise RuntimeError("call start() before step()")
         t1 = time.perf_counter()
         out = self.swarms.step(self.frame, self.center(), observation=observation, images=images, masks=masks)
+        return self._conclude(out, observation, observation_ms, t1)
+
+    def swarm_steps(self):
+        """This frame's swarm search as a generator (``swarmcap.swarm.pso.Steps``: yields the
+        positions ``(N, D)`` to score against this frame's observation, is sent their fitness
+        ``(N,)``, returns the ``StepResult``), for a caller that scores several trackers' swarms
+        in one launch; ``finish_step`` then makes the frame's estimate. The same random streams
+        and results as ``step_observation``. None where the swarm has no generator form
+        (sub-swarms, workers)."""
+        if self._last is None:
+            raise RuntimeError("call start() before step()")
+        steps = getattr(self.optimiser, "steps", None)
+        if steps is None or hasattr(self.optimiser, "frame"):
+            return None
+        return steps(self.center(), self.sigma, frame_stream(self.config.seed, self.frame))
+
+    def finish_step(self, observation, result, observation_ms: float = 0.0,
+                    optimisation_ms: float = 0.0) -> FrameEstimate:
+        """The frame's estimate from ``result``, the ``StepResult`` of ``swarm_steps`` run on
+        ``observation`` (then the checks and the search after a degraded fit, as
+        ``step_observation``); ``optimisation_ms``: the search's share of wall time."""
+        out = SetStep(pose=np.asarray(result.best, dtype=np.float64), fitness=float(result.best_fitness),
+                      evaluations=int(result.evaluations))
+        return self._conclude(out, observation, observation_ms, time.perf_counter() - optimisation_ms / 1e3)
+
+    def _conclude(self, out, observation, observation_ms: float, t1: float) -> FrameEstimate:
+        """The estimate of a frame whose swarms gave ``out`` (``SetStep``), started at ``t1``."""
         best = np.asarray(out.pose, dtype=np.float64)
         if self.remote is not None:
             best = LAYOUT.clip(best)
