@@ -323,3 +323,39 @@ def test_mirrored_swarms_are_checked():
     with pytest.raises(ValueError, match="as many iterations"):
         MirroredSwarms(make_optimiser(SwarmConfig(particles=20, iterations=3), 6, *box(6, 1)),
                        [make_optimiser(SwarmConfig(particles=4, iterations=2), 6, *box(6, 1))], SWAP[None])
+
+
+def test_steps_is_step_as_a_generator():
+    """The frame loop driven by hand (yield positions, send fitness) gives step's result."""
+    from swarmcap.swarm import MirroredSwarms, SwarmConfig, make_optimiser
+    from swarmcap.swarm.pso import checked, drive
+
+    def sphere(x):
+        return np.sum((x - 0.3) ** 2, axis=1)
+
+    dim = 5
+    bounds = dict(dim=dim, lower=-np.ones(dim), upper=np.ones(dim))
+    for algo in ("pso", "rapso"):
+        cfg = SwarmConfig(algorithm=algo, particles=16, iterations=6)
+        perms = np.array([[1, 0, 2, 3, 4]])
+        makers = [lambda: make_optimiser(cfg, **bounds),
+                  lambda: MirroredSwarms(make_optimiser(cfg, **bounds), [make_optimiser(cfg.with_(particles=4), **bounds)],
+                                         perms)]
+        for make in makers:
+            want = make().step(sphere, np.zeros(dim), np.full(dim, 0.4), np.random.default_rng(3))
+            steps = make().steps(np.zeros(dim), np.full(dim, 0.4), np.random.default_rng(3))
+            x, calls = next(steps), 1
+            try:
+                while True:
+                    x = steps.send(checked(sphere(x), x))
+                    calls += 1
+            except StopIteration as done:
+                got = done.value
+            assert calls == cfg.iterations_run + 1
+            np.testing.assert_array_equal(got.best, want.best)
+            np.testing.assert_array_equal(got.history, want.history)
+            again = drive(make().steps(np.zeros(dim), np.full(dim, 0.4), np.random.default_rng(3)), sphere)
+            np.testing.assert_array_equal(again.best, want.best)
+    with pytest.raises(ValueError, match="shape"):
+        checked(np.zeros(3), np.zeros((4, dim)))
+    np.testing.assert_array_equal(checked([np.nan, 1.0], np.zeros((2, dim))), [np.inf, 1.0])

@@ -333,3 +333,57 @@ def test_an_interrupted_run_of_two_people_resumes_to_the_same_poses(pair_dir, tm
             np.testing.assert_allclose(z["joints"], raw, atol=1e-3)
     summary = json.loads((tmp_path / "smooth" / "summary.json").read_text())
     assert summary["smoothing"] == "butterworth:4" and summary["complete"]
+
+
+def test_people_swarms_run_together_as_each_alone(pair_dir):
+    """One launch per iteration for both people (JointFitness) gives each swarm the result it
+    gets scored alone on its own fitness against the same observation, draw for draw."""
+    from swarmcap.fitness.joint import JointFitness
+    from swarmcap.runs.people_take import people_inits
+    from swarmcap.swarm.pso import drive
+    from swarmcap.track.occluders import Occluders
+    from swarmcap.track.people_tracker import PeopleTracker, run_together
+    from swarmcap.world.body import fit_body
+    from swarmcap.world.ik import inverse_kinematics
+    from swarmcap.world.pose import JOINT_NAMES
+
+    take = load_take(pair_dir)
+    cfg = TrackerConfig().with_(scale=1.0, particles=40, iterations=3)
+    with PeopleTracker(take.cameras, cfg, backgrounds=take.backgrounds()) as people:
+        for pid, joints in enumerate(people_inits(take)):
+            body = fit_body({n: joints[i] for i, n in enumerate(JOINT_NAMES)}).rounded()
+            people.add(pid, body, inverse_kinematics(joints, body), frame=0)
+        observed = people._observations(take.images(0, scale=1.0), None)
+        cams = observed[0].cameras
+        bodies = Occluders(cams, 2)
+        for i in people.ids:
+            bodies.put(i, people.trackers[i].center(), people.trackers[i].body)
+        obs = [bodies.explain(observed[i], i) for i in people.ids]
+        assert all(o.care_bits is not None or (o.silhouette_area < observed[0].silhouette_area).any() for o in obs)
+        trackers = [people.trackers[i] for i in people.ids]
+        joint = JointFitness(take.cameras, config=people.config.fitness)
+        together = run_together([t.swarm_steps() for t in trackers], joint, obs, [t.body for t in trackers])
+        for t, o, got in zip(trackers, obs, together):
+            alone = drive(t.swarm_steps(), lambda P, t=t, o=o: t.fitness.evaluate(o, P))
+            np.testing.assert_array_equal(got.best, alone.best)
+            assert got.best_fitness == alone.best_fitness and got.evaluations == alone.evaluations
+            np.testing.assert_array_equal(got.history, alone.history)
+        assert not np.array_equal(together[0].best, together[1].best)
+
+
+def test_people_tracked_in_turn_or_together(pair_dir):
+    """[people] together = false optimises one person after another (the later ones see the
+    earlier ones at this frame's estimates): another run, as accurate and reproducible."""
+    take = load_take(pair_dir)
+    cfg = TrackerConfig().with_(scale=1.0, particles=120, iterations=8)
+    turn = cfg.with_(people=replace(cfg.people, together=False))
+    a = track_people(take, turn, frames=FRAMES)
+    b = track_people(take, cfg, frames=FRAMES)
+    for res in (a, b):
+        assert res.identity["swaps"] == 0
+        assert all(res.identity["per_person"][p]["mean_mm"] < 45 for p in ("0", "1"))
+    assert not np.array_equal(a.people[1].poses, b.people[1].poses)
+    again = track_people(take, turn, frames=FRAMES)
+    assert all(np.array_equal(x.poses, y.poses) for x, y in zip(a.people, again.people))
+    with pytest.raises(ValueError, match="together must be true or false"):
+        PeopleConfig(together="yes")
