@@ -372,13 +372,15 @@ def test_people_swarms_run_together_as_each_alone(pair_dir):
 
 
 def test_people_tracked_in_turn_or_together(pair_dir):
-    """[people] together = false optimises one person after another (the later ones see the
-    earlier ones at this frame's estimates): another run, as accurate and reproducible."""
+    """[people] together = true runs everyone's swarms in the same launches (each against the
+    others' predictions), false (the default) one person after another (the later ones see
+    the earlier ones at this frame's estimates): other runs, both accurate and reproducible."""
     take = load_take(pair_dir)
     cfg = TrackerConfig().with_(scale=1.0, particles=120, iterations=8)
-    turn = cfg.with_(people=replace(cfg.people, together=False))
+    assert cfg.people.together is False
+    turn = cfg
     a = track_people(take, turn, frames=FRAMES)
-    b = track_people(take, cfg, frames=FRAMES)
+    b = track_people(take, cfg.with_(people=replace(cfg.people, together=True)), frames=FRAMES)
     for res in (a, b):
         assert res.identity["swaps"] == 0
         assert all(res.identity["per_person"][p]["mean_mm"] < 45 for p in ("0", "1"))

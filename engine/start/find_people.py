@@ -53,8 +53,8 @@ class PeopleConfig:
     grow_px: the others' bodies are grown by this many pixels (of a 480-px-wide view) where
     they hide or claim pixels of a person's view. together: every person's swarm runs in the
     same launches, each against the others at their predictions (one launch per iteration
-    for everyone); false: one person after another, each against those before at this
-    frame's estimates. rescan: frames between looks for people who enter (0: never); leave: frames in a row
+    for everyone); false (default): one person after another, each against those before at
+    this frame's estimates. rescan: frames between looks for people who enter (0: never); leave: frames in a row
     without a hull blob under a person before their track ends. min_area: share of a view
     that unexplained foreground must cover to be reported.
     """
@@ -69,7 +69,7 @@ class PeopleConfig:
     trunk_gap: float = 420.0
     join_gap: float = 500.0
     grow_px: float = 4.0
-    together: bool = True
+    together: bool = False
     rescan: int = 10
     leave: int = 5
     min_area: float = 0.01

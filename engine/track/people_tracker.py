@@ -8,11 +8,11 @@
 Each person has their own ``Tracker`` (swarm, body, fitness kernels, learned evidence from
 crops around their own pose, recovery). Per frame every person's swarm searches against an
 observation made for them from the frame's foreground and the others' bodies, rasterised
-(``swarmcap.track.occluders``) in depth order per view. With ``[people] together`` (the
-default) the swarms search in the same launches: iteration by iteration one launch of
+(``swarmcap.track.occluders``) in depth order per view. With ``[people] together`` the
+swarms search in the same launches: iteration by iteration one launch of
 ``JointFitness`` scores everyone's particles, each against their own observation, in which
-the others stand at their predictions. Otherwise the people are optimised one after
-another, and the others stand at their latest estimates (this frame's for those already
+the others stand at their predictions. Otherwise (the default) the people are optimised
+one after another, and the others stand at their latest estimates (this frame's for those already
 done, the prediction for the others):
 
 - where someone **nearer the camera** covers a pixel, the pixel is hidden: it counts
