@@ -6,10 +6,14 @@
     estimates = people.step(images)           # {person id: FrameEstimate}
 
 Each person has their own ``Tracker`` (swarm, body, fitness kernels, learned evidence from
-crops around their own pose, recovery). Per frame the people are optimised one after
-another, each against an observation made for them from the frame's foreground and the
-others' bodies, rasterised at their latest estimates (this frame's for those already
-done, the prediction for the others) in depth order per view:
+crops around their own pose, recovery). Per frame every person's swarm searches against an
+observation made for them from the frame's foreground and the others' bodies, rasterised
+(``swarmcap.track.occluders``) in depth order per view. With ``[people] together`` the
+swarms search in the same launches: iteration by iteration one launch of
+``JointFitness`` scores everyone's particles, each against their own observation, in which
+the others stand at their predictions. Otherwise (the default) the people are optimised
+one after another, and the others stand at their latest estimates (this frame's for those already
+done, the prediction for the others):
 
 - where someone **nearer the camera** covers a pixel, the pixel is hidden: it counts
   neither for nor against this person's model (``Observation.with_hidden``), so a person
@@ -19,7 +23,7 @@ done, the prediction for the others) in depth order per view:
 - the landmarks in the fitness are this person's own (from their crops).
 
 The others' bodies are fixed while one person's swarm searches, so they are rasterised
-once per person rather than once per particle: the same scores as drawing every body in
+once per body and frame rather than once per particle: the same scores as drawing every body in
 the kernels for every particle, at a fraction of the cost.
 """
 from __future__ import annotations
@@ -29,16 +33,15 @@ import time
 from dataclasses import replace
 from typing import Sequence
 
-import cv2
 import numpy as np
 
+from ..fitness.joint import JointFitness
 from ..fitness.silhouettes import model_silhouettes
-from ..vision.observation import Observation
+from ..swarm.pso import StepResult, Steps, checked
 from ..world.body import Body
 from ..world.cameras import CameraGroup
-from ..world.kinematics import forward_kinematics
-from ..world.pose import JOINT_INDEX
 from .config import TrackerConfig
+from .occluders import Occluders, body_views, explain  # noqa: F401  (explain: this module's API too)
 from .tracker import FrameEstimate, Tracker
 
 log = logging.getLogger(__name__)
@@ -51,34 +54,28 @@ def body_masks(cameras: CameraGroup, pose: np.ndarray, body: Body) -> np.ndarray
 
 def view_depths(cameras: CameraGroup, pose: np.ndarray, body: Body) -> np.ndarray:
     """Distance ``(V,)`` mm of the body's pelvis from each camera along its axis."""
-    pelvis = forward_kinematics(pose, body).joints[0, JOINT_INDEX["pelvis"]]
-    return np.array([float(c.to_camera(pelvis[None])[0, 2]) for c in cameras])
+    return body_views(cameras, pose, body)[1]
 
 
-def explain(observation, person: int, masks: dict[int, np.ndarray], depths: dict[int, np.ndarray],
-            grow_px: int = 2):
-    """``observation`` for ``person`` with the others' bodies ``masks`` (id -> ``(V, H, W)``
-    bool, the person's own prediction among them) in the depth order ``depths`` (id -> ``(V,)``
-    mm): pixels of nearer people hidden, pixels of farther people (outside this person's
-    grown prediction) taken out of the silhouette. The observation itself when alone."""
-    others = [j for j in masks if j != person]
-    if not others:
-        return observation
-    V, H, W = observation.silhouette.shape
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow_px + 1, 2 * grow_px + 1))
-    own = np.stack([cv2.dilate(m.astype(np.uint8), kernel) > 0 for m in masks[person]])
-    hidden = np.zeros((V, H, W), bool)
-    claimed = np.zeros((V, H, W), bool)
-    for j in others:
-        for v in range(V):
-            if depths[j][v] < depths[person][v]:
-                hidden[v] |= cv2.dilate(masks[j][v].astype(np.uint8), kernel) > 0
-            else:
-                claimed[v] |= masks[j][v] & ~own[v]
-    sil = observation.silhouette.astype(bool) & ~claimed
-    out = Observation.from_arrays(sil, observation.edge_distance, observation.cameras, observation.scale,
-                                  observation.keypoints, observation.keypoint_weight)
-    return out.with_hidden(hidden)
+def run_together(steps: list[Steps], fitness: JointFitness, observations, bodies) -> list[StepResult]:
+    """Run G frame loops (``swarmcap.swarm.pso.Steps``) in lockstep: per iteration, every
+    loop's positions are scored in one ``fitness.evaluate_groups`` launch, loop g's against
+    ``observations[g]`` with ``bodies[g]``; each loop's ``StepResult`` in order (a loop that
+    ends early scores no poses in the launches after)."""
+    fitness.set_observations(observations, bodies)
+    xs: list = [next(s) for s in steps]
+    results: list = [None] * len(steps)
+    empty = np.zeros((0, xs[0].shape[1]))
+    while any(r is None for r in results):
+        scores = fitness.evaluate_groups([x if r is None else empty for x, r in zip(xs, results)])
+        for g, (s, x, f) in enumerate(zip(steps, xs, scores)):
+            if results[g] is not None:
+                continue
+            try:
+                xs[g] = s.send(checked(f, x))
+            except StopIteration as done:
+                results[g] = done.value
+    return results
 
 
 class PeopleTracker:
@@ -99,6 +96,7 @@ class PeopleTracker:
         self.trackers: dict[int, Tracker] = {}
         self.last: dict[int, FrameEstimate] = {}
         self.frame = 0
+        self._joint: JointFitness | None = None
 
     @property
     def ids(self) -> list[int]:
@@ -155,25 +153,58 @@ class PeopleTracker:
         observed = self._observations(images, masks)
         obs_ms = (time.perf_counter() - t0) * 1e3 / len(observed)
         cams = next(iter(observed.values())).cameras
-        poses = {i: self.trackers[i].center() for i in self.ids}
-        drawn = {i: body_masks(cams, poses[i], self.trackers[i].body) for i in self.ids}
-        depths = {i: view_depths(cams, poses[i], self.trackers[i].body) for i in self.ids}
-        out: dict[int, FrameEstimate] = {}
+        ids = self.ids
         # the others' bodies are models: grown a little, they hide what the real people cover
         grow = max(1, int(round(self.config.people.grow_px * cams[0].size[0] / 480.0)))
+        bodies = Occluders(cams, grow)
+        if len(ids) > 1:              # alone, nobody hides anyone: nothing to draw
+            for i in ids:
+                bodies.put(i, self.trackers[i].center(), self.trackers[i].body)
+        if len(ids) > 1 and self.config.people.together:
+            out = self._step_together(observed, bodies, obs_ms)
+        else:
+            out = self._step_in_turn(observed, bodies, obs_ms)
+        self.last.update(out)
+        self.frame += 1
+        return out
+
+    def _step_in_turn(self, observed, bodies: Occluders, obs_ms: float) -> dict[int, FrameEstimate]:
+        """One person after another, each against those before at this frame's estimates."""
+        out: dict[int, FrameEstimate] = {}
         ids = self.ids
         for n, i in enumerate(ids):
             t1 = time.perf_counter()
-            obs = explain(observed[i], i, drawn, depths, grow_px=grow)
+            obs = bodies.explain(observed[i], i)
             tr = self.trackers[i]
-            est = tr.step_observation(obs, observation_ms=obs_ms + (time.perf_counter() - t1) * 1e3)
+            out[i] = tr.step_observation(obs, observation_ms=obs_ms + (time.perf_counter() - t1) * 1e3)
             if n + 1 < len(ids):          # the people after this one see them where they are now
-                drawn[i] = body_masks(cams, est.pose, tr.body)
-                depths[i] = view_depths(cams, est.pose, tr.body)
-            out[i] = est
-            self.last[i] = est
-        self.frame += 1
+                bodies.put(i, out[i].pose, tr.body)
         return out
+
+    def _step_together(self, observed, bodies: Occluders, obs_ms: float) -> dict[int, FrameEstimate]:
+        """Everyone's swarms in the same launches (``JointFitness``), each against the others
+        at their predictions; then each tracker's checks (``Tracker.finish_step``). In turn
+        when a swarm has no generator form (sub-swarms)."""
+        ids = self.ids
+        t1 = time.perf_counter()
+        obs = {i: bodies.explain(observed[i], i) for i in ids}
+        explain_ms = (time.perf_counter() - t1) * 1e3 / len(ids)
+        t2 = time.perf_counter()
+        steps = {i: self.trackers[i].swarm_steps() for i in ids}
+        if any(s is None for s in steps.values()):
+            return self._step_in_turn(observed, bodies, obs_ms)
+        results = run_together([steps[i] for i in ids], self._joint_fitness(),
+                               [obs[i] for i in ids], [self.trackers[i].body for i in ids])
+        search_ms = (time.perf_counter() - t2) * 1e3 / len(ids)
+        return {i: self.trackers[i].finish_step(obs[i], r, observation_ms=obs_ms + explain_ms,
+                                                optimisation_ms=search_ms) for i, r in zip(ids, results)}
+
+    def _joint_fitness(self) -> JointFitness:
+        """The fitness that scores everyone's swarms in one launch (built on first use)."""
+        if self._joint is None:
+            first = self.trackers[self.ids[0]].fitness
+            self._joint = JointFitness(self.cameras, device=first.device, config=self.config.fitness)
+        return self._joint
 
     def close(self) -> None:
         for t in self.trackers.values():
