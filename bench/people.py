@@ -65,11 +65,18 @@ def render(name: str, cache: Path, alone: int | None = None) -> Path:
     return out
 
 
+#: ``[people] together`` for the runs (``--together``: everyone's swarms in the same launches)
+TOGETHER = {"on": None}
+
+
 def _config(seed: int, count: int = 0):
     from swarmcap.track.config import TrackerConfig
 
     cfg = TrackerConfig().with_(scale=1.0, seed=seed)
-    return cfg.with_(people=replace(cfg.people, count=count, max=max(cfg.people.max, count)))
+    people = replace(cfg.people, count=count, max=max(cfg.people.max, count))
+    if TOGETHER["on"] is not None:
+        people = replace(people, together=TOGETHER["on"])
+    return cfg.with_(people=people)
 
 
 def together(name: str, cache: Path, seed: int, count: int = 0) -> dict:
@@ -109,8 +116,10 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", default="runs/people_takes")
     ap.add_argument("--no-cost", action="store_true", help="skip the 1/2/3-people cost runs")
     ap.add_argument("--only-cost", action="store_true", help="only the 1/2/3-people cost runs")
+    ap.add_argument("--together", choices=("on", "off"), help="[people] together for every run (default: the settings')")
     ap.add_argument("--json")
     args = ap.parse_args(argv)
+    TOGETHER["on"] = None if args.together is None else args.together == "on"
     cache = Path(args.cache)
     names = [n.strip() for n in args.takes.split(",") if n.strip()]
     rows = []
@@ -141,7 +150,7 @@ def main(argv=None) -> int:
                       ("mean_mm", "together mm", ".1f"), ("alone_mean_mm", "alone mm", ".1f"),
                       ("gap_mm", "gap", "+.1f"), ("max_mm", "worst", ".1f"), ("swaps", "swaps", "d")])
     if args.json:
-        meta = {**metadata(), "seeds": args.seeds, "settings": "RAPSO 300x20 (defaults), 480x270 takes at full size",
+        meta = {**metadata(), "seeds": args.seeds, "together": args.together or "settings", "settings": "RAPSO 300x20 (defaults), 480x270 takes at full size",
                 "takes": {n: {"people": PEOPLE_TAKES[n].people, "path": PEOPLE_TAKES[n].path,
                               "seed": PEOPLE_TAKES[n].seed, "frames": PEOPLE_TAKES[n].frames,
                               "chosen": list(PEOPLE_TAKES[n].chosen)} for n in names}}

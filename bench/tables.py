@@ -556,6 +556,7 @@ def _live_headline(r: Results, prefix: str) -> list:
     rtsp = next(x for x in r("live_rtsp.json")["rows"] if x["mode"] == "live")
     real = next(x for x in r("live_real.json")["rows"] if x["mode"] == "live")
     real_every = next(x for x in r("live_real.json")["rows"] if x.get("every"))
+    hd = next(x for x in r("live_1080p_defaults.json")["rows"] if x["mode"] == "live")
 
     def span(evidence: str, key: str, fmt: str) -> str:
         v = sorted(run[evidence][key] for run in loaded if evidence in run)
@@ -568,11 +569,14 @@ def _live_headline(r: Results, prefix: str) -> list:
             f"RTSP (H.264) streams {rtsp['fps_held']:.1f} fps, {rtsp['dropped_pct']:.1f} % dropped; "
             f"learned evidence {span('all', 'fps_held', '.1f')} fps, the person lost; on the real trial (60 fps in) "
             f"{real['fps_held']:.1f} fps, {real['error_mm_mean']:.0f} mm (from files at that rate "
-            f"{real_every['error_mm_mean']:.0f} mm)")
+            f"{real_every['error_mm_mean']:.0f} mm); four 1080p MJPEG streams with `swarmcap live`'s defaults "
+            f"{hd['fps_held']:.1f} fps, {hd['dropped_pct']:.1f} % dropped, {hd['latency_ms_median']:.0f} / "
+            f"{hd['latency_ms_p95']:.0f} ms ({short(r('live_1080p_defaults.json')['metadata']['commit'])})")
     return ["`swarmcap live`, four MJPEG streams of a 480x270 lab take at 25 fps, RAPSO "
             f"{quiet['particles']}x{quiet['iterations']}", text,
             f"[live_quiet.json]({prefix}bench/results/live_quiet.json), [live_rtsp.json]({prefix}bench/results/live_rtsp.json), "
             f"[live.json]({prefix}bench/results/live.json), [live_real.json]({prefix}bench/results/live_real.json), "
+            f"[live_1080p_defaults.json]({prefix}bench/results/live_1080p_defaults.json), "
             f"[Live]({prefix}docs/live.md#figures)",
             short(r("live_quiet.json")["metadata"]["commit"])]
 
@@ -684,9 +688,10 @@ def t_headline(r: Results, prefix: str) -> str:
         _against_headline(r, prefix, "frame_against_0d63b43_final.json",
                           "silhouette path, `swarmcap track` on a four-camera mp4 walk at 1/4, RAPSO 300x20, against "
                           "the code before the limb-swap check moved into the swarm"),
-        _against_headline(r, prefix, "frame_against_0d63b43_real.json",
-                          "the real trial with the default learned evidence (LiteRT), `swarmcap track` at 1/4 from "
-                          "nothing, 100 frames less 1 over 99, against the code before (OpenCV DNN)"),
+        _against_headline(r, prefix, "frame_against_1e1df16_real.json",
+                          "the real trial with the default learned evidence, `swarmcap track` at 1/4 from nothing, "
+                          "100 frames less 1 over 99, against the code whose start tracked the whole take once more "
+                          "to mask the person out of the plates"),
         _angles_headline(r, prefix),
         _calibration_headline(r, prefix),
     ]
@@ -737,8 +742,6 @@ def t_people(r: Results, prefix: str) -> str:
     """Several people in the lab: each person tracked together against alone, identity, cost."""
     data = r("people.json")
     s = people_summary(data)
-    cost_data = r("people_cost.json")
-    s["cost"] = people_summary(cost_data)["cost"]
     rows = []
     for (take, person), v in sorted(s["accuracy"].items()):
         rows.append([take, person, "held out" if v["held_out"] else "chosen on it: " + ", ".join(v["chosen"]),
@@ -746,18 +749,25 @@ def t_people(r: Results, prefix: str) -> str:
                      v["swaps"]])
     acc = table(["take", "person", "chosen", "together, mm", "alone, mm", "gap", "worst frame, mm",
                  "identity swaps"], rows)
-    cost = s["cost"]
-    one = cost[1]["ms_per_frame"] if 1 in cost else None
-    crow = [[n, f"{c['ms_per_frame']:.0f}", f"{c['ms_per_person']:.0f}",
-             "-" if one is None else f"{c['ms_per_frame'] / one:.2f}"] for n, c in sorted(cost.items())]
+    cost = r("people_cost_against_1e1df16.json")
+    crow = []
+    # the base commit first, then the working tree's settings
+    for side, v in sorted(cost["metadata"]["summary"].items(), key=lambda kv: (not kv[0][0].isdigit(), kv[0])):
+        ms = v["ms_per_frame"]
+        crow.append([side, *(f"{ms[n]:.0f}" for n in ("1", "2", "3")), f"{v['two_over_one']:.2f}",
+                     f"{v['three_over_one']:.2f}"])
     seeds = data["metadata"].get("seeds")
     return (acc + f"\n\nMeans over {seeds} seeds of the mean joint error (15 joints) of each person; \"alone\" is the "
             "same scene rendered with that person only, tracked by the one-person tracker with the same seed.\n\n"
-            + table(["people tracked (trio_straight, seed 0)", "wall ms/frame", "per person", "against one"], crow)
-            + "\n\n" + source(r, prefix, "people.json", command="python -m swarmcap.bench.people --seeds 3 --no-cost "
-                              "--json bench/results/people.json")
-            + "\n" + source(r, prefix, "people_cost.json", command="python -m swarmcap.bench.people --only-cost "
-                             "--json bench/results/people_cost.json"))
+            + table(["code (trio_straight, seed 0)", "1 person, ms/frame", "2 people", "3 people", "2 against 1",
+                     "3 against 1"], crow)
+            + "\n\nThe cost: " + cost["metadata"]["take"] + "; two rounds, the three sides in turns, "
+            + cost["metadata"]["load"] + ".\n\n"
+            + source(r, prefix, "people.json", command="python -m swarmcap.bench.people --seeds 3 --no-cost "
+                     "--json bench/results/people.json")
+            + "\n" + source(r, prefix, "people_cost_against_1e1df16.json",
+                             command="python -m swarmcap.bench.people --only-cost --seeds 1 [--together on|off], "
+                                     "alternated with 1e1df16's checkout"))
 
 
 #: The angles of the angle tables: three-point knee and elbow flexion, hip flexion (swarmcap.bench.angles).
