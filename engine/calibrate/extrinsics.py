@@ -403,16 +403,8 @@ def _planarity(points: np.ndarray) -> float:
     return float(sv[2] / sv[0])
 
 
-def calibrate_extrinsics(track: PersonTrack, cameras: CameraGroup, config: ExtrinsicsConfig = ExtrinsicsConfig(),
-                         start: CameraGroup | None = None) -> ExtrinsicsResult:
-    """The cameras' poses from the person's landmarks.
-
-    track: landmarks of the V views (``PersonTrack``); cameras: V cameras in the track's
-    order whose intrinsics (K, distortion, size) are used and whose poses are ignored;
-    start: an existing calibration to correct (``--refine``) instead of placing the cameras
-    from scratch: its poses start the bundle adjustment and its world frame is kept.
-    """
-    cfg = config
+def _check_track(track: PersonTrack, cameras: CameraGroup, cfg: ExtrinsicsConfig) -> None:
+    """An ``ExtrinsicsError`` when the cameras do not match the views or there are too few views or frames."""
     names = list(track.names)
     if [c.name for c in cameras] != names:
         raise ExtrinsicsError(f"cameras {', '.join(c.name for c in cameras)} do not match the landmarks' views "
@@ -422,96 +414,93 @@ def calibrate_extrinsics(track: PersonTrack, cameras: CameraGroup, config: Extri
         raise ExtrinsicsError(f"{V} camera: extrinsics need at least two")
     if F < cfg.min_frames:
         raise ExtrinsicsError(f"{F} frames: too few to place cameras on the person (at least {cfg.min_frames})")
-    warnings: list[str] = []
-    notes: list[str] = []
-    focal = np.array([np.sqrt(c.matrix[0, 0] * c.matrix[1, 1]) for c in cameras])
-    xy, w, xy_m, w_m = _observations(track, cameras, cfg.min_visibility, cfg.landmarks)
-    seen = (w > 0).reshape(V, F, N_LANDMARKS).any(axis=2)
-    frames_seen = (seen.sum(axis=0) >= 2)
-    if frames_seen.sum() < cfg.min_frames:
-        raise ExtrinsicsError(f"the person is seen by two cameras together in {int(frames_seen.sum())} of {F} "
-                              f"frames: too few (at least {cfg.min_frames})")
-    hyps = _pair_hypotheses(xy, w, focal, cfg)
-    pair_report = {f"{names[a]}-{names[b]}": {"shared": n, "pose_hypotheses": len(poses),
-                                              "inliers": max((q[2] for q in poses), default=0)}
-                   for (a, b), (n, poses) in hyps.items()}
+
+
+class _Bundle:
+    """The bundle adjustment of one rig over the landmarks: intrinsics ``K``, ``dist`` of
+    the V cameras, normalised observations ``xy`` ``(V, F * N, 2)``, their pixels and the
+    settings; ``run`` triangulates, then adjusts cameras and points."""
+
+    def __init__(self, cameras: CameraGroup, xy: np.ndarray, focal: np.ndarray, frames: int, cfg: ExtrinsicsConfig):
+        self.K = np.stack([c.matrix for c in cameras])
+        self.dist = np.stack([c.dist for c in cameras])
+        self.xy, self.focal, self.F, self.cfg = xy, focal, frames, cfg
+
+    def run(self, R, t, ref, w, px, frame_sel, max_nfev, refine: bool):
+        """``(BundleResult, cam_idx, pt_idx, used points)`` or None when under 20 points triangulate."""
+        cfg = self.cfg
+        X, w = _triangulate_checked(R, t, self.xy, w, self.focal, cfg)
+        known = np.isfinite(X).all(axis=1) & np.repeat(frame_sel, N_LANDMARKS)
+        cam_idx, pt_idx = np.nonzero((w > 0) & known[None])
+        if len(np.unique(pt_idx)) < 20:
+            return None
+        used = np.unique(pt_idx)
+        remap = -np.ones(self.F * N_LANDMARKS, np.int64)
+        remap[used] = np.arange(len(used))
+        ba = adjust(cv2_rvecs(R), t, self.K, self.dist, X[used], cam_idx, remap[pt_idx], px[cam_idx, pt_idx],
+                    w[cam_idx, pt_idx], loss_px=cfg.loss_px, refine_focal=refine and cfg.refine_focal,
+                    refine_distortion=refine and cfg.refine_distortion, fixed_camera=ref, max_nfev=max_nfev)
+        return ba, cam_idx, pt_idx, used
+
+
+def _best_rig(bundle: _Bundle, hyps: dict, xy, w, lm_px, names, notes: list[str]):
+    """``(R, t, reference camera)`` of the rig placed from every pair's every pose
+    hypothesis, each judged by a short bundle adjustment on a subsample of the frames
+    (median reprojection error)."""
+    cfg, F = bundle.cfg, bundle.F
+    step = max(1, F // 30)
+    sel = np.zeros(F, bool)
+    sel[::step] = True
+    best, tried, reasons = None, 0, []
+    for (a, b), (n, poses) in hyps.items():
+        for Rab, tab, _ in poses:
+            try:
+                R0, t0 = _place_cameras(xy, w, a, b, Rab, tab, bundle.focal, cfg, names)
+            except ExtrinsicsError as exc:
+                reasons.append(str(exc))
+                continue
+            out = bundle.run(R0, t0, a, w, lm_px, sel, 25, False)
+            tried += 1
+            if out is None:
+                continue
+            # dropped observations count at the cap: a wrong rig cannot win by dropping views
+            cap = 3 * cfg.ransac_px
+            total = int(((w > 0) & np.repeat(sel, N_LANDMARKS)[None]).sum())
+            e = np.minimum(np.linalg.norm(out[0].residuals, axis=1), cap)
+            score = float((e.sum() + cap * (total - len(e))) / max(total, 1))
+            if best is None or score < best[0]:
+                best = (score, a, out[0])
+    if best is None:
+        detail = ", ".join(f"{names[a]}-{names[b]}: {n} shared" for (a, b), (n, _) in hyps.items())
+        raise ExtrinsicsError("no two cameras see the person together well enough to be placed "
+                              f"(fewest {cfg.min_pair_points} landmarks shared; {detail})"
+                              + (f"; {reasons[0]}" if reasons else ""))
+    _, ref, ba0 = best
+    notes.append(f"rig started from the best of {tried} pair-pose hypotheses (mean reprojection "
+                 f"{best[0]:.1f} px, capped at {3 * cfg.ransac_px:g}, on every {step}th frame)")
+    return rodrigues(ba0.rvecs), ba0.tvecs, ref
+
+
+def _pair_report(hyps: dict, names, cfg: ExtrinsicsConfig, warnings: list[str]) -> dict:
+    """Per camera pair: landmarks shared, pose hypotheses, their best inliers; pairs that
+    share too few are warned about."""
     for (a, b), (n, _) in hyps.items():
         if n < cfg.min_pair_points:
             warnings.append(f"{names[a]} and {names[b]} see the person together at {n} landmarks only: their "
                             "relative pose comes through the other cameras")
-    K = np.stack([c.matrix for c in cameras])
-    dist = np.stack([c.dist for c in cameras])
-    lm_px = np.stack([track.landmarks[v].reshape(-1, 2) for v in range(V)])       # (V, P, 2)
-    lm_px_m = np.stack([track.landmarks[v][:, MIRROR_INDEX].reshape(-1, 2) for v in range(V)])
+    return {f"{names[a]}-{names[b]}": {"shared": n, "pose_hypotheses": len(poses),
+                                       "inliers": max((q[2] for q in poses), default=0)}
+            for (a, b), (n, poses) in hyps.items()}
 
-    def bundle(R, t, ref, w_, px, frame_sel, max_nfev, refine: bool):
-        X, w_ = _triangulate_checked(R, t, xy_now, w_, focal, cfg)
-        known = np.isfinite(X).all(axis=1) & np.repeat(frame_sel, N_LANDMARKS)
-        cam_idx, pt_idx = np.nonzero((w_ > 0) & known[None])
-        if len(np.unique(pt_idx)) < 20:
-            return None
-        used = np.unique(pt_idx)
-        remap = -np.ones(F * N_LANDMARKS, np.int64)
-        remap[used] = np.arange(len(used))
-        ba = adjust(cv2_rvecs(R), t, K, dist, X[used], cam_idx, remap[pt_idx], px[cam_idx, pt_idx],
-                    w_[cam_idx, pt_idx], loss_px=cfg.loss_px, refine_focal=refine and cfg.refine_focal,
-                    refine_distortion=refine and cfg.refine_distortion, fixed_camera=ref, max_nfev=max_nfev)
-        return ba, cam_idx, pt_idx, used
 
-    xy_now = xy
-    if start is not None:
-        R = np.stack([c.rotation for c in start])
-        t = np.stack([c.tvec for c in start]).astype(float)
-        ref = 0
-    else:
-        # every pair's every pose hypothesis places the rig; a short bundle adjustment on a
-        # subsample of the frames judges them (median reprojection error)
-        step = max(1, F // 30)
-        sel = np.zeros(F, bool)
-        sel[::step] = True
-        best, tried, reasons = None, 0, []
-        for (a, b), (n, poses) in hyps.items():
-            for Rab, tab, _ in poses:
-                try:
-                    R0, t0 = _place_cameras(xy, w, a, b, Rab, tab, focal, cfg, names)
-                except ExtrinsicsError as exc:
-                    reasons.append(str(exc))
-                    continue
-                out = bundle(R0, t0, a, w, lm_px, sel, 25, False)
-                tried += 1
-                if out is None:
-                    continue
-                # dropped observations count at the cap: a wrong rig cannot win by dropping views
-                cap = 3 * cfg.ransac_px
-                total = int(((w > 0) & np.repeat(sel, N_LANDMARKS)[None]).sum())
-                e = np.minimum(np.linalg.norm(out[0].residuals, axis=1), cap)
-                score = float((e.sum() + cap * (total - len(e))) / max(total, 1))
-                if best is None or score < best[0]:
-                    best = (score, a, out[0])
-        if best is None:
-            detail = ", ".join(f"{names[a]}-{names[b]}: {n} shared" for (a, b), (n, _) in hyps.items())
-            raise ExtrinsicsError("no two cameras see the person together well enough to be placed "
-                                  f"(fewest {cfg.min_pair_points} landmarks shared; {detail})"
-                                  + (f"; {reasons[0]}" if reasons else ""))
-        _, ref, ba0 = best
-        R, t = rodrigues(ba0.rvecs), ba0.tvecs
-        notes.append(f"rig started from the best of {tried} pair-pose hypotheses (mean reprojection "
-                     f"{best[0]:.1f} px, capped at {3 * cfg.ransac_px:g}, on every {step}th frame)")
-    swapped = _unswap(R, t, xy, w, xy_m, w_m, F, focal, cfg)
-    notes.append(f"{int(swapped.sum())} view-frames of {V * F} had left and right swapped by BlazePose: swapped back")
-    use_m = np.repeat(swapped, N_LANDMARKS, axis=1)
-    px = np.where(use_m[..., None], lm_px_m, lm_px)
-    out = bundle(R, t, ref, w, px, np.ones(F, bool), 200, True)
-    if out is None:
-        raise ExtrinsicsError("too few landmarks triangulated to adjust the cameras")
-    ba, cam_idx, pt_idx, points_used = out
-    Xall = np.full((F * N_LANDMARKS, 3), np.nan)
-    Xall[points_used] = ba.points
-    points = Xall.reshape(F, N_LANDMARKS, 3)
+def _in_world(ba, points: np.ndarray, cameras: CameraGroup, start: CameraGroup | None, cfg: ExtrinsicsConfig,
+              warnings: list[str], notes: list[str]):
+    """The adjusted rig and points ``(F, N, 3)`` in the world frame: the start's (the
+    similarity that maps the adjusted centres onto its own) or one set on the person
+    (``_world_frame``). Returns (cameras, world points, how the scale was set, origin frame)."""
     Rb = rodrigues(ba.rvecs)
     if start is not None:
-        # keep the existing world: the similarity that best maps the adjusted centres onto the start's
-        centres = np.stack([-Rb[c].T @ ba.tvecs[c] for c in range(V)])
+        centres = np.stack([-Rb[c].T @ ba.tvecs[c] for c in range(len(cameras))])
         s, Rs, ts = similarity(centres, start.centers())
         Rw, tw = Rs, ts / s
         scale_note = "kept from the calibration refined (similarity onto its camera centres)"
@@ -524,20 +513,30 @@ def calibrate_extrinsics(track: PersonTrack, cameras: CameraGroup, config: Extri
         Rc = Rb[c] @ Rw.T
         tc = s * (ba.tvecs[c] - Rc @ tw)
         cams.append(Camera(cam.name, cam.size, ba.K[c], ba.dist[c], Rc, tc))
-    group = CameraGroup(cams, notes=(f"extrinsics from the person's landmarks, {F} frames",))
-    world_points = s * (points @ Rw.T + tw)
-    err = np.linalg.norm(ba.residuals, axis=1)
+    group = CameraGroup(cams, notes=(f"extrinsics from the person's landmarks, {len(points)} frames",))
+    return group, s * (points @ Rw.T + tw), scale_note, f0
+
+
+def _reprojection_report(err: np.ndarray, cam_idx: np.ndarray, pt_idx: np.ndarray, names,
+                         warnings: list[str]) -> tuple[dict, dict]:
+    """Per camera (rms, median px, observations) and per landmark (median px) of the final
+    bundle's reprojection errors ``err``; a camera with none is warned about."""
     per_camera = {}
-    for c in range(V):
+    for c, name in enumerate(names):
         e = err[cam_idx == c]
-        per_camera[names[c]] = {"rms": round(float(np.sqrt(np.mean(e ** 2))), 3) if len(e) else float("nan"),
-                                "median": round(float(np.median(e)), 3) if len(e) else float("nan"),
-                                "observations": int(len(e))}
+        per_camera[name] = {"rms": round(float(np.sqrt(np.mean(e ** 2))), 3) if len(e) else float("nan"),
+                            "median": round(float(np.median(e)), 3) if len(e) else float("nan"),
+                            "observations": int(len(e))}
         if len(e) == 0:
-            warnings.append(f"camera {names[c]!r}: no landmark of it in the bundle adjustment")
+            warnings.append(f"camera {name!r}: no landmark of it in the bundle adjustment")
     lm_of = pt_idx % N_LANDMARKS
     per_landmark = {LANDMARK_NAMES[j]: round(float(np.median(err[lm_of == j])), 3)
                     for j in range(N_LANDMARKS) if (lm_of == j).any()}
+    return per_camera, per_landmark
+
+
+def _geometry_warnings(world_points: np.ndarray, warnings: list[str], notes: list[str]) -> None:
+    """What the person's path says about how well it pins the cameras (a plane, a small volume)."""
     flat = _planarity(world_points)
     hip_path = np.nanmean(world_points[:, _HIPS], axis=1)
     spread = np.nanmax(hip_path, axis=0) - np.nanmin(hip_path, axis=0)
@@ -548,14 +547,64 @@ def calibrate_extrinsics(track: PersonTrack, cameras: CameraGroup, config: Extri
     if max(spread[:2]) < 500:
         warnings.append(f"the person stays within {max(spread[:2]):.0f} mm on the floor: the cameras are placed "
                         "on one small volume; poses far from it extrapolate")
+
+
+def calibrate_extrinsics(track: PersonTrack, cameras: CameraGroup, config: ExtrinsicsConfig = ExtrinsicsConfig(),
+                         start: CameraGroup | None = None) -> ExtrinsicsResult:
+    """The cameras' poses from the person's landmarks.
+
+    track: landmarks of the V views (``PersonTrack``); cameras: V cameras in the track's
+    order whose intrinsics (K, distortion, size) are used and whose poses are ignored;
+    start: an existing calibration to correct (``--refine``) instead of placing the cameras
+    from scratch: its poses start the bundle adjustment and its world frame is kept.
+    """
+    cfg = config
+    _check_track(track, cameras, cfg)
+    names = list(track.names)
+    V, F = track.landmarks.shape[:2]
+    warnings: list[str] = []
+    notes: list[str] = []
+    focal = np.array([np.sqrt(c.matrix[0, 0] * c.matrix[1, 1]) for c in cameras])
+    xy, w, xy_m, w_m = _observations(track, cameras, cfg.min_visibility, cfg.landmarks)
+    seen = (w > 0).reshape(V, F, N_LANDMARKS).any(axis=2)
+    frames_seen = (seen.sum(axis=0) >= 2)
+    if frames_seen.sum() < cfg.min_frames:
+        raise ExtrinsicsError(f"the person is seen by two cameras together in {int(frames_seen.sum())} of {F} "
+                              f"frames: too few (at least {cfg.min_frames})")
+    hyps = _pair_hypotheses(xy, w, focal, cfg)
+    pair_report = _pair_report(hyps, names, cfg, warnings)
+    lm_px = np.stack([track.landmarks[v].reshape(-1, 2) for v in range(V)])       # (V, P, 2)
+    lm_px_m = np.stack([track.landmarks[v][:, MIRROR_INDEX].reshape(-1, 2) for v in range(V)])
+    bundle = _Bundle(cameras, xy, focal, F, cfg)
+    if start is not None:
+        R = np.stack([c.rotation for c in start])
+        t = np.stack([c.tvec for c in start]).astype(float)
+        ref = 0
+    else:
+        R, t, ref = _best_rig(bundle, hyps, xy, w, lm_px, names, notes)
+    swapped = _unswap(R, t, xy, w, xy_m, w_m, F, focal, cfg)
+    notes.append(f"{int(swapped.sum())} view-frames of {V * F} had left and right swapped by BlazePose: swapped back")
+    use_m = np.repeat(swapped, N_LANDMARKS, axis=1)
+    px = np.where(use_m[..., None], lm_px_m, lm_px)
+    out = bundle.run(R, t, ref, w, px, np.ones(F, bool), 200, True)
+    if out is None:
+        raise ExtrinsicsError("too few landmarks triangulated to adjust the cameras")
+    ba, cam_idx, pt_idx, points_used = out
+    Xall = np.full((F * N_LANDMARKS, 3), np.nan)
+    Xall[points_used] = ba.points
+    points = Xall.reshape(F, N_LANDMARKS, 3)
+    group, world_points, scale_note, f0 = _in_world(ba, points, cameras, start, cfg, warnings, notes)
+    per_camera, per_landmark = _reprojection_report(np.linalg.norm(ba.residuals, axis=1), cam_idx, pt_idx, names,
+                                                    warnings)
+    _geometry_warnings(world_points, warnings, notes)
     if cfg.refine_focal:
         notes.append("focal lengths refined: " + ", ".join(f"{n} {k[0, 0]:.1f} px" for n, k in zip(names, ba.K)))
     if not ba.success:
         warnings.append(f"bundle adjustment did not converge: {ba.message}")
     return ExtrinsicsResult(cameras=group, points=world_points, per_camera=per_camera, per_landmark=per_landmark,
                             pairs=pair_report, frames=[int(f) for f in track.frames], scale=scale_note,
-                            warnings=warnings, swapped=int(swapped.sum()), notes=notes + [f"origin under the mid-hip at frame "
-                                                                              f"{int(track.frames[f0])}"])
+                            warnings=warnings, swapped=int(swapped.sum()),
+                            notes=notes + [f"origin under the mid-hip at frame {int(track.frames[f0])}"])
 
 
 def cv2_rvecs(R: np.ndarray) -> np.ndarray:
