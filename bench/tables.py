@@ -666,7 +666,9 @@ def t_headline(r: Results, prefix: str) -> str:
         ["real Pose2Sim trial, 12 limb joints vs the markerless reference (tuned on), default evidence "
          f"({_default_evidence(real)})",
          f"{_real_row(real, 'reference-start')['mean']:.1f} mm from its frame 0, "
-         f"{_real_row(real, 'no-start')['mean']:.1f} mm from nothing; background subtraction alone "
+         f"{_real_row(real, 'no-start')['mean']:.1f} mm from nothing (frames 25-49, not used to choose "
+         f"[init] width_frames: {_real_row(real, 'reference-start')['frames 25-49']:.1f} and "
+         f"{_real_row(real, 'no-start')['frames 25-49']:.1f}); background subtraction alone "
          f"{_real_row(real, 'reference-start', 'background')['mean']:.1f} and "
          f"{_real_row(real, 'no-start', 'background')['mean']:.1f} mm",
          link("real.json", "Real recording"), commit("real.json")],
