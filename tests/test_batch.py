@@ -7,7 +7,6 @@ import json
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -173,12 +172,6 @@ def test_local_cluster_two_workers_broken_trials_and_rerun(tmp_path, short_take)
     assert not (out / ".partial").exists() or not any((out / ".partial").iterdir())
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _start_scheduler(folder: Path) -> tuple[subprocess.Popen, str]:
     info = folder / "scheduler.json"
     info.unlink(missing_ok=True)
@@ -198,11 +191,21 @@ def _start_scheduler(folder: Path) -> tuple[subprocess.Popen, str]:
     raise RuntimeError("dask scheduler did not start in 60 s")
 
 
-def _start_worker(folder: Path, address: str, port: int) -> subprocess.Popen:
+def _start_workers(folder: Path, address: str, count: int) -> dict[str, subprocess.Popen]:
+    """``count`` dask workers on ports the system picks, by the address the scheduler knows
+    each by (matched through their process ids)."""
+    from distributed import Client
+
     env = {**os.environ, "POCL_MAX_PTHREAD_COUNT": "1"}
-    return subprocess.Popen([str(DASK), "worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
-                             "--host", "127.0.0.1", "--worker-port", str(port), "--death-timeout", "30"],
-                            stdout=subprocess.DEVNULL, stderr=open(folder / f"worker-{port}.log", "ab"), env=env)
+    procs = [subprocess.Popen([str(DASK), "worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
+                               "--host", "127.0.0.1", "--worker-port", "0", "--death-timeout", "30"],
+                              stdout=subprocess.DEVNULL, stderr=open(folder / f"worker-{k}.log", "ab"), env=env)
+             for k in range(count)]
+    by_pid = {p.pid: p for p in procs}
+    with Client(address, timeout=60) as client:
+        client.wait_for_workers(count, timeout=60)
+        seen = {pid: addr for addr, pid in client.run(os.getpid).items()}
+    return {seen[pid]: proc for pid, proc in by_pid.items()}
 
 
 def _batch(session: Path, out: Path, *extra: str) -> subprocess.Popen:
@@ -248,8 +251,7 @@ def test_scheduler_and_workers_as_processes_worker_killed_then_scheduler_lost(tm
     try:
         scheduler, address = _start_scheduler(tmp_path)
         procs.append(scheduler)
-        ports = [_free_port(), _free_port()]
-        workers = {f"tcp://127.0.0.1:{p}": _start_worker(tmp_path, address, p) for p in ports}
+        workers = _start_workers(tmp_path, address, 2)
         procs += workers.values()
         batch = _batch(session, out, "--scheduler", address)
         # kill the worker of the first trial that starts, while it is still running it
