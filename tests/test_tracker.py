@@ -274,6 +274,11 @@ def check_demo_figures(out_dir, printed):
     mean, worst = number(r"\(frames 0-1\): ([\d.]+) mm mean, worst frame ([\d.]+) mm")
     assert (mean, worst) == pytest.approx((real.mean(), real.max()), abs=0.06)
     assert len(real) == 2 and worst < 250.0, real
+    # its speed leads with the end-to-end time, the rate a user gets (the parts overlap)
+    wall, read = number(r"([\d.]+) ms per frame end to end \(read ([\d.]+), observation [\d.]+, optimisation "
+                        r"[\d.]+, overlapped\)")
+    ms = json.loads((out_dir / "real" / "summary.json").read_text())["ms_per_frame"]
+    assert (wall, read) == pytest.approx((ms["wall"], ms["read"]), abs=0.06)
 
 
 def test_demo_prints_accuracy_and_speed_and_draws(tmp_path, capsys):

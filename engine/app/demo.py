@@ -79,6 +79,8 @@ def run_demo(out: Path, frames: int | None = None, seed: int = 0, take_frames: i
           f"(frames 0-{r['scored'] - 1}): {r['mean_mm']:.1f} mm mean, worst frame {r['worst_mm']:.1f} mm; "
           f"{r['reinit']} re-initialisations")
     wall = ms.get("wall")
-    print(f"  {ms['total']:.1f} ms per frame (observation {ms['observation']:.1f}, optimisation "
-          f"{ms['optimisation']:.1f}" + (f"; end to end {wall:.1f}" if wall is not None else "") + ")")
+    # reading, observation and optimisation overlap: the rate is the end-to-end time
+    lead = f"{wall:.1f} ms per frame end to end" if wall is not None else f"{ms['total']:.1f} ms per frame"
+    print(f"  {lead} (read {ms.get('read', float('nan')):.1f}, observation {ms['observation']:.1f}, optimisation "
+          f"{ms['optimisation']:.1f}, overlapped)")
     return 0
