@@ -14,7 +14,7 @@ from swarmcap.mocap import bundled
 from swarmcap.track.config import TrackerConfig
 from swarmcap.start.find_people import PeopleConfig, find_people
 from swarmcap.runs.people_take import Census, PersonResult, identity_check, track_people
-from swarmcap.track.people_tracker import explain
+from swarmcap.track.occluders import explain
 from swarmcap.vision.carving import VoxelGrid
 from swarmcap.vision.observation import Observation
 from swarmcap.vision.preprocess import Preprocessor

@@ -78,7 +78,7 @@ def adjust(rvecs, tvecs, K, dist, points, cam_idx, point_idx, uv, weights, loss_
     """
     rvecs, tvecs = np.array(rvecs, float), np.array(tvecs, float)
     K, dist, points = np.array(K, float), np.array(dist, float), np.array(points, float)
-    C, P, M = len(rvecs), len(points), len(uv)
+    C, P = len(rvecs), len(points)
     free = [c for c in range(C) if c != fixed_camera]
     n_pose = 6 * len(free)
     n_f = C if refine_focal else 0

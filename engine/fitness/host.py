@@ -594,17 +594,23 @@ class Fitness:
                                 empty if self._keypoints else None, self._kp_weight_sum)
             return (scores, t) if terms else scores
         self.launch_geometry(P, project=False, checked=True)     # the scoring kernel projects itself
+        out = self._scored_terms(n)
+        if not terms:
+            return self._scores(out)
+        scores, t = combine(out[..., 0], out[..., 1], self._sil_area[None], out[..., 2], out[..., 3] > 0.5,
+                            self.config, out[..., 4] if self._keypoints else None, self._kp_weight_sum)
+        return scores, t
+
+    def _scored_terms(self, n: int) -> np.ndarray:
+        """Launch the scoring of the ``n`` poses whose geometry is on the device and return
+        their kernel terms ``(n, V, 4 or 5)`` (a view of the host buffer, valid until the next launch)."""
         self.launch_scoring(n)
         out = self._terms_host[:n]
         if self._zero_copy:
             self.queue.finish()
         else:
             cl.enqueue_copy(self.queue, out, self._terms_buf, is_blocking=True)
-        if not terms:
-            return self._scores(out)
-        scores, t = combine(out[..., 0], out[..., 1], self._sil_area[None], out[..., 2], out[..., 3] > 0.5,
-                            self.config, out[..., 4] if self._keypoints else None, self._kp_weight_sum)
-        return scores, t
+        return out
 
     def _scores(self, out: np.ndarray) -> np.ndarray:
         """``combine``'s scores of kernel terms ``(N, V, 4 or 5)`` (the optimiser's path)."""

@@ -25,7 +25,7 @@ import numpy as np
 from ..vision.observation import Observation
 from ..world.body import Body
 from ..world.pose import POSE_SIZE
-from .host import Fitness, FitnessConfig, _Images, body_record, combine, cl
+from .host import Fitness, FitnessConfig, body_record, combine, cl
 
 
 class JointFitness(Fitness):
@@ -161,12 +161,7 @@ class JointFitness(Fitness):
             return ([np.zeros(0) for _ in sizes], []) if terms else [np.zeros(0) for _ in sizes]
         P = self._check_poses(np.concatenate(arrays))
         self.launch_geometry(P, project=False, checked=True, sizes=sizes)
-        self.launch_scoring(n)
-        out = self._terms_host[:n]
-        if self._zero_copy:
-            self.queue.finish()
-        else:
-            cl.enqueue_copy(self.queue, out, self._terms_buf, is_blocking=True)
+        out = self._scored_terms(n)
         kp = out[..., 4] if self._keypoints else None
         if not terms:
             group = self._group_host[:n]

@@ -110,7 +110,7 @@ def learn_start(cameras: CameraGroup, window: Sequence[Sequence[np.ndarray]], co
     learned = learn_plates(take, config, progress, cache=False)
     bg, plates, covered, plate_report, always = learned
     seen = person_seen(covered)
-    if seen >= PERSON_SEEN and (config.background.model_passes or always is not None):
+    if seen >= PERSON_SEEN and (config.background.model_passes or learned.people_masked):
         picks = np.unique(np.linspace(0, len(bg.frames) - 1, min(MODEL_STEPS, len(bg.frames))).round().astype(int))
         try:
             start = prepare(take, config, device=device, progress=progress, learned=learned,

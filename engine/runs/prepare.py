@@ -35,6 +35,7 @@ from ..track.tracker import Tracker
 from ..world.ik import inverse_kinematics
 from ..vision.background import RecordingBackground
 from ..vision.carving import VoxelGrid
+from ..vision.person import PersonModels
 from ..vision.preprocess import Preprocessor
 from ..world.body import Body, default_body, fit_body
 from ..world.pose import JOINT_NAMES
@@ -99,6 +100,11 @@ class LearnedPlates(NamedTuple):
     report: dict
     always: list | None
 
+    @property
+    def people_masked(self) -> bool:
+        """Whether the segmenter masked the people out already (no model pass is to follow)."""
+        return self.report["person_masks"] == "segmenter"
+
 
 def learn_plates(take: Take, config: TrackerConfig, progress: bool = False, cache: bool = True) -> LearnedPlates:
     """Plates from frames sampled over the whole recording: the median, the hull passes,
@@ -135,8 +141,6 @@ def _learn_plates(take: Take, config: TrackerConfig, progress: bool = False):
     report = {"samples": int(len(bg.frames)), "passes": passes, "person_masks": person_masks_method(config)}
     always = None
     if report["person_masks"] == "segmenter":
-        from ..vision.person import PersonModels
-
         margin = _margin(config, bg.cameras[0].size)
         with PersonModels(threads=1, runtime=config.evidence.runtime) as models:
             masked, counts = segmenter_covered(bg, models, config.evidence.threshold, margin,
@@ -152,9 +156,14 @@ def _learn_plates(take: Take, config: TrackerConfig, progress: bool = False):
     return LearnedPlates(bg, plates, covered, report, always)
 
 
+def _disc(radius: int) -> np.ndarray:
+    """The disc of ``radius`` px that masks are grown and shrunk by."""
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+
+
 def _always_foreground(stats, margin: int) -> list[np.ndarray]:
     """The pixels fewer than ``min_samples`` samples showed free, shrunk by the masks' ``margin``."""
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * margin + 1, 2 * margin + 1))
+    kernel = _disc(margin)
     return [cv2.erode(m.astype(np.uint8), kernel) > 0 for m in stats.unknown_masks]
 
 
@@ -186,7 +195,7 @@ def model_covered(bg: RecordingBackground, poses: dict[int, np.ndarray], body: B
                   otherwise: np.ndarray | None = None) -> np.ndarray:
     """Masks ``(K, V, H, W)`` of the body model at the sampled frames that have a pose
     (``otherwise`` at the others, else nothing)."""
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * margin + 1, 2 * margin + 1))
+    kernel = _disc(margin)
     covered = np.zeros(bg.samples.shape[:4], bool) if otherwise is None else otherwise.copy()
     for k, f in enumerate(bg.frames):
         if int(f) in poses:
@@ -205,7 +214,7 @@ def segmenter_covered(bg: RecordingBackground, models, threshold: float, margin:
     The masks replace the hull passes' masks, as the model passes' do: the hull's
     projections are far wider than the people, and where everyone is masked so widely a
     person who stays put leaves a wide band that no sample shows free."""
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * margin + 1, 2 * margin + 1))
+    kernel = _disc(margin)
     K, V = bg.samples.shape[:2]
     covered = np.zeros(bg.samples.shape[:4], bool)
     counts = np.zeros((K, V), np.int64)
@@ -456,9 +465,11 @@ def prepare(take: Take, config: TrackerConfig, device: str | None = None, progre
     config = config.for_recording(not needs_plates(take))
     report: dict = {}
     plates = bg = hull_covered = always = None
+    masked = False                           # the segmenter masked the people out of the samples already
     if needs_plates(take):
         learned = learned or learn_plates(take, config, progress)
         bg, plates, hull_covered, always = learned.background, learned.plates, learned.covered, learned.always
+        masked = learned.people_masked
         # a copy: the passes below are this start's, not the cached plates'
         report["background"] = {**learned.report, "passes": list(learned.report["passes"])}
     else:
@@ -471,7 +482,6 @@ def prepare(take: Take, config: TrackerConfig, device: str | None = None, progre
     try:
         pose, body, body_source, report["start"] = _start_pose(tracker, take, config, body, body_source, progress)
         report["body"] = {"source": body_source, "height_mm": float(body.height)}
-        masked = always is not None          # the segmenter masked the people out of the samples already
         if bg is None or (not masked and not config.background.model_passes):
             return Start(pose=np.asarray(pose, float), body=body, plates=plates, report=report, always=always)
         poses = None

@@ -41,7 +41,7 @@ from ..swarm.pso import StepResult, Steps, checked
 from ..world.body import Body
 from ..world.cameras import CameraGroup
 from .config import TrackerConfig
-from .occluders import Occluders, body_views, explain  # noqa: F401  (explain: this module's API too)
+from .occluders import Occluders
 from .tracker import FrameEstimate, Tracker
 
 log = logging.getLogger(__name__)
@@ -50,11 +50,6 @@ log = logging.getLogger(__name__)
 def body_masks(cameras: CameraGroup, pose: np.ndarray, body: Body) -> np.ndarray:
     """The model's silhouettes ``(V, H, W)`` bool in ``cameras`` (the working scale)."""
     return model_silhouettes(cameras, pose, body)
-
-
-def view_depths(cameras: CameraGroup, pose: np.ndarray, body: Body) -> np.ndarray:
-    """Distance ``(V,)`` mm of the body's pelvis from each camera along its axis."""
-    return body_views(cameras, pose, body)[1]
 
 
 def run_together(steps: list[Steps], fitness: JointFitness, observations, bodies) -> list[StepResult]:
@@ -186,13 +181,13 @@ class PeopleTracker:
         at their predictions; then each tracker's checks (``Tracker.finish_step``). In turn
         when a swarm has no generator form (sub-swarms)."""
         ids = self.ids
+        steps = {i: self.trackers[i].swarm_steps() for i in ids}      # nothing runs until driven
+        if any(s is None for s in steps.values()):
+            return self._step_in_turn(observed, bodies, obs_ms)
         t1 = time.perf_counter()
         obs = {i: bodies.explain(observed[i], i) for i in ids}
         explain_ms = (time.perf_counter() - t1) * 1e3 / len(ids)
         t2 = time.perf_counter()
-        steps = {i: self.trackers[i].swarm_steps() for i in ids}
-        if any(s is None for s in steps.values()):
-            return self._step_in_turn(observed, bodies, obs_ms)
         results = run_together([steps[i] for i in ids], self._joint_fitness(),
                                [obs[i] for i in ids], [self.trackers[i].body for i in ids])
         search_ms = (time.perf_counter() - t2) * 1e3 / len(ids)

@@ -82,6 +82,19 @@ class LocalSubSwarms:
         fitness = self.fitness
         result = self.optimiser.step(lambda poses: fitness.evaluate(observation, poses), center, self.sigma,
                                      frame_stream(self.seed, frame))
+        return self.outcome(result)
+
+    def steps(self, frame: int, center: np.ndarray):
+        """Frame ``frame``'s search as a generator (``swarmcap.swarm.pso.Steps``) with the
+        random stream ``step`` draws from, for a caller that scores several sets' positions
+        in one launch; None for sub-swarms sharing through an exchange (they have no
+        generator form)."""
+        steps = getattr(self.optimiser, "steps", None)
+        return None if steps is None else steps(center, self.sigma, frame_stream(self.seed, frame))
+
+    @staticmethod
+    def outcome(result) -> SetStep:
+        """The ``SetStep`` of an optimiser's ``StepResult``."""
         return SetStep(pose=np.asarray(result.best, dtype=np.float64), fitness=float(result.best_fitness),
                        evaluations=int(result.evaluations))
 

@@ -29,9 +29,8 @@ from ..world.body import Body
 from ..world.cameras import CameraGroup
 from .config import TrackerConfig
 from ..world.kinematics import forward_kinematics
-from ..world.random_streams import frame_stream, stream
+from ..world.random_streams import stream
 from ..swarm.basins import MirroredSwarms
-from .subswarm_set import SetStep
 from ..world.pose import LAYOUT
 
 if TYPE_CHECKING:
@@ -454,19 +453,17 @@ class Tracker:
         (sub-swarms, workers)."""
         if self._last is None:
             raise RuntimeError("call start() before step()")
-        steps = getattr(self.optimiser, "steps", None)
-        if steps is None or hasattr(self.optimiser, "frame"):
+        if self.remote is not None:
             return None
-        return steps(self.center(), self.sigma, frame_stream(self.config.seed, self.frame))
+        return self.swarms.steps(self.frame, self.center())
 
     def finish_step(self, observation, result, observation_ms: float = 0.0,
                     optimisation_ms: float = 0.0) -> FrameEstimate:
         """The frame's estimate from ``result``, the ``StepResult`` of ``swarm_steps`` run on
         ``observation`` (then the checks and the search after a degraded fit, as
         ``step_observation``); ``optimisation_ms``: the search's share of wall time."""
-        out = SetStep(pose=np.asarray(result.best, dtype=np.float64), fitness=float(result.best_fitness),
-                      evaluations=int(result.evaluations))
-        return self._conclude(out, observation, observation_ms, time.perf_counter() - optimisation_ms / 1e3)
+        return self._conclude(self.swarms.outcome(result), observation, observation_ms,
+                              time.perf_counter() - optimisation_ms / 1e3)
 
     def _conclude(self, out, observation, observation_ms: float, t1: float) -> FrameEstimate:
         """The estimate of a frame whose swarms gave ``out`` (``SetStep``), started at ``t1``."""
